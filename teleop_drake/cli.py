@@ -1,0 +1,100 @@
+"""The ``teleop-drake`` command line.
+
+    teleop-drake run [stand] [--duration S] [--output DIR] [--realtime R] [--no-meshcat]
+    teleop-drake bench [--duration S]
+
+A user's mistake (a bad file, field or value) is printed on one line, with
+exit code 2 and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from teleop_drake.errors import UserError
+
+SCENARIOS = ("stand", "fall")
+
+
+def _duration(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--duration must be a number of seconds, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"--duration must be positive and finite, got {text!r}")
+    return value
+
+
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--realtime must be a number, got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"--realtime must be >= 0, got {text!r}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, as argparse does, without the usage block
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="teleop-drake",
+        description="Task-relevant haptic shared control for humanoid teleoperation, simulated in Drake.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    run = sub.add_parser("run", help="simulate a scenario, live in Meshcat, and write its recording and log")
+    run.add_argument("scenario", nargs="?", default="stand", choices=SCENARIOS,
+                     help="stand: the robot standing (default); fall: no controller")
+    run.add_argument("--duration", type=_duration, default=5.0, help="simulated seconds (default 5)")
+    run.add_argument("--output", default=None, help="output folder (default output/<scenario>)")
+    run.add_argument("--realtime", type=_rate, default=1.0,
+                     help="target real-time rate; 0 runs as fast as possible (default 1)")
+    run.add_argument("--no-meshcat", action="store_true", help="no live view and no recording.html")
+    run.add_argument("--model", default=None, help="robot model file (URDF)")
+    run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
+
+    bench = sub.add_parser("bench", help="print real-time factors of the simulation loops")
+    bench.add_argument("--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            from teleop_drake.model import DEFAULT_KEYFRAME, DEFAULT_URDF
+            from teleop_drake.run import RunOptions, run_standing
+
+            options = RunOptions(
+                duration_s=args.duration,
+                output_dir=args.output or f"output/{args.scenario}",
+                realtime_rate=args.realtime,
+                meshcat=not args.no_meshcat,
+                controller="none" if args.scenario == "fall" else "stand_in",
+                urdf=args.model or str(DEFAULT_URDF),
+                keyframe=args.keyframe or str(DEFAULT_KEYFRAME),
+                stop_on_fall=args.scenario != "fall",
+            )
+            result = run_standing(options)
+            return 0 if result.summary["ending"] in ("finished", "fell") or args.scenario == "fall" else 1
+        if args.command == "bench":
+            from teleop_drake.bench import run_benchmarks
+
+            run_benchmarks(duration_s=args.duration)
+            return 0
+    except UserError as e:
+        print(f"teleop-drake: error: {e}", file=sys.stderr)
+        return 2
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

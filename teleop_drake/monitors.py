@@ -1,0 +1,59 @@
+"""Small systems that measure the simulation for logs and tests."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.multibody.plant import ContactResults, MultibodyPlant
+from pydrake.systems.framework import LeafSystem
+
+
+def contact_force_on_robot_W(plant: MultibodyPlant, contact_results: ContactResults) -> np.ndarray:
+    """The sum of all point-contact forces acting on the robot, in the world frame (N).
+
+    Drake reports ``contact_force()`` as the force on body B of each pair; when
+    the robot's body is A (the world is B) the force on it is the opposite.
+    """
+    world = plant.world_body().index()
+    total = np.zeros(3)
+    for i in range(contact_results.num_point_pair_contacts()):
+        info = contact_results.point_pair_contact_info(i)
+        f_Bc_W = info.contact_force()
+        if info.bodyB_index() == world:
+            total -= f_Bc_W
+        elif info.bodyA_index() == world:
+            total += f_Bc_W
+    return total
+
+
+class ContactForceMonitor(LeafSystem):
+    """Sums the ground's contact forces on the robot.
+
+    .. pydrake_system::
+
+        name: ContactForceMonitor
+        input_ports:
+        - contact_results
+        output_ports:
+        - contact_force_on_robot
+
+    Ports:
+        contact_results: abstract ContactResults from the plant.
+        contact_force_on_robot: 3, f_W (N), the total ground force on the robot
+            in world coordinates; its z entry is the sum of normal forces on flat ground.
+    """
+
+    def __init__(self, plant: MultibodyPlant):
+        super().__init__()
+        self._plant = plant
+        self.contact_results_input = self.DeclareAbstractInputPort(
+            "contact_results", plant.get_contact_results_output_port().Allocate()
+        )
+        self.contact_force_output = self.DeclareVectorOutputPort(
+            "contact_force_on_robot", 3, self._calc,
+            prerequisites_of_calc={self.input_port_ticket(self.contact_results_input.get_index())},
+        )
+
+    def _calc(self, context, output):
+        output.SetFromVector(
+            contact_force_on_robot_W(self._plant, self.contact_results_input.Eval(context))
+        )
