@@ -51,18 +51,29 @@ def make_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     run = sub.add_parser("run", help="simulate a scenario, live in Meshcat, and write its recording and log")
-    run.add_argument("scenario", nargs="?", default="stand", choices=SCENARIOS,
-                     help="stand: the robot standing (default); fall: no controller")
+    run.add_argument(
+        "scenario",
+        nargs="?",
+        default="stand",
+        choices=SCENARIOS,
+        help="stand: the robot standing (default); fall: no controller",
+    )
     run.add_argument("--duration", type=_duration, default=5.0, help="simulated seconds (default 5)")
     run.add_argument("--output", default=None, help="output folder (default output/<scenario>)")
-    run.add_argument("--realtime", type=_rate, default=1.0,
-                     help="target real-time rate; 0 runs as fast as possible (default 1)")
+    run.add_argument(
+        "--realtime",
+        type=_rate,
+        default=1.0,
+        help="target real-time rate; 0 runs as fast as possible (default 1)",
+    )
     run.add_argument("--no-meshcat", action="store_true", help="no live view and no recording.html")
     run.add_argument("--model", default=None, help="robot model file (URDF)")
     run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
 
     bench = sub.add_parser("bench", help="print real-time factors of the simulation loops")
-    bench.add_argument("--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)")
+    bench.add_argument(
+        "--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)"
+    )
     return parser
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import (
+    AddContactMaterial,
     Box,
     Meshcat,
     MeshcatVisualizer,
@@ -14,7 +15,6 @@ from pydrake.geometry import (
     ProximityProperties,
     Role,
     SceneGraph,
-    AddContactMaterial,
 )
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import (
@@ -29,10 +29,9 @@ from pydrake.systems.primitives import ConstantVectorSource
 from teleop_drake.model import (
     DEFAULT_KEYFRAME,
     DEFAULT_URDF,
-    JOINT_NAMES,
     Keyframe,
-    add_toro,
     actuated_joint_indices,
+    add_toro,
     load_keyframe,
     set_keyframe,
 )
@@ -97,7 +96,9 @@ def add_ground(plant: MultibodyPlant) -> None:
     )
 
 
-def make_plant(builder: DiagramBuilder, config: PlantConfig, urdf: Path | str) -> tuple[MultibodyPlant, SceneGraph]:
+def make_plant(
+    builder: DiagramBuilder, config: PlantConfig, urdf: Path | str
+) -> tuple[MultibodyPlant, SceneGraph]:
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(
             time_step=config.time_step_s,
@@ -137,7 +138,8 @@ def add_standing_systems(
 
     Args:
         controller: "stand_in" (joint PD + static feedforward, until the
-            compliance balancer lands) or "none" (zero torques: the robot falls).
+            compliance balancer lands), "none" (zero torques: the robot falls)
+            or "external" (the caller connects the actuation input).
         meshcat: when given, a MeshcatVisualizer draws the illustration geometry.
 
     The plant's default state is the keyframe, so a fresh context starts there.
@@ -163,11 +165,13 @@ def add_standing_systems(
         )
         builder.Connect(plant.get_state_output_port(), stand_in.robot_state_input)
         builder.Connect(stand_in.joint_torques_output, plant.get_actuation_input_port())
+    elif controller == "external":
+        pass  # the caller connects the plant's actuation input
     elif controller == "none":
         zero = builder.AddNamedSystem("zero_torques", ConstantVectorSource(np.zeros(plant.num_actuators())))
         builder.Connect(zero.get_output_port(), plant.get_actuation_input_port())
     else:
-        raise ValueError(f"controller must be 'stand_in' or 'none', got {controller!r}")
+        raise ValueError(f"controller must be 'stand_in', 'none' or 'external', got {controller!r}")
 
     visualizer = None
     if meshcat is not None:

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 
 from teleop_drake.model import (
@@ -55,7 +53,9 @@ def compute_standing_keyframe(urdf: Path | str = DEFAULT_URDF) -> Keyframe:
         keyframe = Keyframe([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], _joint_angles(lean))
         set_keyframe(plant, context, keyframe)
         p_WS = [
-            plant.CalcRelativeTransform(context, plant.world_frame(), plant.GetFrameByName(f"{s}_sole")).translation()
+            plant.CalcRelativeTransform(
+                context, plant.world_frame(), plant.GetFrameByName(f"{s}_sole")
+            ).translation()
             for s in ("r", "l")
         ]
         p_WMid = 0.5 * (p_WS[0] + p_WS[1])

@@ -11,12 +11,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import FixedOffsetFrame, ModelInstanceIndex
-from pydrake.common.eigen_geometry import Quaternion
 
 from teleop_drake.errors import UserError
 
@@ -29,9 +29,7 @@ SIDES = ("r", "l")
 LEG_JOINTS = ("hip_roll", "hip_pitch", "hip_yaw", "knee", "ankle_roll", "ankle_pitch")
 ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_yaw", "wrist_pitch")
 #: The 25 actuated joints, in the model's order.
-JOINT_NAMES = ("waist_yaw",) + tuple(
-    f"{side}_{j}" for side in SIDES for j in LEG_JOINTS + ARM_JOINTS
-)
+JOINT_NAMES = ("waist_yaw",) + tuple(f"{side}_{j}" for side in SIDES for j in LEG_JOINTS + ARM_JOINTS)
 
 #: The hand point H in the hand link's frame (wrist to hand 0.06 m, toro-data.md).
 p_HandLinkH = np.array([0.0, 0.0, -0.06])

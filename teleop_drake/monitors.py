@@ -49,11 +49,11 @@ class ContactForceMonitor(LeafSystem):
             "contact_results", plant.get_contact_results_output_port().Allocate()
         )
         self.contact_force_output = self.DeclareVectorOutputPort(
-            "contact_force_on_robot", 3, self._calc,
+            "contact_force_on_robot",
+            3,
+            self._calc,
             prerequisites_of_calc={self.input_port_ticket(self.contact_results_input.get_index())},
         )
 
     def _calc(self, context, output):
-        output.SetFromVector(
-            contact_force_on_robot_W(self._plant, self.contact_results_input.Eval(context))
-        )
+        output.SetFromVector(contact_force_on_robot_W(self._plant, self.contact_results_input.Eval(context)))

@@ -117,6 +117,9 @@ def run_standing(options: RunOptions, *, echo: bool = True) -> RunResult:
     meshcat = None
     if options.meshcat:
         meshcat = Meshcat()
+        meshcat.SetCameraPose(
+            camera_in_world=np.array([1.5, -1.7, 1.35]), target_in_world=np.array([0.1, 0.0, 0.8])
+        )
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
 
     builder = DiagramBuilder()
@@ -184,7 +187,7 @@ def run_standing(options: RunOptions, *, echo: bool = True) -> RunResult:
         output_dir / "log.npz",
         time_s=state.sample_times(),
         q=state.data()[: plant.num_positions()].T,
-        v=state.data()[plant.num_positions():].T,
+        v=state.data()[plant.num_positions() :].T,
         position_names=np.array(plant.GetPositionNames(add_model_instance_prefix=False)),
         velocity_names=np.array(plant.GetVelocityNames(add_model_instance_prefix=False)),
         joint_torques_Nm=torque.data().T,
@@ -202,7 +205,9 @@ def run_standing(options: RunOptions, *, echo: bool = True) -> RunResult:
         "pelvis_drift_m": float(np.linalg.norm(p_WP - p_WP0)) if np.all(np.isfinite(p_WP)) else None,
         "normal_force_sum_N": float(f_W[2]) if np.isfinite(f_W[2]) else None,
         "weight_N": weight_N,
-        "normal_force_sum_error_rel": float(abs(f_W[2] - weight_N) / weight_N) if np.isfinite(f_W[2]) else None,
+        "normal_force_sum_error_rel": float(abs(f_W[2] - weight_N) / weight_N)
+        if np.isfinite(f_W[2])
+        else None,
         "real_time_factor": t_end / wall if wall > 0 else None,
         "options": {k: v for k, v in asdict(options).items()},
     }

@@ -29,8 +29,12 @@ def static_standing_torques(plant: MultibodyPlant, plant_context, sole_frames) -
     J = np.vstack(
         [
             plant.CalcJacobianSpatialVelocity(
-                plant_context, JacobianWrtVariable.kV, frame, np.zeros(3),
-                plant.world_frame(), plant.world_frame(),
+                plant_context,
+                JacobianWrtVariable.kV,
+                frame,
+                np.zeros(3),
+                plant.world_frame(),
+                plant.world_frame(),
             )
             for frame in sole_frames
         ]
@@ -84,7 +88,9 @@ class StandInStandingController(LeafSystem):
             "robot_state", plant.num_positions() + plant.num_velocities()
         )
         self.joint_torques_output = self.DeclareVectorOutputPort(
-            "joint_torques", n, self._calc_torques,
+            "joint_torques",
+            n,
+            self._calc_torques,
             prerequisites_of_calc={self.input_port_ticket(self.robot_state_input.get_index())},
         )
 

@@ -1,0 +1,19 @@
+# teleop-drake. `make run` sets up and runs the main job; `make test` runs the tests.
+# PYTHON=/path/to/python3.12 picks the interpreter; RUN_ARGS passes options to the run.
+.PHONY: setup run test bench lint diagram
+
+setup:
+	@PYTHON="$(PYTHON)" scripts/setup.sh
+
+run: setup
+	.venv/bin/teleop-drake run $(RUN_ARGS)
+
+test: setup
+	.venv/bin/pytest $(TEST_ARGS)
+
+bench: setup
+	.venv/bin/teleop-drake bench
+
+lint: setup
+	.venv/bin/ruff check teleop_drake tests benchmarks
+	.venv/bin/ruff format --check teleop_drake tests benchmarks

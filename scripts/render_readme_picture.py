@@ -1,0 +1,28 @@
+"""Renders the README's picture of the robot in Meshcat: docs/images/toro_standing.png.
+
+Runs one short standing run (which writes its Meshcat recording), then draws
+the saved recording in headless Chromium, offline. Run from the repository root:
+
+    .venv/bin/python scripts/render_readme_picture.py
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from teleop_drake.browser import screenshot_html
+from teleop_drake.model import REPO_ROOT
+from teleop_drake.run import RunOptions, run_standing
+
+
+def main() -> None:
+    target = REPO_ROOT / "docs" / "images" / "toro_standing.png"
+    with tempfile.TemporaryDirectory() as out:
+        run_standing(RunOptions(duration_s=0.5, output_dir=out, realtime_rate=0.0), echo=False)
+        screenshot_html(Path(out) / "recording.html", target, width=900, height=700)
+    print(f"wrote {target}")
+
+
+if __name__ == "__main__":
+    main()

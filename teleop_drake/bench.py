@@ -1,0 +1,93 @@
+"""``teleop-drake bench``: real-time factors of the simulation loops, measured in one run.
+
+Each figure is simulated time divided by wall time (higher is faster; 1.0 is
+real time), for the robot standing over the same simulated duration, without
+Meshcat. The baseline, "plant alone", is the plant with a joint PD made of
+Drake's C++ systems (no Python in the loop); later loops are compared with it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.controllers import PidController
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import Adder, ConstantVectorSource, MatrixGain, Saturation
+
+from teleop_drake.diagram import add_standing_systems
+from teleop_drake.model import actuated_joint_indices
+from teleop_drake.standing import default_standing_gains, static_standing_torques
+
+
+def _build_plant_alone():
+    """The plant standing under a joint PD built from Drake's C++ primitives."""
+    builder = DiagramBuilder()
+    systems = add_standing_systems(builder, controller="external")
+    plant = systems.plant
+    context = plant.CreateDefaultContext()
+    q_idx, v_idx = actuated_joint_indices(plant)
+    n, nq = len(q_idx), plant.num_positions()
+    select = np.zeros((2 * n, nq + plant.num_velocities()))
+    select[np.arange(n), q_idx] = 1.0
+    select[n + np.arange(n), nq + v_idx] = 1.0
+    names = [plant.get_joint_actuator(i).joint().name() for i in plant.GetJointActuatorIndices()]
+    kp, kd = default_standing_gains(names)
+    selector = builder.AddSystem(MatrixGain(select))
+    pid = builder.AddSystem(PidController(kp, np.zeros(n), kd))
+    desired = builder.AddSystem(
+        ConstantVectorSource(np.concatenate([plant.GetPositions(context)[q_idx], np.zeros(n)]))
+    )
+    feedforward = builder.AddSystem(
+        ConstantVectorSource(
+            static_standing_torques(plant, context, [plant.GetFrameByName(f"{s}_sole") for s in "rl"])
+        )
+    )
+    adder = builder.AddSystem(Adder(2, n))
+    limits = np.array([plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()])
+    saturation = builder.AddSystem(Saturation(-limits, limits))
+    builder.Connect(plant.get_state_output_port(), selector.get_input_port())
+    builder.Connect(selector.get_output_port(), pid.get_input_port_estimated_state())
+    builder.Connect(desired.get_output_port(), pid.get_input_port_desired_state())
+    builder.Connect(pid.get_output_port_control(), adder.get_input_port(0))
+    builder.Connect(feedforward.get_output_port(), adder.get_input_port(1))
+    builder.Connect(adder.get_output_port(), saturation.get_input_port())
+    builder.Connect(saturation.get_output_port(), plant.get_actuation_input_port())
+    return builder.Build(), plant
+
+
+def _build_stand_in():
+    builder = DiagramBuilder()
+    systems = add_standing_systems(builder, controller="stand_in")
+    return builder.Build(), systems.plant
+
+
+def real_time_factor(diagram, plant, duration_s: float) -> tuple[float, float]:
+    """(real-time factor, final pelvis height in m) of simulating ``duration_s``."""
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration_s)
+    wall = time.perf_counter() - start
+    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
+    return duration_s / wall, float(plant.GetPositions(plant_context)[6])
+
+
+def run_benchmarks(duration_s: float = 5.0) -> dict[str, float]:
+    """Prints and returns the real-time factors of the loops, measured in this one run."""
+    loops = {
+        "plant alone (C++ joint PD)": _build_plant_alone,
+        "plant + stand-in controller (Python)": _build_stand_in,
+    }
+    results: dict[str, float] = {}
+    print(f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster)")
+    for name, build in loops.items():
+        diagram, plant = build()
+        rtf, pelvis_z = real_time_factor(diagram, plant, duration_s)
+        results[name] = rtf
+        print(f"  {name:40s} {rtf:6.2f}x real time   (pelvis at {pelvis_z:.3f} m at the end)")
+    base = results["plant alone (C++ joint PD)"]
+    for name, rtf in results.items():
+        print(f"  {name:40s} {rtf / base:6.2f} of plant alone")
+    return results

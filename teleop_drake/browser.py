@@ -1,0 +1,64 @@
+"""Renders a page (a saved Meshcat recording) to PNG in headless Chromium, offline.
+
+Used by the tests and by ``scripts/render_readme_picture.py``. Every host name
+is mapped to nothing, so the page cannot reach the network.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
+
+
+def find_chromium() -> str | None:
+    for name in CHROMIUM_NAMES:
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def screenshot_html(
+    html: Path | str,
+    png: Path | str,
+    *,
+    width: int = 1024,
+    height: int = 768,
+    wait_ms: int = 8000,
+    timeout_s: float = 120.0,
+) -> Path:
+    """Loads ``html`` from disk in headless Chromium with no network and writes a PNG."""
+    chromium = find_chromium()
+    if chromium is None:
+        raise FileNotFoundError("no Chromium found (Debian: apt-get install chromium)")
+    html, png = Path(html).resolve(), Path(png).resolve()
+    with tempfile.TemporaryDirectory() as profile:
+        subprocess.run(
+            [
+                chromium,
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-quic",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--enable-unsafe-swiftshader",
+                f"--user-data-dir={profile}",
+                "--host-resolver-rules=MAP * ~NOTFOUND",
+                f"--virtual-time-budget={wait_ms}",
+                f"--screenshot={png}",
+                f"--window-size={width},{height}",
+                html.as_uri(),
+            ],
+            check=True,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            timeout=timeout_s,
+        )
+    return png

@@ -1,0 +1,36 @@
+"""Shared fixtures: simulations that several tests inspect are run once per session."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from teleop_drake.diagram import build_standing_diagram
+from teleop_drake.monitors import contact_force_on_robot_W
+
+
+@pytest.fixture(scope="session")
+def standing_5s():
+    """The robot under the stand-in controller after 5 s, with pelvis samples every 10 ms."""
+    setup = build_standing_diagram()
+    simulator = Simulator(setup.diagram)
+    root = simulator.get_mutable_context()
+    plant = setup.plant
+    plant_context = plant.GetMyContextFromRoot(root)
+    pelvis = plant.GetBodyByName("pelvis")
+    p_WP0 = plant.EvalBodyPoseInWorld(plant_context, pelvis).translation().copy()
+    heights, states = [], []
+    for t in np.arange(0.01, 5.0 + 1e-9, 0.01):
+        simulator.AdvanceTo(t)
+        heights.append(plant.EvalBodyPoseInWorld(plant_context, pelvis).translation().copy())
+        states.append(plant.GetPositionsAndVelocities(plant_context).copy())
+    f_W = contact_force_on_robot_W(plant, plant.get_contact_results_output_port().Eval(plant_context))
+    return {
+        "setup": setup,
+        "p_WP0": p_WP0,
+        "p_WP": np.array(heights),
+        "states": np.array(states),
+        "f_W": f_W,
+        "weight_N": plant.CalcTotalMass(plant_context) * 9.81,
+    }

@@ -1,0 +1,72 @@
+"""``run``: what a run writes, and that its recording replays offline (teleop_drake.run)."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from teleop_drake.browser import find_chromium, screenshot_html
+from teleop_drake.run import RunOptions, run_standing
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    result = run_standing(RunOptions(duration_s=0.5, output_dir=str(out), realtime_rate=0.0), echo=False)
+    return out, result
+
+
+def test_run_writes_log_recording_summary(short_run):
+    """A run writes a log whose arrays cover the run, a summary, a text log and a recording."""
+    out, result = short_run
+    for name in ("log.npz", "summary.json", "run.log", "recording.html"):
+        assert (out / name).is_file(), name
+    log = np.load(out / "log.npz")
+    assert log["time_s"][-1] == pytest.approx(0.5, abs=0.011)
+    assert log["q"].shape == (len(log["time_s"]), 32)
+    assert log["v"].shape == (len(log["time_s"]), 31)
+    assert log["joint_torques_Nm"].shape[1] == 25
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ending"] == "finished" and summary["fell"] is False
+    assert summary["normal_force_sum_error_rel"] < 0.02
+    html = (out / "recording.html").read_text()
+    assert "<html" in html.lower() and len(html) > 100_000
+
+
+def test_recording_renders_offline_in_headless_chromium(short_run, tmp_path):
+    """The saved recording, opened from disk with no network, draws a non-blank picture."""
+    if find_chromium() is None:
+        if os.environ.get("TELEOP_DRAKE_REQUIRE_BROWSER"):
+            pytest.fail("Chromium is required here (TELEOP_DRAKE_REQUIRE_BROWSER) but not installed")
+        pytest.skip("Chromium not installed (Debian: apt-get install chromium)")
+    out, _ = short_run
+    png = screenshot_html(out / "recording.html", tmp_path / "shot.png", width=640, height=480)
+    image = imread(png)[..., :3]
+    assert image.shape[:2] == (480, 640)
+    # Not blank: many distinct colours, and real contrast somewhere in the picture.
+    colours = np.unique((image * 255).astype(np.uint8).reshape(-1, 3), axis=0)
+    assert len(colours) > 50
+    assert image.std() > 0.05
+
+
+def test_run_stops_cleanly_on_a_fall_and_still_writes(tmp_path):
+    """A run whose robot falls stops early, says so, and still writes its log and summary."""
+    result = run_standing(
+        RunOptions(
+            duration_s=5.0,
+            output_dir=str(tmp_path),
+            realtime_rate=0.0,
+            meshcat=False,
+            controller="none",
+            stop_on_fall=True,
+        ),
+        echo=False,
+    )
+    assert result.summary["fell"] is True
+    assert result.summary["simulated_s"] < 5.0
+    assert (tmp_path / "log.npz").is_file() and (tmp_path / "summary.json").is_file()
+    assert "fell" in (tmp_path / "run.log").read_text()
