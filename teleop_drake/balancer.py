@@ -67,7 +67,7 @@ class BalancerConfig:
     """
 
     com_stiffness_N_per_m: list[float] = field(default_factory=lambda: [3000.0, 3000.0, 3000.0])
-    com_damping_N_s_per_m: list[float] = field(default_factory=lambda: [750.0, 750.0, 750.0])
+    com_damping_N_s_per_m: list[float] = field(default_factory=lambda: [1000.0, 1000.0, 1000.0])
     com_rotational_stiffness_N_m_per_rad: list[float] = field(default_factory=lambda: [800.0, 800.0, 400.0])
     com_rotational_damping_N_m_s_per_rad: list[float] = field(default_factory=lambda: [80.0, 80.0, 40.0])
     hand_stiffness_N_per_m: list[float] = field(default_factory=lambda: [800.0, 800.0, 800.0])
@@ -137,11 +137,26 @@ def compliance_wrench(
     return np.concatenate([tau, f])
 
 
-def null_space_direction(Jbar_stack: np.ndarray) -> np.ndarray:
-    """Unit joint-torque directions that no end-effector feels: the null space of Jbar^T (n x k)."""
-    rank = Jbar_stack.shape[0]
+def null_space_direction(Jbar_stack: np.ndarray, pivot: int = 0) -> np.ndarray:
+    """Unit joint-torque directions that no end-effector feels: the null space of Jbar^T (n x k).
+
+    For the usual 24 x 25 stack (feet and hands) the null space is one-dimensional:
+    the internal degree of freedom, in which the waist yaw (column ``pivot``)
+    takes part. It is then found by one 24 x 24 solve, n = (1, -Jbar_rest^-1 Jbar_pivot),
+    normalised; a QR decomposition is the fallback (other sizes, or a singular solve).
+    """
+    rows, cols = Jbar_stack.shape
+    if cols == rows + 1:
+        rest = Jbar_stack[:, [c for c in range(cols) if c != pivot]]
+        try:
+            x = np.linalg.solve(rest, -Jbar_stack[:, pivot])
+        except np.linalg.LinAlgError:
+            x = None
+        if x is not None and np.all(np.isfinite(x)) and np.linalg.norm(x) < 1e6:
+            n = np.insert(x, pivot, 1.0)
+            return (n / np.linalg.norm(n))[:, None]
     Q, _ = np.linalg.qr(Jbar_stack.T, mode="complete")
-    return Q[:, rank:]
+    return Q[:, rows:]
 
 
 @dataclass
@@ -229,7 +244,7 @@ def compute_balancer_command(
     N = null_space_direction(Jbar_stack)
     tau_v += N @ (N.T @ tau_posture)
     u = tau_v[actuator_v_indices - 6]
-    u_clipped = np.clip(u, -torque_limits, torque_limits)
+    u_clipped = np.minimum(np.maximum(u, -torque_limits), torque_limits)
     return BalancerCommand(
         joint_torques=u_clipped,
         joint_torques_unclipped=u,
@@ -280,6 +295,7 @@ class ComplianceBalancer(LeafSystem):
         - torque_saturation
         - desired_pose_invalid
         - com_compliance_wrench
+        - desired_positions_W
 
     Ports:
         robot_kinematics: abstract RobotKinematics.
@@ -293,6 +309,7 @@ class ComplianceBalancer(LeafSystem):
         desired_pose_invalid: 3, 1.0 where that desired pose (com, right, left) was NaN/inf
             and the last valid one is held instead.
         com_compliance_wrench: 6, F_c [tau; f], world (N m, N).
+        desired_positions_W: 9, the desired CoM, right and left hand positions in use (world, m).
 
     State (discrete, 1 ms period): the last valid desired poses (3 x 12: p and R).
     Parameters: q_posture (25, rad, plant velocity order of the joints).
@@ -337,7 +354,7 @@ class ComplianceBalancer(LeafSystem):
         }
         self._command_cache = self.DeclareCacheEntry(
             description="balancer command",
-            value_producer=ValueProducer(allocate=AbstractValue.Make((None, None)).Clone, calc=self._calc_command),
+            value_producer=ValueProducer(allocate=AbstractValue.Make((None, None, None)).Clone, calc=self._calc_command),
             prerequisites_of_calc=tickets,
         )
         after = {self._command_cache.ticket()}
@@ -361,6 +378,11 @@ class ComplianceBalancer(LeafSystem):
             prerequisites_of_calc=after,
         )
         self.com_compliance_wrench_output = vector_output("com_compliance_wrench", 6, lambda c: c.F_c)
+        self.desired_positions_output = self.DeclareVectorOutputPort(
+            "desired_positions_W", 9,
+            lambda context, out: out.SetFromVector(self._command_cache.Eval(context)[2]),
+            prerequisites_of_calc=after,
+        )
 
     def _valid_poses(self, context) -> tuple[list[RigidTransform], np.ndarray]:
         held = context.get_discrete_state(self._held_poses).get_value()
@@ -375,7 +397,7 @@ class ComplianceBalancer(LeafSystem):
         return poses, invalid
 
     def _update_held_poses(self, context, discrete_state):
-        poses, _ = self._valid_poses(context)
+        poses, _ = self._valid_poses(context)  # cheap next to the command; keeps the update self-contained
         discrete_state.get_mutable_vector(self._held_poses).SetFromVector(
             np.concatenate([_pose_to_vector(X) for X in poses])
         )
@@ -393,4 +415,5 @@ class ComplianceBalancer(LeafSystem):
             self._limits,
             self._v_idx,
         )
-        value.set_value((command, invalid))
+        positions = np.concatenate([X_WCd.translation(), X_WRd.translation(), X_WLd.translation()])
+        value.set_value((command, invalid, positions))

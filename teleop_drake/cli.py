@@ -1,6 +1,6 @@
 """The ``teleop-drake`` command line.
 
-    teleop-drake run [stand] [--duration S] [--output DIR] [--realtime R] [--no-meshcat]
+    teleop-drake run [SCENARIO] [--duration S] [--output DIR] [--realtime R] [--no-meshcat]
     teleop-drake bench [--duration S]
 
 A user's mistake (a bad file, field or value) is printed on one line, with
@@ -13,8 +13,6 @@ import argparse
 import sys
 
 from teleop_drake.errors import UserError
-
-SCENARIOS = ("stand", "fall")
 
 
 def _duration(text: str) -> float:
@@ -32,8 +30,8 @@ def _rate(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"--realtime must be a number, got {text!r}") from None
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"--realtime must be >= 0, got {text!r}")
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"--realtime must be >= 0 and finite, got {text!r}")
     return value
 
 
@@ -55,25 +53,19 @@ def make_parser() -> argparse.ArgumentParser:
         "scenario",
         nargs="?",
         default="stand",
-        choices=SCENARIOS,
-        help="stand: the robot standing (default); fall: no controller",
+        help="a scenario name (scenarios/NAME.yaml: stand, fall, push_forward, ...) or a YAML file (default stand)",
     )
-    run.add_argument("--duration", type=_duration, default=5.0, help="simulated seconds (default 5)")
+    run.add_argument("--duration", type=_duration, default=None, help="simulated seconds (default: the scenario's)")
     run.add_argument("--output", default=None, help="output folder (default output/<scenario>)")
     run.add_argument(
-        "--realtime",
-        type=_rate,
-        default=1.0,
-        help="target real-time rate; 0 runs as fast as possible (default 1)",
+        "--realtime", type=_rate, default=1.0, help="target real-time rate; 0 runs as fast as possible (default 1)"
     )
     run.add_argument("--no-meshcat", action="store_true", help="no live view and no recording.html")
     run.add_argument("--model", default=None, help="robot model file (URDF)")
     run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
 
-    bench = sub.add_parser("bench", help="print real-time factors of the simulation loops")
-    bench.add_argument(
-        "--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)"
-    )
+    bench = sub.add_parser("bench", help="print real-time factors and QP solve times, measured in one run")
+    bench.add_argument("--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)")
     return parser
 
 
@@ -81,21 +73,24 @@ def main(argv: list[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     try:
         if args.command == "run":
-            from teleop_drake.model import DEFAULT_KEYFRAME, DEFAULT_URDF
-            from teleop_drake.run import RunOptions, run_standing
+            from pathlib import Path
 
+            from teleop_drake.run import RunOptions, run_scenario
+            from teleop_drake.scenario import load_scenario
+
+            scenario = load_scenario(args.scenario)
+            if args.model:
+                scenario.model = args.model
+            if args.keyframe:
+                scenario.keyframe = args.keyframe
             options = RunOptions(
                 duration_s=args.duration,
-                output_dir=args.output or f"output/{args.scenario}",
+                output_dir=args.output or f"output/{Path(args.scenario).stem}",
                 realtime_rate=args.realtime,
                 meshcat=not args.no_meshcat,
-                controller="none" if args.scenario == "fall" else "stand_in",
-                urdf=args.model or str(DEFAULT_URDF),
-                keyframe=args.keyframe or str(DEFAULT_KEYFRAME),
-                stop_on_fall=args.scenario != "fall",
             )
-            result = run_standing(options)
-            return 0 if result.summary["ending"] in ("finished", "fell") or args.scenario == "fall" else 1
+            result = run_scenario(scenario, options)
+            return 0 if result.summary["ending"] in ("finished", "fell") else 1
         if args.command == "bench":
             from teleop_drake.bench import run_benchmarks
 

@@ -38,6 +38,7 @@ END_EFFECTOR_FRAMES = {
     "left_hand": "l_hand_point",
 }
 FEET = ("right_foot", "left_foot")
+_I3 = np.eye(3)
 HANDS = ("right_hand", "left_hand")
 
 
@@ -70,8 +71,8 @@ class RobotKinematics:
     """The robot's kinematics at one instant (see the module docstring for frames).
 
     Fields: time_s; q (32), v (31), nu (31); mass_kg; p_WCm, v_WCm (m, m/s);
-    J_Cm_v (3 x 31); X_WC (CoM frame pose), V_WC (6, [w; v] at Cm); S, S_inv
-    (31 x 31, nu = S v); end_effectors by name.
+    J_Cm_v (3 x 31); X_WC (CoM frame pose), V_WC (6, [w; v] at Cm); end_effectors
+    by name; S, S_inv (31 x 31, nu = S v) computed on request.
     """
 
     time_s: float
@@ -84,14 +85,36 @@ class RobotKinematics:
     J_Cm_v: np.ndarray
     X_WC: RigidTransform
     V_WC: np.ndarray
-    S: np.ndarray
-    S_inv: np.ndarray
     end_effectors: dict[str, EndEffectorState] = field(default_factory=dict)
+
+    @property
+    def S(self) -> np.ndarray:
+        """nu = S v (31 x 31)."""
+        return paper_coordinates(self.J_Cm_v)[0]
+
+    @property
+    def S_inv(self) -> np.ndarray:
+        """v = S^-1 nu (31 x 31)."""
+        return paper_coordinates(self.J_Cm_v)[1]
 
     @property
     def qdot_joints(self) -> np.ndarray:
         """The 25 joint rates, in plant velocity order (v[6:])."""
         return self.v[6:]
+
+
+def jacobian_in_paper_coordinates(J_v: np.ndarray, J_Cm_v: np.ndarray) -> np.ndarray:
+    """J_nu = J_v S^-1 without forming S^-1, for a base whose translational block of J_Cm is I.
+
+    With Jv = I (Drake's floating base: v_WPo moves the CoM one for one),
+    S^-1 = [[I, 0, 0], [-Jw, I, -Jq], [0, 0, I]], so J_nu differs from J_v only
+    in its angular and joint columns.
+    """
+    J_nu = J_v.copy()
+    J_lin = J_v[:, 3:6]
+    J_nu[:, 0:3] -= J_lin @ J_Cm_v[:, 0:3]
+    J_nu[:, 6:] -= J_lin @ J_Cm_v[:, 6:]
+    return J_nu
 
 
 def paper_coordinates(J_Cm_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -109,16 +132,24 @@ def paper_coordinates(J_Cm_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return S, S_inv
 
 
-def compute_robot_kinematics(plant: MultibodyPlant, plant_context, frames: dict | None = None) -> RobotKinematics:
-    """Computes a RobotKinematics from a plant context whose state is already set."""
+def compute_robot_kinematics(
+    plant: MultibodyPlant, plant_context, frames: dict | None = None, mass_kg: float | None = None
+) -> RobotKinematics:
+    """Computes a RobotKinematics from a plant context whose state is already set.
+
+    Requires Drake's floating base convention (the CoM Jacobian's block for the
+    pelvis's translational velocity is the identity), which is checked.
+    """
     frames = frames or {name: plant.GetFrameByName(f) for name, f in END_EFFECTOR_FRAMES.items()}
     world = plant.world_frame()
     q = plant.GetPositions(plant_context)
     v = plant.GetVelocities(plant_context)
     p_WCm = plant.CalcCenterOfMassPositionInWorld(plant_context)
     J_Cm_v = plant.CalcJacobianCenterOfMassTranslationalVelocity(plant_context, JacobianWrtVariable.kV, world, world)
-    S, S_inv = paper_coordinates(J_Cm_v)
-    nu = S @ v
+    if np.abs(J_Cm_v[:, 3:6] - _I3).max() > 1e-9:
+        raise ValueError("the CoM Jacobian's translational base block is not the identity")
+    nu = v.copy()
+    nu[3:6] = J_Cm_v @ v
     X_WP = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("pelvis"))
     X_WC = RigidTransform(X_WP.rotation(), p_WCm)
     end_effectors = {}
@@ -128,21 +159,19 @@ def compute_robot_kinematics(plant: MultibodyPlant, plant_context, frames: dict 
             X_WE=plant.CalcRelativeTransform(plant_context, world, frame),
             V_WE=J_v @ v,
             J_v=J_v,
-            J_nu=J_v @ S_inv,
+            J_nu=jacobian_in_paper_coordinates(J_v, J_Cm_v),
         )
     return RobotKinematics(
         time_s=plant_context.get_time(),
         q=q,
         v=v,
         nu=nu,
-        mass_kg=plant.CalcTotalMass(plant_context),
+        mass_kg=plant.CalcTotalMass(plant_context) if mass_kg is None else mass_kg,
         p_WCm=p_WCm,
         v_WCm=nu[3:6].copy(),
         J_Cm_v=J_Cm_v,
         X_WC=X_WC,
         V_WC=nu[:6].copy(),
-        S=S,
-        S_inv=S_inv,
         end_effectors=end_effectors,
     )
 
@@ -157,6 +186,7 @@ class RobotKinematicsSystem(LeafSystem):
         - robot_state
         output_ports:
         - robot_kinematics
+        - end_effector_positions_W
         - com_position_W
 
     Ports:
@@ -164,6 +194,8 @@ class RobotKinematicsSystem(LeafSystem):
         robot_kinematics: abstract RobotKinematics (see teleop_drake.kinematics):
             CoM, end-effector poses, velocities and Jacobians in Drake's and
             the paper's coordinates. No other block recomputes Jacobians.
+        end_effector_positions_W: 12, positions (world, m) of the right sole, left sole,
+            right hand point and left hand point.
         com_position_W: 3, p_WCm, m.
 
     The plant context used for the computation is a scratch value in a cache
@@ -174,6 +206,7 @@ class RobotKinematicsSystem(LeafSystem):
         super().__init__()
         self._plant = plant
         self._frames = {name: plant.GetFrameByName(f) for name, f in END_EFFECTOR_FRAMES.items()}
+        self._mass_kg = plant.CalcTotalMass(plant.CreateDefaultContext())
         self.robot_state_input = self.DeclareVectorInputPort(
             "robot_state", plant.num_positions() + plant.num_velocities()
         )
@@ -197,6 +230,16 @@ class RobotKinematicsSystem(LeafSystem):
             calc=self._copy_kinematics,
             prerequisites_of_calc={self._kinematics_cache.ticket()},
         )
+        self.end_effector_positions_output = self.DeclareVectorOutputPort(
+            "end_effector_positions_W",
+            12,
+            lambda context, output: output.SetFromVector(
+                np.concatenate(
+                    [self._kinematics_cache.Eval(context).end_effectors[n].X_WE.translation() for n in END_EFFECTOR_FRAMES]
+                )
+            ),
+            prerequisites_of_calc={self._kinematics_cache.ticket()},
+        )
         self.com_position_output = self.DeclareVectorOutputPort(
             "com_position_W",
             3,
@@ -208,7 +251,7 @@ class RobotKinematicsSystem(LeafSystem):
         plant_context = self._scratch_plant_context.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
         plant_context.SetTime(context.get_time())
         self._plant.SetPositionsAndVelocities(plant_context, self.robot_state_input.Eval(context))
-        value.set_value(compute_robot_kinematics(self._plant, plant_context, self._frames))
+        value.set_value(compute_robot_kinematics(self._plant, plant_context, self._frames, self._mass_kg))
 
     def _copy_kinematics(self, context, output):
         output.set_value(self._kinematics_cache.Eval(context))
@@ -216,4 +259,4 @@ class RobotKinematicsSystem(LeafSystem):
 
 def _placeholder() -> RobotKinematics:
     z = np.zeros(0)
-    return RobotKinematics(0.0, z, z, z, 0.0, np.zeros(3), np.zeros(3), z, RigidTransform(), np.zeros(6), z, z, {})
+    return RobotKinematics(0.0, z, z, z, 0.0, np.zeros(3), np.zeros(3), z, RigidTransform(), np.zeros(6), {})

@@ -7,6 +7,21 @@ from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.systems.framework import LeafSystem
 
 
+def contact_force_on_bodies_W(plant: MultibodyPlant, contact_results: ContactResults, body_indices) -> np.ndarray:
+    """The ground's contact force (world, N) on each of the given bodies, (len(body_indices), 3)."""
+    world = plant.world_body().index()
+    rows = {index: k for k, index in enumerate(body_indices)}
+    out = np.zeros((len(rows), 3))
+    for i in range(contact_results.num_point_pair_contacts()):
+        info = contact_results.point_pair_contact_info(i)
+        a, b = info.bodyA_index(), info.bodyB_index()
+        if b == world and a in rows:
+            out[rows[a]] -= info.contact_force()
+        elif a == world and b in rows:
+            out[rows[b]] += info.contact_force()
+    return out
+
+
 def contact_force_on_robot_W(plant: MultibodyPlant, contact_results: ContactResults) -> np.ndarray:
     """The sum of all point-contact forces acting on the robot, in the world frame (N).
 
@@ -35,11 +50,13 @@ class ContactForceMonitor(LeafSystem):
         - contact_results
         output_ports:
         - contact_force_on_robot
+        - foot_normal_forces
 
     Ports:
         contact_results: abstract ContactResults from the plant.
         contact_force_on_robot: 3, f_W (N), the total ground force on the robot
             in world coordinates; its z entry is the sum of normal forces on flat ground.
+        foot_normal_forces: 2, the ground's vertical force on the right and the left foot, N.
     """
 
     def __init__(self, plant: MultibodyPlant):
@@ -52,6 +69,15 @@ class ContactForceMonitor(LeafSystem):
             "contact_force_on_robot",
             3,
             self._calc,
+            prerequisites_of_calc={self.input_port_ticket(self.contact_results_input.get_index())},
+        )
+
+        self._feet = [plant.GetBodyByName("r_foot").index(), plant.GetBodyByName("l_foot").index()]
+        self.foot_normal_forces_output = self.DeclareVectorOutputPort(
+            "foot_normal_forces", 2,
+            lambda context, output: output.SetFromVector(
+                contact_force_on_bodies_W(self._plant, self.contact_results_input.Eval(context), self._feet)[:, 2]
+            ),
             prerequisites_of_calc={self.input_port_ticket(self.contact_results_input.get_index())},
         )
 

@@ -1,14 +1,12 @@
-"""Runs a simulation: live in Meshcat, and written to an output folder.
+"""Runs a scenario: live in Meshcat, and written to an output folder.
 
 Every run writes, whatever its ending (finished, fell, non-finite state):
 
 - ``recording.html``: the Meshcat recording as a self-contained page that
-  replays offline;
-- ``log.npz``: time (s), q, v (plant order, names in ``position_names`` and
-  ``velocity_names``), joint torques u (N m, actuator order), the ground's
-  force on the robot (N, world), sampled every ``log_period_s``;
+  replays offline (when Meshcat is on);
+- ``log.npz``: arrays sampled every ``log_period_s`` (see :data:`LOG_FIELDS`);
 - ``run.log``: the run's events in text;
-- ``summary.json``: the run's figures.
+- ``summary.json``: the run's figures (see :func:`summarize`).
 """
 
 from __future__ import annotations
@@ -17,7 +15,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,40 +24,51 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput
 
-from teleop_drake.diagram import DEFAULT_KEYFRAME, DEFAULT_URDF, PlantConfig, add_standing_systems
+from teleop_drake.balancing import add_balancing_systems
 from teleop_drake.errors import UserError
 from teleop_drake.monitors import ContactForceMonitor
+from teleop_drake.scenario import Scenario, validate_scenario
+from teleop_drake.wrench_distribution import constraint_violation
 
 #: The pelvis below this height (m) means the robot fell.
 FALL_PELVIS_HEIGHT_M = 0.55
 
+#: What log.npz holds (each sampled every log_period_s; time first).
+LOG_FIELDS = {
+    "time_s": "sample times, s",
+    "q": "plant positions (names in position_names): quaternion, pelvis position (m), joint angles (rad)",
+    "v": "plant velocities (names in velocity_names), rad/s and m/s",
+    "joint_torques_Nm": "actuation applied to the 25 joints, actuator order, N m",
+    "contact_force_on_robot_W_N": "the ground's total force on the robot, world, N",
+    "foot_normal_forces_N": "the ground's vertical force on the right and left foot, N",
+    "com_position_W_m": "p_WCm, m",
+    "end_effector_positions_W_m": "right sole, left sole, right hand, left hand positions, world, m",
+    "support_polygon_vertices_W_m": "support polygon vertices (x0, y0, x1, y1, ...), NaN-padded, m",
+    "desired_positions_W_m": "desired CoM, right hand, left hand positions in use, world, m (balancer)",
+    "foot_wrenches_S": "QP foot wrenches [tau; f] right then left, sole frames, N m and N (balancer)",
+    "wrench_residual": "unmet part of the CoM wrench equality, [tau; f], N m and N (balancer)",
+    "qp_status": "QP (status 0 = solved, iterations, solve time in us) (balancer)",
+    "torque_saturation": "number of joints at their torque limit (balancer)",
+}
+
 
 @dataclass
 class RunOptions:
-    """Options of one run.
+    """How to run a scenario.
 
     Fields:
-        duration_s: simulated time, s (> 0).
         output_dir: folder for the recording, log and summary.
         realtime_rate: target real-time rate (1.0: live; 0: as fast as possible).
         meshcat: serve the scene live in Meshcat and record it.
-        controller: "stand_in" or "none".
-        urdf: the robot's model file.
-        keyframe: the initial configuration's file.
         log_period_s: sampling period of log.npz, s.
-        stop_on_fall: end the run when the robot falls.
+        duration_s: overrides the scenario's duration when set (> 0).
     """
 
-    duration_s: float = 5.0
     output_dir: str = "output/stand"
     realtime_rate: float = 1.0
     meshcat: bool = True
-    controller: str = "stand_in"
-    urdf: str = str(DEFAULT_URDF)
-    keyframe: str = str(DEFAULT_KEYFRAME)
     log_period_s: float = 0.01
-    stop_on_fall: bool = True
-    plant: PlantConfig = field(default_factory=PlantConfig)
+    duration_s: float | None = None
 
 
 @dataclass
@@ -71,14 +80,12 @@ class RunResult:
 def check_options(options: RunOptions) -> None:
     """Raises UserError naming the field and value of a bad option."""
     d = options.duration_s
-    if not isinstance(d, (int, float)) or isinstance(d, bool) or not math.isfinite(d) or d <= 0:
+    if d is not None and (isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0):
         raise UserError(f"duration_s must be a positive number of seconds, got {d!r}")
-    if not options.realtime_rate >= 0 or not math.isfinite(options.realtime_rate):
+    if not (math.isfinite(options.realtime_rate) and options.realtime_rate >= 0):
         raise UserError(f"realtime_rate must be >= 0, got {options.realtime_rate!r}")
     if not options.log_period_s > 0:
         raise UserError(f"log_period_s must be positive, got {options.log_period_s!r}")
-    if options.controller not in ("stand_in", "none"):
-        raise UserError(f"controller must be 'stand_in' or 'none', got {options.controller!r}")
 
 
 def prepare_output_dir(path: Path | str) -> Path:
@@ -108,54 +115,115 @@ class _Events:
             print(line, file=sys.stderr)
 
 
-def run_standing(options: RunOptions, *, echo: bool = True) -> RunResult:
-    """Simulates the robot standing; see the module docstring for what is written."""
+def summarize(scenario: Scenario, systems, arrays: dict, ending: dict, wall_s: float, t_end: float) -> dict:
+    """The run's figures.
+
+    com_error_max_m: the largest distance between the CoM and its desired position
+    (balancer runs). normal_force_sum_error_rel: |sum of normal forces - m g| / m g
+    at the end. qp_constraint_violation_max: the largest violation of the QP's
+    inequalities by a logged solution, relative to m g. qp_solve_us_median.
+    fell: the pelvis dropped below FALL_PELVIS_HEIGHT_M.
+    """
+    weight = systems.weight_N
+    force = arrays["contact_force_on_robot_W_N"]
+    fz_end = float(force[-1, 2]) if len(force) else float("nan")
+    summary = {
+        "scenario": scenario.name,
+        "controller": scenario.controller,
+        "duration_s": scenario.duration_s,
+        "simulated_s": t_end,
+        "ending": ending["reason"],
+        "fell": ending["reason"] == "fell",
+        "stopped_time_s": ending["time_s"],
+        "weight_N": weight,
+        "normal_force_sum_N": fz_end if math.isfinite(fz_end) else None,
+        "normal_force_sum_error_rel": abs(fz_end - weight) / weight if math.isfinite(fz_end) else None,
+        "real_time_factor": t_end / wall_s if wall_s > 0 else None,
+    }
+    if "desired_positions_W_m" in arrays and len(arrays["time_s"]):
+        com = arrays["com_position_W_m"]
+        desired = arrays["desired_positions_W_m"][:, :3]
+        error = np.linalg.norm(com - desired, axis=1)
+        summary["com_error_max_m"] = float(np.nanmax(error))
+        summary["com_error_final_m"] = float(error[-1])
+        wrenches = arrays["foot_wrenches_S"]
+        cfg = scenario.balancer
+        violation = max(
+            (constraint_violation(F, systems.cops, cfg.f_min_N, cfg.friction_coefficient, cfg.torsional_friction_m)
+             for F in wrenches),
+            default=0.0,
+        )
+        summary["qp_constraint_violation_max"] = violation / weight
+        solve_us = arrays["qp_status"][:, 2]
+        summary["qp_solve_us_median"] = float(np.median(solve_us))
+        summary["qp_solve_us_p99"] = float(np.percentile(solve_us, 99))
+        summary["qp_failures"] = int(np.count_nonzero(arrays["qp_status"][:, 0]))
+        summary["wrench_residual_max"] = float(np.abs(arrays["wrench_residual"]).max())
+        settled = arrays["time_s"] >= 0.05  # contact forces build up over the first steps
+        summary["min_foot_normal_force_N"] = float(np.min(arrays["foot_normal_forces_N"][settled], initial=np.inf))
+    return summary
+
+
+def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) -> RunResult:
+    """Simulates a scenario; see the module docstring for what is written."""
     check_options(options)
+    if options.duration_s is not None:
+        scenario.duration_s = float(options.duration_s)
+    validate_scenario(scenario)
     output_dir = prepare_output_dir(options.output_dir)
     events = _Events(echo)
 
     meshcat = None
     if options.meshcat:
         meshcat = Meshcat()
-        meshcat.SetCameraPose(
-            camera_in_world=np.array([1.5, -1.7, 1.35]), target_in_world=np.array([0.1, 0.0, 0.8])
-        )
+        meshcat.SetCameraPose(camera_in_world=np.array([1.5, -1.7, 1.35]), target_in_world=np.array([0.1, 0.0, 0.8]))
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
 
     builder = DiagramBuilder()
-    systems = add_standing_systems(
-        builder,
-        controller=options.controller,
-        plant_config=options.plant,
-        urdf=options.urdf,
-        keyframe=options.keyframe,
-        meshcat=meshcat,
-    )
+    systems = add_balancing_systems(builder, scenario, meshcat=meshcat)
     plant = systems.plant
     force_monitor = builder.AddNamedSystem("contact_force_monitor", ContactForceMonitor(plant))
     builder.Connect(plant.get_contact_results_output_port(), force_monitor.contact_results_input)
-    state_log = LogVectorOutput(plant.get_state_output_port(), builder, options.log_period_s)
-    torque_log = LogVectorOutput(plant.get_net_actuation_output_port(), builder, options.log_period_s)
-    force_log = LogVectorOutput(force_monitor.contact_force_output, builder, options.log_period_s)
+    period = options.log_period_s
+    loggers = {
+        "state": LogVectorOutput(plant.get_state_output_port(), builder, period),
+        "joint_torques_Nm": LogVectorOutput(plant.get_net_actuation_output_port(), builder, period),
+        "contact_force_on_robot_W_N": LogVectorOutput(force_monitor.contact_force_output, builder, period),
+        "foot_normal_forces_N": LogVectorOutput(force_monitor.foot_normal_forces_output, builder, period),
+        "com_position_W_m": LogVectorOutput(systems.kinematics.com_position_output, builder, period),
+        "end_effector_positions_W_m": LogVectorOutput(
+            systems.kinematics.end_effector_positions_output, builder, period
+        ),
+        "support_polygon_vertices_W_m": LogVectorOutput(
+            systems.support_polygon.support_polygon_vertices_output, builder, period
+        ),
+    }
+    if systems.balancer is not None:
+        b = systems.balancer
+        loggers.update(
+            {
+                "desired_positions_W_m": LogVectorOutput(b.desired_positions_output, builder, period),
+                "foot_wrenches_S": LogVectorOutput(b.foot_wrenches_output, builder, period),
+                "wrench_residual": LogVectorOutput(b.wrench_residual_output, builder, period),
+                "qp_status": LogVectorOutput(b.qp_status_output, builder, period),
+                "torque_saturation": LogVectorOutput(b.torque_saturation_output, builder, period),
+            }
+        )
     diagram = builder.Build()
-    diagram.set_name("teleop_drake_standing")
+    diagram.set_name(f"teleop_drake_{scenario.name}")
 
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(options.realtime_rate)
     root = simulator.get_mutable_context()
     plant_context = plant.GetMyContextFromRoot(root)
-    pelvis = plant.GetBodyByName("pelvis")
-    p_WP0 = plant.EvalBodyPoseInWorld(plant_context, pelvis).translation().copy()
-    weight_N = plant.CalcTotalMass(plant_context) * 9.81
-
-    ending = {"reason": "finished", "time_s": None}
+    ending: dict = {"reason": "finished", "time_s": None}
 
     def monitor(context):
         x = plant.GetPositionsAndVelocities(plant_context)
         if not np.all(np.isfinite(x)):
             ending.update(reason="non_finite_state", time_s=context.get_time())
             return EventStatus.ReachedTermination(diagram, "the robot's state is not finite")
-        if options.stop_on_fall and x[6] < FALL_PELVIS_HEIGHT_M:
+        if scenario.stop_on_fall and x[6] < FALL_PELVIS_HEIGHT_M:
             ending.update(reason="fell", time_s=context.get_time())
             return EventStatus.ReachedTermination(diagram, "the robot fell")
         return EventStatus.Succeeded()
@@ -163,55 +231,37 @@ def run_standing(options: RunOptions, *, echo: bool = True) -> RunResult:
     simulator.set_monitor(monitor)
     if systems.visualizer is not None:
         systems.visualizer.StartRecording(set_transforms_while_recording=True)
-    events(0.0, f"start: controller={options.controller}, duration {options.duration_s} s")
-    simulator.Initialize()
+    events(0.0, f"start: scenario {scenario.name}, controller {scenario.controller}, {scenario.duration_s} s")
     wall_start = time.perf_counter()
     try:
-        simulator.AdvanceTo(options.duration_s)
+        simulator.Initialize()
+        simulator.AdvanceTo(scenario.duration_s)
     except RuntimeError as e:
-        # A solver failure (for example on a non-finite state) ends the run; the
-        # logs up to here are still written.
-        ending.update(reason="simulation_error", time_s=root.get_time(), message=str(e).splitlines()[0])
+        # A failure inside the simulation (for example on a non-finite state) ends
+        # the run; the logs up to here are still written.
+        ending.update(reason="simulation_error", time_s=root.get_time(), message=str(e).strip().splitlines()[0])
     wall = time.perf_counter() - wall_start
     t_end = root.get_time()
-    if ending["reason"] != "finished":
-        events(t_end, f"stopped: {ending['reason']} {ending.get('message', '')}".rstrip())
-    else:
-        events(t_end, "finished")
+    events(t_end, "finished" if ending["reason"] == "finished" else f"stopped: {ending['reason']} {ending.get('message', '')}".rstrip())
 
     # Write everything, whatever the ending.
-    state = state_log.FindLog(root)
-    torque = torque_log.FindLog(root)
-    force = force_log.FindLog(root)
+    arrays: dict[str, np.ndarray] = {}
+    state = loggers.pop("state").FindLog(root)
+    nq = plant.num_positions()
+    arrays["time_s"] = state.sample_times()
+    arrays["q"] = state.data()[:nq].T
+    arrays["v"] = state.data()[nq:].T
+    for name, logger in loggers.items():
+        arrays[name] = logger.FindLog(root).data().T
     np.savez_compressed(
         output_dir / "log.npz",
-        time_s=state.sample_times(),
-        q=state.data()[: plant.num_positions()].T,
-        v=state.data()[plant.num_positions() :].T,
         position_names=np.array(plant.GetPositionNames(add_model_instance_prefix=False)),
         velocity_names=np.array(plant.GetVelocityNames(add_model_instance_prefix=False)),
-        joint_torques_Nm=torque.data().T,
-        contact_force_on_robot_W_N=force.data().T,
+        **arrays,
     )
-    p_WP = plant.EvalBodyPoseInWorld(plant_context, pelvis).translation()
-    f_W = force.data()[:, -1] if force.num_samples() else np.full(3, np.nan)
-    summary = {
-        "controller": options.controller,
-        "duration_s": options.duration_s,
-        "simulated_s": t_end,
-        "ending": ending["reason"],
-        "fell": ending["reason"] == "fell",
-        "stopped_time_s": ending["time_s"],
-        "pelvis_drift_m": float(np.linalg.norm(p_WP - p_WP0)) if np.all(np.isfinite(p_WP)) else None,
-        "normal_force_sum_N": float(f_W[2]) if np.isfinite(f_W[2]) else None,
-        "weight_N": weight_N,
-        "normal_force_sum_error_rel": float(abs(f_W[2] - weight_N) / weight_N)
-        if np.isfinite(f_W[2])
-        else None,
-        "real_time_factor": t_end / wall if wall > 0 else None,
-        "options": {k: v for k, v in asdict(options).items()},
-    }
-    (output_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    summary = summarize(scenario, systems, arrays, ending, wall, t_end)
+    summary["scenario_config"] = asdict(scenario)
+    (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     (output_dir / "run.log").write_text("\n".join(events.lines) + "\n")
     if systems.visualizer is not None:
         systems.visualizer.StopRecording()

@@ -30,6 +30,7 @@ import numpy as np
 from pydrake.solvers import (
     ClarabelSolver,
     DaqpSolver,
+    DaqpSolverDetails,
     MathematicalProgram,
     OsqpSolver,
     SolverOptions,
@@ -143,6 +144,9 @@ class WrenchDistributionQP:
         self.Q = np.diag(q)
         n = len(self.F)
         self._cost = self.prog.AddQuadraticCost(np.eye(n), np.zeros(n), self.F, is_convex=True)
+        self._cost_evaluator = self._cost.evaluator()
+        # The variables are the program's only ones, in order: get_x_val() is F.
+        assert self.prog.num_vars() == n
         solvers = {"daqp": DaqpSolver, "osqp": OsqpSolver, "clarabel": ClarabelSolver}
         if solver not in solvers:
             raise UserError(f"solver must be one of {sorted(solvers)}, got {solver!r}")
@@ -167,7 +171,7 @@ class WrenchDistributionQP:
         # Cost 0.5 x^T H x + g^T x, H = 2 (Q + A^T A), g = -2 (Q F_def + A^T b).
         H = 2.0 * (self.Q + A.T @ A)
         g = -2.0 * (self.Q @ F_def + A.T @ b)
-        self._cost.evaluator().UpdateCoefficients(new_Q=H, new_b=g)
+        self._cost_evaluator.UpdateCoefficients(new_Q=H, new_b=g, is_convex=True)
         start = time.perf_counter()
         result = self.solver.Solve(self.prog, None, self.options)
         solve_us = (time.perf_counter() - start) * 1e6
@@ -176,13 +180,15 @@ class WrenchDistributionQP:
             result = self.fallback.Solve(self.prog, None, None)
             solver_name = "clarabel (fallback)"
         status = 0 if result.is_success() else int(result.get_solution_result().value) or 1
-        F = result.GetSolution(self.F) if result.is_success() else F_def.copy()
+        F = result.get_x_val() if result.is_success() else F_def.copy()
         iterations = _iterations(result)
         return WrenchSolution(F, A @ F - b, status, iterations, solve_us, solver_name)
 
 
 def _iterations(result) -> int:
     details = result.get_solver_details()
+    if isinstance(details, DaqpSolverDetails):
+        return int(details.iterations)
     for name in ("iter", "iterations", "iteration_count"):
         value = getattr(details, name, None)
         if value is not None:

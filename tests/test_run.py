@@ -10,13 +10,14 @@ import pytest
 from matplotlib.image import imread
 
 from teleop_drake.browser import find_chromium, screenshot_html
-from teleop_drake.run import RunOptions, run_standing
+from teleop_drake.run import RunOptions, run_scenario
+from teleop_drake.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    result = run_standing(RunOptions(duration_s=0.5, output_dir=str(out), realtime_rate=0.0), echo=False)
+    result = run_scenario(load_scenario("stand"), RunOptions(duration_s=0.5, output_dir=str(out), realtime_rate=0.0), echo=False)
     return out, result
 
 
@@ -55,16 +56,10 @@ def test_recording_renders_offline_in_headless_chromium(short_run, tmp_path):
 
 def test_run_stops_cleanly_on_a_fall_and_still_writes(tmp_path):
     """A run whose robot falls stops early, says so, and still writes its log and summary."""
-    result = run_standing(
-        RunOptions(
-            duration_s=5.0,
-            output_dir=str(tmp_path),
-            realtime_rate=0.0,
-            meshcat=False,
-            controller="none",
-            stop_on_fall=True,
-        ),
-        echo=False,
+    scenario = load_scenario("fall")
+    scenario.stop_on_fall = True
+    result = run_scenario(
+        scenario, RunOptions(duration_s=5.0, output_dir=str(tmp_path), realtime_rate=0.0, meshcat=False), echo=False
     )
     assert result.summary["fell"] is True
     assert result.summary["simulated_s"] < 5.0

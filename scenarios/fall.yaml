@@ -1,0 +1,5 @@
+# No controller: the robot falls and comes to rest on the ground.
+name: fall
+duration_s: 5.0
+controller: none
+stop_on_fall: false

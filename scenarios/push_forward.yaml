@@ -1,0 +1,5 @@
+# A 150 N push for 0.1 s at the pelvis, forward, while standing.
+name: push_forward
+duration_s: 5.0
+pushes:
+  - {body: pelvis, force_N: [150.0, 0.0, 0.0], start_s: 1.0, duration_s: 0.1}

@@ -1,0 +1,167 @@
+"""Scenarios as files: documented dataclasses with units, loaded from YAML.
+
+A scenario file (``scenarios/*.yaml``) holds a :class:`Scenario`. Every field
+has a default, so a file need only say what differs; an unknown or mistyped
+field is an error that names it. Load with :func:`load_scenario`.
+"""
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_load_typed
+
+from teleop_drake.balancer import BalancerConfig, validate_balancer_config
+from teleop_drake.diagram import PlantConfig
+from teleop_drake.errors import UserError
+from teleop_drake.model import REPO_ROOT
+
+SCENARIO_DIR = REPO_ROOT / "scenarios"
+
+
+@dataclass
+class FootConfig:
+    """One foot of the stance.
+
+    Fields:
+        x_m, y_m, yaw_rad: the sole centre's planar pose in the world (m, rad). The
+            simulated robot starts from its keyframe; these must match where the
+            keyframe puts the feet (checked when the diagram is built).
+        cop_x_min_m, cop_x_max_m, cop_y_min_m, cop_y_max_m: the CoP rectangle S_k
+            in the sole frame (m): where the balancer lets the CoP go.
+    """
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_rad: float = 0.0
+    cop_x_min_m: float = -0.03
+    cop_x_max_m: float = 0.07
+    cop_y_min_m: float = -0.05
+    cop_y_max_m: float = 0.05
+
+
+@dataclass
+class StanceConfig:
+    """Both feet flat on the ground. The default is the paper's stance: CoP rectangles
+    that make the support polygon span x = -3 cm to +7 cm."""
+
+    right_foot: FootConfig = field(default_factory=lambda: FootConfig(y_m=-0.10))
+    left_foot: FootConfig = field(default_factory=lambda: FootConfig(y_m=0.10))
+
+
+@dataclass
+class TargetMove:
+    """A move of a desired pose's position by ``offset_m`` (world, m), a smooth
+    (minimum-jerk) ramp from ``start_s`` over ``duration_s`` (0: a step).
+
+    target: "com", "right_hand" or "left_hand".
+    """
+
+    target: str = "com"
+    start_s: float = 0.0
+    duration_s: float = 0.0
+    offset_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@dataclass
+class PushConfig:
+    """An external push: ``force_N`` (world, N) at the origin of ``body`` from
+    ``start_s`` for ``duration_s``."""
+
+    body: str = "pelvis"
+    force_N: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    start_s: float = 1.0
+    duration_s: float = 0.1
+
+
+@dataclass
+class Scenario:
+    """One simulated scenario.
+
+    Fields:
+        name: a label for logs.
+        duration_s: simulated time, s.
+        controller: "balancer" (the compliance balancer), "stand_in" (joint PD) or "none".
+        stance: feet and CoP rectangles.
+        balancer: the balancer's gains and contact model.
+        target_moves: scripted moves of the desired CoM and hand positions.
+        pushes: external pushes.
+        plant: the simulated plant.
+        model, keyframe: files (empty: the defaults in models/toro/).
+        stop_on_fall: end the run when the robot falls.
+    """
+
+    name: str = "stand"
+    duration_s: float = 5.0
+    controller: str = "balancer"
+    stance: StanceConfig = field(default_factory=StanceConfig)
+    balancer: BalancerConfig = field(default_factory=BalancerConfig)
+    target_moves: list[TargetMove] = field(default_factory=list)
+    pushes: list[PushConfig] = field(default_factory=list)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    model: str = ""
+    keyframe: str = ""
+    stop_on_fall: bool = True
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def known_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """A scenario name (``stand``) or a path to a YAML file."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise UserError(f"scenario file not found: {path}")
+        return path
+    candidate = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if not candidate.is_file():
+        raise UserError(f"unknown scenario {name_or_path!r} (known: {', '.join(known_scenarios())})")
+    return candidate
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """Loads and validates a scenario; errors name the file and the field."""
+    path = resolve_scenario_path(name_or_path)
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
+    except Exception as e:
+        raise UserError(f"scenario file {path}: {_first_line(e)}") from None
+    validate_scenario(scenario, source=str(path))
+    return scenario
+
+
+def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
+    """Checks values the types cannot: signs, sizes, names, rectangles."""
+    if not (math.isfinite(scenario.duration_s) and scenario.duration_s > 0):
+        raise UserError(f"{source}: duration_s must be positive, got {scenario.duration_s!r}")
+    if scenario.controller not in ("balancer", "stand_in", "none"):
+        raise UserError(f"{source}: controller must be balancer, stand_in or none, got {scenario.controller!r}")
+    for side in ("right_foot", "left_foot"):
+        foot = getattr(scenario.stance, side)
+        for axis in ("x", "y"):
+            lo, hi = getattr(foot, f"cop_{axis}_min_m"), getattr(foot, f"cop_{axis}_max_m")
+            if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+                raise UserError(
+                    f"{source}: stance.{side}.cop_{axis}_max_m ({hi}) must exceed cop_{axis}_min_m ({lo}): "
+                    "the CoP rectangle has zero area"
+                )
+    validate_balancer_config(scenario.balancer, weight_N=None, prefix=f"{source}: balancer")
+    for i, move in enumerate(scenario.target_moves):
+        if move.target not in ("com", "right_hand", "left_hand"):
+            raise UserError(f"{source}: target_moves[{i}].target must be com, right_hand or left_hand, got {move.target!r}")
+        if len(move.offset_m) != 3 or not all(math.isfinite(v) for v in move.offset_m):
+            raise UserError(f"{source}: target_moves[{i}].offset_m must be 3 finite numbers, got {move.offset_m!r}")
+        if move.duration_s < 0 or move.start_s < 0:
+            raise UserError(f"{source}: target_moves[{i}] start_s and duration_s must be >= 0")
+    for i, push in enumerate(scenario.pushes):
+        if len(push.force_N) != 3 or not all(math.isfinite(v) for v in push.force_N):
+            raise UserError(f"{source}: pushes[{i}].force_N must be 3 finite numbers, got {push.force_N!r}")
+        if push.duration_s <= 0:
+            raise UserError(f"{source}: pushes[{i}].duration_s must be positive, got {push.duration_s!r}")

@@ -1,0 +1,98 @@
+"""The support polygon as a system: from the feet's actual poses, every step."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
+
+from teleop_drake.kinematics import FEET, RobotKinematics
+from teleop_drake.support_polygon import FootContact, support_polygon
+from teleop_drake.wrench_distribution import CopRectangle
+
+#: Size of the padded vertex vector output (at most this many vertices).
+MAX_POLYGON_VERTICES = 16
+
+
+def foot_contacts_from_kinematics(kin: RobotKinematics, cops: list[CopRectangle]) -> list[FootContact]:
+    """The feet's planar sole poses (x, y, yaw) from the kinematics, with their CoP rectangles."""
+    feet = []
+    for name, cop in zip(FEET, cops, strict=True):
+        X_WS = kin.end_effectors[name].X_WE
+        R = X_WS.rotation().matrix()
+        p = X_WS.translation()
+        feet.append(
+            FootContact(
+                x_m=float(p[0]),
+                y_m=float(p[1]),
+                yaw_rad=math.atan2(R[1, 0], R[0, 0]),
+                cop_x_min_m=cop.x_min_m,
+                cop_x_max_m=cop.x_max_m,
+                cop_y_min_m=cop.y_min_m,
+                cop_y_max_m=cop.y_max_m,
+            )
+        )
+    return feet
+
+
+class SupportPolygonSystem(LeafSystem):
+    """Outputs the static support polygon from the contact model.
+
+    .. pydrake_system::
+
+        name: SupportPolygonSystem
+        input_ports:
+        - robot_kinematics
+        output_ports:
+        - support_polygon_W
+        - support_polygon_vertices_W
+
+    Ports:
+        robot_kinematics: abstract RobotKinematics (the sole frames' poses).
+        support_polygon_W: abstract numpy array (N, 2), the vertices counter-clockwise,
+            world x-y, m (teleop_drake.support_polygon.support_polygon).
+        support_polygon_vertices_W: 2 * MAX_POLYGON_VERTICES, the same flattened
+            (x0, y0, x1, y1, ...) and padded with NaN, for logging.
+
+    Both feet are assumed flat on the ground (the polygon uses their x, y and yaw).
+    """
+
+    def __init__(self, cops: list[CopRectangle], f_min_N: float, weight_N: float):
+        super().__init__()
+        self._cops = list(cops)
+        self._f_min_N = f_min_N
+        self._weight_N = weight_N
+        self.robot_kinematics_input = self.DeclareAbstractInputPort(
+            "robot_kinematics", AbstractValue.Make(RobotKinematics.__new__(RobotKinematics))
+        )
+        ticket = {self.input_port_ticket(self.robot_kinematics_input.get_index())}
+        self._polygon_cache = self.DeclareCacheEntry(
+            description="support polygon",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(np.zeros((0, 2))).Clone, calc=self._calc_polygon
+            ),
+            prerequisites_of_calc=ticket,
+        )
+        after = {self._polygon_cache.ticket()}
+        self.support_polygon_output = self.DeclareAbstractOutputPort(
+            "support_polygon_W",
+            alloc=lambda: AbstractValue.Make(np.zeros((0, 2))),
+            calc=lambda context, output: output.set_value(self._polygon_cache.Eval(context)),
+            prerequisites_of_calc=after,
+        )
+        self.support_polygon_vertices_output = self.DeclareVectorOutputPort(
+            "support_polygon_vertices_W", 2 * MAX_POLYGON_VERTICES, self._calc_padded, prerequisites_of_calc=after
+        )
+
+    def _calc_polygon(self, context, value):
+        kin = self.robot_kinematics_input.Eval(context)
+        feet = foot_contacts_from_kinematics(kin, self._cops)
+        value.set_value(support_polygon(feet, self._f_min_N, self._weight_N))
+
+    def _calc_padded(self, context, output):
+        vertices = self._polygon_cache.Eval(context)[:MAX_POLYGON_VERTICES]
+        padded = np.full(2 * MAX_POLYGON_VERTICES, np.nan)
+        padded[: 2 * len(vertices)] = vertices.ravel()
+        output.SetFromVector(padded)
