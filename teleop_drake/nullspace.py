@@ -1,0 +1,220 @@
+"""The null-space CoM integrator: the paper's eq. (16)-(19), dimensionally consistent reading.
+
+With the feet held (v_f = 0) and the hands commanded (v_h), the state velocity in
+the paper's coordinates nu = (v_c, qdot) is
+
+    nu = J^+ (v_h; 0) + (I - J^+ J) k nu_des            (eq. 19, as read in paper-notes.md)
+
+with J the 24 x 31 stack of the hands' and feet's Jacobians (J_nu), J^+ its
+pseudo-inverse (J^T (J J^T)^-1, one 24 x 24 solve) and nu_des = -grad(H_b + H_d)
+(eq. 16, from teleop_drake.haptics). The first term is the CoM motion that the
+hand commands imply with the feet fixed; the second moves the CoM inside the
+7-D null space of hands and feet to lower the potentials. v_c, the first six
+entries of nu, is integrated into the desired CoM pose and v_h into the
+desired hand poses; the compliance balancer tracks them.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import LeafSystem, ValueProducer
+
+from teleop_drake.errors import UserError
+from teleop_drake.kinematics import FEET, HANDS, RobotKinematics
+
+
+@dataclass
+class NullSpaceConfig:
+    """The CoM law's settings.
+
+    Fields:
+        enabled: add the null-space balancing term (False: the CoM follows only the
+            first term of eq. 19, the motion the hand commands imply).
+        gain: k, scales nu_des (m^2/s per unit potential gradient, since nu_des is a gradient).
+        max_com_speed_m_s: the null-space term's CoM linear speed is saturated at this.
+        max_com_angular_speed_rad_s: and its angular speed at this.
+        integrate_com_orientation: integrate the angular part of v_c into the desired CoM
+            frame orientation (False: hold the initial orientation).
+        time_step_s: integration period (the loop's 1 ms).
+    """
+
+    enabled: bool = True
+    gain: float = 0.002
+    max_com_speed_m_s: float = 0.05
+    max_com_angular_speed_rad_s: float = 0.2
+    integrate_com_orientation: bool = False
+    time_step_s: float = 0.001
+
+
+def validate_nullspace_config(config: NullSpaceConfig, prefix: str = "nullspace") -> None:
+    for name in ("gain", "max_com_speed_m_s", "max_com_angular_speed_rad_s", "time_step_s"):
+        value = getattr(config, name)
+        if not (math.isfinite(value) and value >= 0) or (name == "time_step_s" and value <= 0):
+            raise UserError(f"{prefix}.{name} must be a non-negative finite number, got {value!r}")
+
+
+def stacked_task_jacobian(kin: RobotKinematics) -> np.ndarray:
+    """J (24 x 31): right hand, left hand, right foot, left foot rows of J_nu ([w; v] each)."""
+    return np.vstack([kin.end_effectors[name].J_nu for name in HANDS + FEET])
+
+
+def com_velocity_command(
+    kin: RobotKinematics, v_hands: np.ndarray, nu_des: np.ndarray, config: NullSpaceConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(v_c, first term, null-space term), each a CoM-frame twist [w; v] (6,), eq. (19)."""
+    J = stacked_task_jacobian(kin)
+    JJt = J @ J.T
+    y = np.concatenate([v_hands, np.zeros(12)])
+    nu_first = J.T @ np.linalg.solve(JJt, y)
+    first = nu_first[:6]
+    null = np.zeros(6)
+    if config.enabled and config.gain > 0:
+        scaled = config.gain * nu_des
+        nu_null = scaled - J.T @ np.linalg.solve(JJt, J @ scaled)
+        null = nu_null[:6].copy()
+        speed = np.linalg.norm(null[3:])
+        if speed > config.max_com_speed_m_s:
+            null[3:] *= config.max_com_speed_m_s / speed
+        turn = np.linalg.norm(null[:3])
+        if turn > config.max_com_angular_speed_rad_s:
+            null[:3] *= config.max_com_angular_speed_rad_s / turn
+    return first + null, first, null
+
+
+def null_space_motion(kin: RobotKinematics, nu_des: np.ndarray) -> np.ndarray:
+    """(I - J^+ J) nu_des (31,): the state motion that moves neither hands nor feet."""
+    J = stacked_task_jacobian(kin)
+    return nu_des - J.T @ np.linalg.solve(J @ J.T, J @ nu_des)
+
+
+def integrate_pose(p: np.ndarray, quat_wxyz: np.ndarray, twist: np.ndarray, dt: float):
+    """One step of p' = p + dt v, R' = exp(dt [w]x) R (world-frame w), as (p', quaternion')."""
+    p_next = p + dt * twist[3:]
+    w = twist[:3]
+    angle = np.linalg.norm(w) * dt
+    if angle < 1e-12:
+        return p_next, quat_wxyz
+    axis = w / np.linalg.norm(w)
+    half = 0.5 * angle
+    dq = np.array([math.cos(half), *(math.sin(half) * axis)])
+    a0, a = dq[0], dq[1:]
+    b0, b = quat_wxyz[0], quat_wxyz[1:]
+    q = np.array([a0 * b0 - a @ b, *(a0 * b + b0 * a + np.cross(a, b))])
+    return p_next, q / np.linalg.norm(q)
+
+
+def _pose_vector(X: RigidTransform) -> np.ndarray:
+    return np.concatenate([X.translation(), X.rotation().ToQuaternion().wxyz()])
+
+
+def _pose(x: np.ndarray) -> RigidTransform:
+    return RigidTransform(RotationMatrix(Quaternion(x[3:7] / np.linalg.norm(x[3:7]))), x[:3])
+
+
+POSES = ("com", "right_hand", "left_hand")
+
+
+class NullSpaceIntegrator(LeafSystem):
+    """Integrates the hand commands and the CoM law into the balancer's desired poses.
+
+    .. pydrake_system::
+
+        name: NullSpaceIntegrator
+        input_ports:
+        - robot_kinematics
+        - hand_velocity_command
+        - desired_state_velocity
+        output_ports:
+        - desired_com_pose
+        - desired_right_hand_pose
+        - desired_left_hand_pose
+        - com_velocity_command
+        - desired_positions_W
+
+    Ports:
+        robot_kinematics: abstract RobotKinematics.
+        hand_velocity_command: 12, v_h of the right and left hand, [w; v], world (rad/s, m/s).
+        desired_state_velocity: 31, nu_des (eq. 16), paper coordinates.
+        desired_com_pose, desired_right_hand_pose, desired_left_hand_pose: abstract
+            RigidTransforms (world, m), from the state.
+        com_velocity_command: 6, v_c of eq. (19), [w; v] (rad/s, m/s).
+        desired_positions_W: 9, the desired CoM, right and left hand positions (m), for logs.
+
+    State (discrete, period time_step_s): the three desired poses as (p, quaternion wxyz), 21.
+    """
+
+    def __init__(self, config: NullSpaceConfig, initial_poses: dict[str, RigidTransform]):
+        super().__init__()
+        validate_nullspace_config(config)
+        self._config = config
+        self.robot_kinematics_input = self.DeclareAbstractInputPort(
+            "robot_kinematics", AbstractValue.Make(RobotKinematics.__new__(RobotKinematics))
+        )
+        self.hand_velocity_command_input = self.DeclareVectorInputPort("hand_velocity_command", 12)
+        self.desired_state_velocity_input = self.DeclareVectorInputPort("desired_state_velocity", 31)
+        self._poses = self.DeclareDiscreteState(np.concatenate([_pose_vector(initial_poses[n]) for n in POSES]))
+        self.DeclarePeriodicDiscreteUpdateEvent(config.time_step_s, 0.0, self._integrate)
+        inputs = {
+            self.input_port_ticket(p.get_index())
+            for p in (self.robot_kinematics_input, self.hand_velocity_command_input, self.desired_state_velocity_input)
+        }
+        self._command_cache = self.DeclareCacheEntry(
+            description="com velocity command",
+            value_producer=ValueProducer(allocate=AbstractValue.Make(np.zeros(6)).Clone, calc=self._calc_command),
+            prerequisites_of_calc=inputs,
+        )
+        state = {self.discrete_state_ticket(self._poses)}
+        self.pose_outputs = {}
+        for i, name in enumerate(POSES):
+            self.pose_outputs[name] = self.DeclareAbstractOutputPort(
+                f"desired_{name}_pose",
+                alloc=lambda: AbstractValue.Make(RigidTransform()),
+                calc=lambda context, out, i=i: out.set_value(
+                    _pose(context.get_discrete_state(self._poses).get_value()[7 * i : 7 * i + 7])
+                ),
+                prerequisites_of_calc=state,
+            )
+        self.com_velocity_command_output = self.DeclareVectorOutputPort(
+            "com_velocity_command",
+            6,
+            lambda context, out: out.SetFromVector(self._command_cache.Eval(context)),
+            prerequisites_of_calc={self._command_cache.ticket()},
+        )
+        self.desired_positions_output = self.DeclareVectorOutputPort(
+            "desired_positions_W",
+            9,
+            lambda context, out: out.SetFromVector(
+                context.get_discrete_state(self._poses).get_value().reshape(3, 7)[:, :3].ravel()
+            ),
+            prerequisites_of_calc=state,
+        )
+
+    def _calc_command(self, context, value):
+        kin = self.robot_kinematics_input.Eval(context)
+        v_h = self.hand_velocity_command_input.Eval(context)
+        nu_des = self.desired_state_velocity_input.Eval(context)
+        if not (np.all(np.isfinite(v_h)) and np.all(np.isfinite(nu_des))):
+            value.set_value(np.zeros(6))
+            return
+        v_c, _, _ = com_velocity_command(kin, v_h, nu_des, self._config)
+        value.set_value(v_c)
+
+    def _integrate(self, context, discrete_state):
+        x = context.get_discrete_state(self._poses).get_value().copy()
+        dt = self._config.time_step_s
+        v_c = self._command_cache.Eval(context).copy()
+        if not self._config.integrate_com_orientation:
+            v_c[:3] = 0.0
+        v_h = self.hand_velocity_command_input.Eval(context)
+        if not np.all(np.isfinite(v_h)):
+            v_h = np.zeros(12)
+        twists = (v_c, v_h[:6], v_h[6:])
+        for i, twist in enumerate(twists):
+            p, q = integrate_pose(x[7 * i : 7 * i + 3], x[7 * i + 3 : 7 * i + 7], twist, dt)
+            x[7 * i : 7 * i + 3] = p
+            x[7 * i + 3 : 7 * i + 7] = q
+        discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
