@@ -1,6 +1,5 @@
 """Builds the simulation Diagram: plant, scene graph, ground, robot, controller, Meshcat."""
 
-from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path

@@ -5,10 +5,13 @@ has a default, so a file need only say what differs; an unknown or mistyped
 field is an error that names it. Load with :func:`load_scenario`.
 """
 
+import dataclasses
 import math
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from teleop_drake.balancer import BalancerConfig, validate_balancer_config
@@ -126,9 +129,63 @@ def resolve_scenario_path(name_or_path: str) -> Path:
     return candidate
 
 
+def _type_name(annotation) -> str:
+    origin = typing.get_origin(annotation)
+    if origin is list:
+        return f"a list of {_type_name(typing.get_args(annotation)[0])}"
+    if dataclasses.is_dataclass(annotation):
+        return f"a mapping ({annotation.__name__})"
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
+        annotation, str(annotation)
+    )
+
+
+def check_yaml_types(data, schema, path: str = "") -> None:
+    """Walks parsed YAML against a dataclass schema; raises UserError naming the first field that
+    is unknown or of the wrong type (with the expected type and the known fields)."""
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(data, dict):
+            raise UserError(f"{path or 'the file'} must be {_type_name(schema)}, got {data!r}")
+        hints = typing.get_type_hints(schema)
+        for key, value in data.items():
+            where = f"{path}.{key}" if path else str(key)
+            if key not in hints:
+                raise UserError(f"unknown field {where!r} (known: {', '.join(hints)})")
+            check_yaml_types(value, hints[key], where)
+        return
+    origin = typing.get_origin(schema)
+    if origin is list:
+        if not isinstance(data, list):
+            raise UserError(f"field {path!r} must be {_type_name(schema)}, got {data!r}")
+        (item,) = typing.get_args(schema)
+        for i, value in enumerate(data):
+            check_yaml_types(value, item, f"{path}[{i}]")
+        return
+    if schema is float:
+        ok = isinstance(data, (int, float)) and not isinstance(data, bool)
+    elif schema is int:
+        ok = isinstance(data, int) and not isinstance(data, bool)
+    elif schema is bool:
+        ok = isinstance(data, bool)
+    elif schema is str:
+        ok = isinstance(data, str)
+    else:
+        ok = True
+    if not ok:
+        raise UserError(f"field {path!r} must be {_type_name(schema)}, got {data!r}")
+
+
 def load_scenario(name_or_path: str) -> Scenario:
     """Loads and validates a scenario; errors name the file and the field."""
     path = resolve_scenario_path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise UserError(f"scenario file {path}: not valid YAML: {_first_line(e)}") from None
+    try:
+        check_yaml_types(data if data is not None else {}, Scenario)
+    except UserError as e:
+        raise UserError(f"scenario file {path}: {e}") from None
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(path))
     except Exception as e:
@@ -142,7 +199,9 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
     if not (math.isfinite(scenario.duration_s) and scenario.duration_s > 0):
         raise UserError(f"{source}: duration_s must be positive, got {scenario.duration_s!r}")
     if scenario.controller not in ("balancer", "stand_in", "none"):
-        raise UserError(f"{source}: controller must be balancer, stand_in or none, got {scenario.controller!r}")
+        raise UserError(
+            f"{source}: controller must be balancer, stand_in or none, got {scenario.controller!r}"
+        )
     for side in ("right_foot", "left_foot"):
         foot = getattr(scenario.stance, side)
         for axis in ("x", "y"):
@@ -155,9 +214,13 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
     validate_balancer_config(scenario.balancer, weight_N=None, prefix=f"{source}: balancer")
     for i, move in enumerate(scenario.target_moves):
         if move.target not in ("com", "right_hand", "left_hand"):
-            raise UserError(f"{source}: target_moves[{i}].target must be com, right_hand or left_hand, got {move.target!r}")
+            raise UserError(
+                f"{source}: target_moves[{i}].target must be com, right_hand or left_hand, got {move.target!r}"
+            )
         if len(move.offset_m) != 3 or not all(math.isfinite(v) for v in move.offset_m):
-            raise UserError(f"{source}: target_moves[{i}].offset_m must be 3 finite numbers, got {move.offset_m!r}")
+            raise UserError(
+                f"{source}: target_moves[{i}].offset_m must be 3 finite numbers, got {move.offset_m!r}"
+            )
         if move.duration_s < 0 or move.start_s < 0:
             raise UserError(f"{source}: target_moves[{i}] start_s and duration_s must be >= 0")
     for i, push in enumerate(scenario.pushes):

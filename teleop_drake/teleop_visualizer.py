@@ -1,0 +1,96 @@
+"""Meshcat drawing of the teleoperation: the hand targets, a ghost of the two master
+handles, and the haptic cue forces as arrows on them."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.geometry import Box, Cylinder, Meshcat, Rgba, Sphere
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import LeafSystem
+
+ARMS = ("right", "left")
+#: Length (m) of a cue arrow per newton of cue force.
+ARROW_M_PER_N = 0.01
+
+
+def rotation_z_to(direction: np.ndarray) -> RotationMatrix:
+    """A rotation taking the z axis onto ``direction`` (unit)."""
+    z = np.array([0.0, 0.0, 1.0])
+    d = direction / np.linalg.norm(direction)
+    axis = np.cross(z, d)
+    s, c = np.linalg.norm(axis), float(z @ d)
+    if s < 1e-12:
+        return RotationMatrix() if c > 0 else RotationMatrix.MakeXRotation(np.pi)
+    from pydrake.common.eigen_geometry import AngleAxis
+
+    return RotationMatrix(AngleAxis(np.arctan2(s, c), axis / s))
+
+
+class TeleopVisualizer(LeafSystem):
+    """Draws the hand targets, the master handles (ghost) and their cue-force arrows.
+
+    .. pydrake_system::
+
+        name: TeleopVisualizer
+        input_ports:
+        - desired_positions_W
+        - handle_positions
+        - handle_quaternions
+        - feedback_force
+
+    Ports:
+        desired_positions_W: 9, the desired CoM, right and left hand positions (world, m).
+        handle_positions: 6, the master handles' positions (m; the master's workspace
+            is drawn where the robot's is: no scaling).
+        handle_quaternions: 8, their orientations (wxyz, right then left).
+        feedback_force: 12, F_m per arm [tau; f] (N m, N); the arrow shows f,
+            ARROW_M_PER_N long per newton.
+
+    Objects are created once and moved every ``publish_period_s`` (with the
+    context time as time_in_recording, so a Meshcat recording replays them).
+    """
+
+    def __init__(self, meshcat: Meshcat, *, publish_period_s: float = 1.0 / 30.0, prefix: str = "teleop"):
+        super().__init__()
+        self._meshcat = meshcat
+        self._prefix = f"/{prefix.strip('/')}"
+        self.desired_positions_input = self.DeclareVectorInputPort("desired_positions_W", 9)
+        self.handle_positions_input = self.DeclareVectorInputPort("handle_positions", 6)
+        self.handle_quaternions_input = self.DeclareVectorInputPort("handle_quaternions", 8)
+        self.feedback_force_input = self.DeclareVectorInputPort("feedback_force", 12)
+        self.DeclarePeriodicPublishEvent(publish_period_s, 0.0, self._publish)
+        self.DeclareForcedPublishEvent(self._publish)
+        for arm in ARMS:
+            meshcat.SetObject(f"{self._prefix}/target/{arm}", Sphere(0.025), Rgba(0.1, 0.6, 1.0, 0.5))
+            meshcat.SetObject(f"{self._prefix}/master/{arm}/handle", Box(0.04, 0.04, 0.12), Rgba(0.3, 0.3, 0.9, 0.35))
+            # The arrow's length is a scale on a child node (SetTransform resets scale).
+            meshcat.SetObject(
+                f"{self._prefix}/cue/{arm}/length/shaft", Cylinder(0.006, 1.0), Rgba(1.0, 0.45, 0.0, 0.9)
+            )
+            meshcat.SetTransform(
+                f"{self._prefix}/cue/{arm}/length/shaft", RigidTransform([0.0, 0.0, 0.5])
+            )
+
+    def _publish(self, context):
+        t = context.get_time()
+        desired = self.desired_positions_input.Eval(context)
+        positions = self.handle_positions_input.Eval(context)
+        quaternions = self.handle_quaternions_input.Eval(context)
+        force = self.feedback_force_input.Eval(context)
+        for k, arm in enumerate(ARMS):
+            target = desired[3 + 3 * k : 6 + 3 * k]
+            if np.all(np.isfinite(target)):
+                self._meshcat.SetTransform(f"{self._prefix}/target/{arm}", RigidTransform(target), t)
+            p = positions[3 * k : 3 * k + 3]
+            q = quaternions[4 * k : 4 * k + 4]
+            if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0):
+                continue
+            R = RotationMatrix(Quaternion(q / np.linalg.norm(q)))
+            self._meshcat.SetTransform(f"{self._prefix}/master/{arm}", RigidTransform(R, p), t)
+            f = force[6 * k + 3 : 6 * k + 6]
+            magnitude = float(np.linalg.norm(f)) if np.all(np.isfinite(f)) else 0.0
+            length = max(magnitude * ARROW_M_PER_N, 1e-4)
+            rotation = rotation_z_to(f) if magnitude > 1e-9 else RotationMatrix()
+            self._meshcat.SetTransform(f"{self._prefix}/cue/{arm}", RigidTransform(rotation, p), t)
+            self._meshcat.SetProperty(f"{self._prefix}/cue/{arm}/length", "scale", [1.0, 1.0, length], t)

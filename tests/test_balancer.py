@@ -1,0 +1,375 @@
+"""Tests of the compliance balancer (teleop_drake.balancer).
+
+The physical check is static equilibrium in Drake's own coordinates: with the
+balancer's joint torques and the QP's foot wrenches, gravity is balanced in all
+31 equations (tau_g + B u + sum_k J_v,k^T F_k = 0), computed from the plant's
+gravity forces, actuation matrix and Jacobians.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlant
+
+from teleop_drake.balancer import (
+    BalancerConfig,
+    ComplianceBalancer,
+    compliance_wrench,
+    compute_balancer_command,
+    null_space_direction,
+    rotation_error_W,
+    validate_balancer_config,
+)
+from teleop_drake.errors import UserError
+from teleop_drake.kinematics import FEET, HANDS, compute_robot_kinematics
+from teleop_drake.model import actuated_joint_indices, add_toro, load_keyframe, set_keyframe
+from teleop_drake.wrench_distribution import CopRectangle, WrenchDistributionQP
+
+G = 9.81
+PAPER_COPS = [CopRectangle(-0.03, 0.07, -0.05, 0.05), CopRectangle(-0.03, 0.07, -0.05, 0.05)]
+
+
+@functools.cache
+def _robot_at(yaw_deg: float) -> dict:
+    """The plant at the standing keyframe turned by yaw_deg about the world z axis, its kinematics and
+    the actuator data (the turn makes the sole frames' wrenches differ from the world's)."""
+    plant = MultibodyPlant(0.0)
+    add_toro(plant)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    set_keyframe(plant, context, load_keyframe())
+    pelvis = plant.GetBodyByName("pelvis")
+    X_WP = plant.EvalBodyPoseInWorld(context, pelvis)
+    plant.SetFreeBodyPose(
+        context, pelvis, RigidTransform(RotationMatrix.MakeZRotation(math.radians(yaw_deg))) @ X_WP
+    )
+    kin = compute_robot_kinematics(plant, context)
+    _, v_idx = actuated_joint_indices(plant)
+    limits = np.array([plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()])
+    return {"plant": plant, "context": context, "kin": kin, "v_idx": v_idx, "limits": limits}
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return _robot_at(0.0)
+
+
+def _make_qp(config: BalancerConfig) -> WrenchDistributionQP:
+    return WrenchDistributionQP(
+        PAPER_COPS,
+        f_min_N=config.f_min_N,
+        mu=config.friction_coefficient,
+        mu_torsion_m=config.torsional_friction_m,
+        regularization_torque=config.qp_regularization_torque,
+        regularization_force=config.qp_regularization_force,
+        solver=config.qp_solver,
+    )
+
+
+def _command(robot, q_posture=None, X_WCd=None, config=None):
+    kin = robot["kin"]
+    config = config or BalancerConfig()
+    return compute_balancer_command(
+        kin,
+        kin.X_WC if X_WCd is None else X_WCd,
+        {h: kin.end_effectors[h].X_WE for h in HANDS},
+        config,
+        _make_qp(config),
+        kin.q[7:] if q_posture is None else q_posture,
+        robot["limits"],
+        robot["v_idx"],
+    )
+
+
+# ----------------------------------------------------------------------------- spring-dampers
+
+
+def test_rotation_error_zero_for_equal_rotations():
+    """The rotation error between a rotation and itself is zero."""
+    R = RotationMatrix(RollPitchYaw(0.3, -0.5, 1.2))
+    np.testing.assert_allclose(rotation_error_W(R, R), 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("theta", [0.4, -0.4, 2.5])
+def test_rotation_error_of_world_yaw(theta):
+    """For R_WD = R_z(theta) R_WB the error is theta about the world z axis: (0, 0, theta)."""
+    R_WB = RotationMatrix(RollPitchYaw(0.3, -0.5, 1.2))
+    R_WD = RotationMatrix.MakeZRotation(theta) @ R_WB
+    np.testing.assert_allclose(rotation_error_W(R_WD, R_WB), [0.0, 0.0, theta], atol=1e-12)
+    # And about another world axis: a tilt about x.
+    R_WD = RotationMatrix.MakeXRotation(theta) @ R_WB
+    np.testing.assert_allclose(rotation_error_W(R_WD, R_WB), [theta, 0.0, 0.0], atol=1e-12)
+
+
+def _gains():
+    return {
+        "rotational_stiffness": np.array([800.0, 700.0, 400.0]),
+        "rotational_damping": np.array([80.0, 70.0, 40.0]),
+        "stiffness": np.array([3000.0, 2500.0, 2000.0]),
+        "damping": np.array([750.0, 600.0, 500.0]),
+    }
+
+
+def test_compliance_wrench_at_rest_is_zero():
+    """At the desired pose with zero velocity the spring-damper applies no wrench."""
+    X = RigidTransform(RollPitchYaw(0.1, 0.2, 0.3), [0.1, -0.2, 0.9])
+    np.testing.assert_allclose(compliance_wrench(X, X, np.zeros(6), **_gains()), 0.0, atol=1e-12)
+
+
+def test_compliance_wrench_spring_and_damper():
+    """A displacement of B by -dx from D pulls B along +x with f = K dx; a velocity gives -D v."""
+    g = _gains()
+    X_WD = RigidTransform(RollPitchYaw(0.1, 0.2, 0.3), [0.1, -0.2, 0.9])
+    dx = 0.02
+    X_WB = RigidTransform(X_WD.rotation(), X_WD.translation() - [dx, 0.0, 0.0])
+    np.testing.assert_allclose(
+        compliance_wrench(X_WD, X_WB, np.zeros(6), **g), [0, 0, 0, g["stiffness"][0] * dx, 0, 0], atol=1e-10
+    )
+    V = np.array([0.5, -0.2, 0.1, 0.3, 0.4, -0.6])
+    expected = -np.concatenate([g["rotational_damping"] * V[:3], g["damping"] * V[3:]])
+    np.testing.assert_allclose(compliance_wrench(X_WD, X_WD, V, **g), expected, atol=1e-10)
+    # A small rotation about world y gives a restoring torque K_rot theta about y.
+    theta = 0.01
+    X_WB = RigidTransform(RotationMatrix.MakeYRotation(-theta) @ X_WD.rotation(), X_WD.translation())
+    np.testing.assert_allclose(
+        compliance_wrench(X_WD, X_WB, np.zeros(6), **g),
+        [0, g["rotational_stiffness"][1] * theta, 0, 0, 0, 0],
+        atol=1e-10,
+    )
+
+
+# ----------------------------------------------------------------------------- null space
+
+
+def test_null_space_direction_one_dimensional():
+    """For a random 24 x 25 matrix J the direction n satisfies J n = 0 and |n| = 1, and agrees up to
+    sign with the null space of a QR decomposition of J^T and with the SVD's."""
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        J = rng.normal(size=(24, 25))
+        n = null_space_direction(J)
+        assert n.shape == (25, 1)
+        assert np.linalg.norm(J @ n) < 1e-10 * np.linalg.norm(J)
+        assert np.linalg.norm(n) == pytest.approx(1.0, abs=1e-12)
+        Q, _ = np.linalg.qr(J.T, mode="complete")
+        assert abs(float(n[:, 0] @ Q[:, 24])) == pytest.approx(1.0, abs=1e-10)
+        n_svd = np.linalg.svd(J)[2][-1]
+        assert abs(float(n[:, 0] @ n_svd)) == pytest.approx(1.0, abs=1e-10)
+
+
+def test_null_space_direction_qr_fallback():
+    """When the fast solve is singular (the pivot column does not take part in the null motion: here two
+    equal columns 1 and 2, whose null vector is (e_1 - e_2)/sqrt 2) the QR fallback still finds it."""
+    rng = np.random.default_rng(9)
+    J = rng.normal(size=(24, 25))
+    J[:, 2] = J[:, 1]
+    n = null_space_direction(J, pivot=0)[:, 0]
+    expected = np.zeros(25)
+    expected[1], expected[2] = 1.0 / math.sqrt(2.0), -1.0 / math.sqrt(2.0)
+    assert abs(float(n @ expected)) == pytest.approx(1.0, abs=1e-9)
+    assert np.linalg.norm(J @ n) < 1e-10 * np.linalg.norm(J)
+
+
+def test_null_space_two_dimensional():
+    """For a 23 x 25 matrix it returns 2 orthonormal columns spanning J's null space."""
+    rng = np.random.default_rng(8)
+    J = rng.normal(size=(23, 25))
+    N = null_space_direction(J)
+    assert N.shape == (25, 2)
+    np.testing.assert_allclose(N.T @ N, np.eye(2), atol=1e-12)
+    assert np.linalg.norm(J @ N) < 1e-10 * np.linalg.norm(J)
+    # The same subspace as the SVD's: the projectors agree.
+    V = np.linalg.svd(J)[2][-2:].T
+    np.testing.assert_allclose(N @ N.T, V @ V.T, atol=1e-10)
+
+
+# ----------------------------------------------------------------------------- the balancer's law
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 30.0])
+def test_keyframe_static_equilibrium(yaw_deg):
+    """At the keyframe (also turned 30 deg about z), desired = current poses:
+    tau_g + B u + sum_k J_v,k^T F_k,W = 0 in all 31 rows (the torques hold the robot up with exactly
+    the QP's foot wrenches), the feet carry m g, and F_W is F_S rotated by R_WS."""
+    robot = _robot_at(yaw_deg)
+    plant, context, kin = robot["plant"], robot["context"], robot["kin"]
+    command = _command(robot)
+    assert command.qp_status == 0
+    assert command.saturated == 0
+    np.testing.assert_array_equal(command.joint_torques, command.joint_torques_unclipped)
+    tau_g = plant.CalcGravityGeneralizedForces(context)
+    B = plant.MakeActuationMatrix()
+    total = tau_g + B @ command.joint_torques
+    for k, foot in enumerate(FEET):
+        total += kin.end_effectors[foot].J_v.T @ command.F_feet_W[6 * k : 6 * k + 6]
+    weight = kin.mass_kg * G
+    assert np.abs(tau_g).max() > 0.5 * weight  # gravity is large in Drake's coordinates
+    assert np.abs(total).max() < 1e-6 * weight
+    assert command.F_feet_W[5] + command.F_feet_W[11] == pytest.approx(weight, rel=1e-6)
+    for k, foot in enumerate(FEET):
+        R_WS = kin.end_effectors[foot].X_WE.rotation().matrix()
+        F_S = command.F_feet_S[6 * k : 6 * k + 6]
+        expected = np.concatenate([R_WS @ F_S[:3], R_WS @ F_S[3:]])
+        np.testing.assert_allclose(command.F_feet_W[6 * k : 6 * k + 6], expected, atol=1e-9 * weight)
+    np.testing.assert_allclose(command.F_c, 0.0, atol=1e-9)
+    np.testing.assert_allclose(command.W_hands, 0.0, atol=1e-9)
+
+
+def test_turned_robot_same_torques():
+    """Turning the whole robot about the vertical changes neither the joint torques nor the sole-frame
+    foot wrenches (gravity is invariant under the turn)."""
+    straight, turned = _command(_robot_at(0.0)), _command(_robot_at(30.0))
+    np.testing.assert_allclose(turned.joint_torques, straight.joint_torques, atol=1e-6)
+    np.testing.assert_allclose(turned.F_feet_S, straight.F_feet_S, atol=1e-6)
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 30.0])
+def test_com_offset_net_force_is_the_spring(yaw_deg):
+    """With the desired CoM 2 mm ahead (world x; the robot also turned 30 deg), the net generalized force
+    of gravity, torques and foot wrenches is the CoM spring's wrench alone:
+    tau_g + B u + sum_k J_v,k^T F_k = J_C^T F_c, J_C = [J_w; J_Cm] mapping v to [w_WP; v_WCm]
+    (the closed loop M nu_dot = [F_c; 0] at rest)."""
+    robot = _robot_at(yaw_deg)
+    plant, context, kin = robot["plant"], robot["context"], robot["kin"]
+    dx = 0.002  # small enough that the CoP shift (h K dx / m g, ~8 mm) stays inside the rectangles
+    X_WCd = RigidTransform(kin.X_WC.rotation(), kin.p_WCm + [dx, 0.0, 0.0])
+    command = _command(robot, X_WCd=X_WCd)
+    assert command.qp_status == 0 and command.saturated == 0
+    np.testing.assert_allclose(
+        command.F_c, [0, 0, 0, BalancerConfig().com_stiffness_N_per_m[0] * dx, 0, 0], atol=1e-9
+    )
+    weight = kin.mass_kg * G
+    assert np.abs(command.residual).max() < 1e-4 * weight
+    J_C = np.vstack([np.hstack([np.eye(3), np.zeros((3, 28))]), kin.J_Cm_v])
+    total = plant.CalcGravityGeneralizedForces(context) + plant.MakeActuationMatrix() @ command.joint_torques
+    for k, foot in enumerate(FEET):
+        total += kin.end_effectors[foot].J_v.T @ command.F_feet_W[6 * k : 6 * k + 6]
+    np.testing.assert_allclose(total, J_C.T @ (command.F_c + command.residual), atol=1e-6 * weight)
+    np.testing.assert_allclose(total, J_C.T @ command.F_c, atol=1e-3 * weight)
+    # The feet's horizontal forces push the CoM forward, with the CoPs moved back to balance the moment.
+    assert command.F_feet_W[3] + command.F_feet_W[9] == pytest.approx(command.F_c[3], rel=1e-3)
+    assert -command.F_feet_S[1] / command.F_feet_S[5] < -0.005
+
+
+def test_posture_term_changes_no_end_effector_wrench(robot):
+    """A posture error changes the joint torques only by d in the null space of the end-effector tasks:
+    d = N N^T d, and the least-squares end-effector wrench that would produce d, pinv(Jbar^T) d, is 0."""
+    plant, kin = robot["plant"], robot["kin"]
+    rng = np.random.default_rng(12)
+    q_posture = kin.q[7:] + rng.uniform(-0.1, 0.1, 25)
+    without = _command(robot)
+    with_error = _command(robot, q_posture=q_posture)
+    # Back to the plant's joint velocity order, the order of Jbar's columns.
+    d = (
+        plant.MakeActuationMatrix() @ (with_error.joint_torques_unclipped - without.joint_torques_unclipped)
+    )[6:]
+    assert np.linalg.norm(d) > 1e-2  # the posture term did act
+    Jbar_stack = np.vstack([kin.end_effectors[name].Jbar for name in FEET + HANDS])
+    N = null_space_direction(Jbar_stack)
+    np.testing.assert_allclose(N @ (N.T @ d), d, atol=1e-9 * np.linalg.norm(d))
+    pinv_T = np.linalg.pinv(Jbar_stack.T)
+    assert np.linalg.norm(pinv_T @ d) < 1e-9 * np.linalg.norm(pinv_T, 2) * np.linalg.norm(d)
+    # The QP's foot wrenches are untouched.
+    np.testing.assert_allclose(with_error.F_feet_S, without.F_feet_S, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- the system
+
+
+def _initial_poses(kin, com_offset_m=(0.0, 0.0, 0.0)):
+    return {
+        "desired_com_pose": RigidTransform(kin.X_WC.rotation(), kin.p_WCm + np.asarray(com_offset_m)),
+        "desired_right_hand_pose": kin.end_effectors["right_hand"].X_WE,
+        "desired_left_hand_pose": kin.end_effectors["left_hand"].X_WE,
+    }
+
+
+def _fix_inputs(balancer, context, kin, poses):
+    balancer.robot_kinematics_input.FixValue(context, AbstractValue.Make(kin))
+    balancer.desired_com_pose_input.FixValue(context, AbstractValue.Make(poses["desired_com_pose"]))
+    balancer.desired_right_hand_pose_input.FixValue(
+        context, AbstractValue.Make(poses["desired_right_hand_pose"])
+    )
+    balancer.desired_left_hand_pose_input.FixValue(
+        context, AbstractValue.Make(poses["desired_left_hand_pose"])
+    )
+
+
+def test_system_torques_within_limits(robot):
+    """The system's joint_torques has 25 entries within the effort limits, equal to the pure law's."""
+    kin = robot["kin"]
+    poses = _initial_poses(kin)
+    balancer = ComplianceBalancer(robot["plant"], BalancerConfig(), PAPER_COPS, kin.q[7:], poses)
+    context = balancer.CreateDefaultContext()
+    _fix_inputs(balancer, context, kin, poses)
+    u = balancer.joint_torques_output.Eval(context)
+    assert u.shape == (25,)
+    assert np.all(np.abs(u) <= robot["limits"])
+    np.testing.assert_allclose(u, _command(robot).joint_torques, atol=1e-6)
+    np.testing.assert_array_equal(balancer.desired_pose_invalid_output.Eval(context), [0.0, 0.0, 0.0])
+    assert balancer.qp_status_output.Eval(context)[0] == 0.0
+
+
+def test_system_holds_last_valid_pose_on_nan(robot):
+    """A NaN desired CoM pose is flagged (desired_pose_invalid = [1, 0, 0]) and the held (initial) pose
+    is used: the torques equal those with the initial pose as input, not those with the current pose."""
+    kin = robot["kin"]
+    initial = _initial_poses(kin, com_offset_m=(0.01, 0.0, 0.0))
+    balancer = ComplianceBalancer(robot["plant"], BalancerConfig(), PAPER_COPS, kin.q[7:], initial)
+
+    held_context = balancer.CreateDefaultContext()
+    _fix_inputs(balancer, held_context, kin, initial)
+    u_held = balancer.joint_torques_output.Eval(held_context)
+
+    current_context = balancer.CreateDefaultContext()
+    _fix_inputs(balancer, current_context, kin, _initial_poses(kin))
+    u_current = balancer.joint_torques_output.Eval(current_context)
+    assert np.abs(u_held - u_current).max() > 0.1  # the held pose matters
+
+    nan_context = balancer.CreateDefaultContext()
+    nan_poses = dict(_initial_poses(kin))
+    nan_poses["desired_com_pose"] = RigidTransform(kin.X_WC.rotation(), [math.nan, 0.0, 0.9])
+    _fix_inputs(balancer, nan_context, kin, nan_poses)
+    np.testing.assert_array_equal(balancer.desired_pose_invalid_output.Eval(nan_context), [1.0, 0.0, 0.0])
+    u_nan = balancer.joint_torques_output.Eval(nan_context)
+    assert np.all(np.isfinite(u_nan))
+    np.testing.assert_allclose(u_nan, u_held, atol=1e-6)
+    np.testing.assert_allclose(
+        balancer.desired_positions_output.Eval(nan_context)[:3],
+        initial["desired_com_pose"].translation(),
+        atol=1e-12,
+    )
+
+
+def test_validate_rejects_non_positive_gain():
+    """A non-positive entry of a diagonal gain raises UserError naming the field."""
+    config = BalancerConfig(hand_stiffness_N_per_m=[100.0, -1.0, 100.0])
+    with pytest.raises(UserError, match="hand_stiffness_N_per_m"):
+        validate_balancer_config(config)
+    with pytest.raises(UserError, match="posture_damping_N_m_s_per_rad"):
+        validate_balancer_config(BalancerConfig(posture_damping_N_m_s_per_rad=0.0))
+    validate_balancer_config(BalancerConfig())  # the defaults are valid
+
+
+def test_validate_rejects_f_min_above_half_weight(robot):
+    """f_min above half the weight raises UserError naming f_min_N (two feet could not both carry it),
+    from the validator and from the system's constructor; just below half the weight is accepted."""
+    kin = robot["kin"]
+    weight = kin.mass_kg * G
+    with pytest.raises(UserError, match="f_min_N"):
+        validate_balancer_config(BalancerConfig(f_min_N=weight / 2 + 1.0), weight_N=weight)
+    validate_balancer_config(BalancerConfig(f_min_N=weight / 2 - 1.0), weight_N=weight)
+    with pytest.raises(UserError, match="f_min_N"):
+        ComplianceBalancer(
+            robot["plant"],
+            BalancerConfig(f_min_N=weight / 2 + 1.0),
+            PAPER_COPS,
+            kin.q[7:],
+            _initial_poses(kin),
+        )

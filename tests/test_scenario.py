@@ -1,0 +1,179 @@
+"""Tests of scenario files (teleop_drake.scenario) and the scripted schedules (teleop_drake.sources)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from teleop_drake.balancer import BalancerConfig
+from teleop_drake.errors import UserError
+from teleop_drake.model import REPO_ROOT
+from teleop_drake.scenario import Scenario, TargetMove, load_scenario, validate_scenario
+from teleop_drake.sources import minimum_jerk, scheduled_offset
+
+SCENARIO_FILES = sorted((REPO_ROOT / "scenarios").glob("*.yaml"))
+
+
+def _write(tmp_path: Path, text: str) -> str:
+    path = tmp_path / "scenario.yaml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize("path", SCENARIO_FILES, ids=[p.stem for p in SCENARIO_FILES])
+def test_every_scenario_file_loads(path):
+    """Every scenarios/*.yaml loads, by name and by path, into a Scenario with a positive duration."""
+    by_name = load_scenario(path.stem)
+    by_path = load_scenario(str(path))
+    assert isinstance(by_name, Scenario)
+    assert by_name == by_path
+    assert by_name.duration_s > 0
+
+
+def test_scenario_files_exist():
+    """The repository ships the standing scenario and several others."""
+    assert "stand" in {p.stem for p in SCENARIO_FILES}
+    assert len(SCENARIO_FILES) >= 5
+
+
+def test_balancer_section_is_read(tmp_path):
+    """A `balancer:` section sets the balancer's fields."""
+    scenario = load_scenario(_write(tmp_path, "balancer:\n  f_min_N: 40.0\n  qp_solver: clarabel\n"))
+    assert scenario.balancer.f_min_N == 40.0
+    assert scenario.balancer.qp_solver == "clarabel"
+
+
+def test_plant_section_is_read(tmp_path):
+    """A `plant:` section sets the plant's fields."""
+    assert load_scenario(_write(tmp_path, "plant:\n  time_step_s: 0.002\n")).plant.time_step_s == 0.002
+
+
+def test_fields_override_defaults(tmp_path):
+    """A file need only say what differs: given fields are read, the others keep their defaults."""
+    scenario = load_scenario(
+        _write(
+            tmp_path,
+            "name: custom\nduration_s: 2.5\nstance:\n  left_foot: {y_m: 0.12, cop_x_max_m: 0.09}\n"
+            "target_moves:\n  - {target: left_hand, start_s: 0.2, duration_s: 0.5, offset_m: [0.0, 0.1, 0.0]}\n",
+        )
+    )
+    default = Scenario()
+    assert scenario.name == "custom" and scenario.duration_s == 2.5
+    assert scenario.stance.left_foot.y_m == 0.12 and scenario.stance.left_foot.cop_x_max_m == 0.09
+    assert scenario.stance.left_foot.cop_x_min_m == default.stance.left_foot.cop_x_min_m
+    assert scenario.stance.right_foot == default.stance.right_foot
+    assert scenario.target_moves == [TargetMove("left_hand", 0.2, 0.5, [0.0, 0.1, 0.0])]
+    assert scenario.controller == default.controller
+
+
+def test_unknown_field_is_named(tmp_path):
+    """An unknown field, at the top or nested, raises UserError naming it."""
+    with pytest.raises(UserError, match="bogus_field"):
+        load_scenario(_write(tmp_path, "name: x\nbogus_field: 1\n"))
+    with pytest.raises(UserError, match="heel_m"):
+        load_scenario(_write(tmp_path, "stance:\n  right_foot: {heel_m: 0.1}\n"))
+
+
+def test_mistyped_field_raises_user_error(tmp_path):
+    """A string where a float belongs raises UserError (not a raw parser exception) naming the file."""
+    path = _write(tmp_path, "name: x\nduration_s: fast\n")
+    with pytest.raises(UserError, match="scenario.yaml"):
+        load_scenario(path)
+
+
+def test_mistyped_field_is_named(tmp_path):
+    """A string where a float belongs raises UserError naming the field."""
+    with pytest.raises(UserError, match="duration_s"):
+        load_scenario(_write(tmp_path, "name: x\nduration_s: fast\n"))
+
+
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_zero_area_cop_rectangle(tmp_path, axis):
+    """A CoP rectangle with max = min raises UserError naming the foot and the field."""
+    text = f"stance:\n  right_foot: {{cop_{axis}_min_m: 0.02, cop_{axis}_max_m: 0.02}}\n"
+    with pytest.raises(UserError, match=rf"stance\.right_foot\.cop_{axis}_max_m"):
+        load_scenario(_write(tmp_path, text))
+
+
+def test_unknown_target_is_named(tmp_path):
+    """A target move of an unknown target raises UserError naming the field and the known targets."""
+    text = "target_moves:\n  - {target: head, offset_m: [0.0, 0.0, 0.1]}\n"
+    with pytest.raises(UserError, match=r"target_moves\[0\]\.target") as info:
+        load_scenario(_write(tmp_path, text))
+    for name in ("com", "right_hand", "left_hand", "head"):
+        assert name in str(info.value)
+
+
+def test_unknown_scenario_lists_known_names():
+    """An unknown scenario name raises UserError listing every scenario in scenarios/."""
+    with pytest.raises(UserError, match="no_such_scenario") as info:
+        load_scenario("no_such_scenario")
+    for path in SCENARIO_FILES:
+        assert path.stem in str(info.value)
+
+
+def test_missing_scenario_file(tmp_path):
+    """A path to a missing YAML file raises UserError naming it."""
+    with pytest.raises(UserError, match="missing.yaml"):
+        load_scenario(str(tmp_path / "missing.yaml"))
+
+
+# ----------------------------------------------------------------------------- schedules
+
+
+def test_minimum_jerk_profile():
+    """The minimum-jerk profile goes from 0 at 0 to 1 at 1, monotonically, symmetric about (1/2, 1/2),
+    with zero slope at both ends and clamped outside [0, 1]."""
+    assert minimum_jerk(0.0) == 0.0
+    assert minimum_jerk(1.0) == pytest.approx(1.0, abs=1e-15)
+    s = np.linspace(0.0, 1.0, 1001)
+    values = np.array([minimum_jerk(x) for x in s])
+    assert np.all(np.diff(values) > 0.0)
+    np.testing.assert_allclose(values + values[::-1], 1.0, atol=1e-12)
+    h = 1e-4
+    assert minimum_jerk(h) / h < 1e-6  # slope ~ 10 h^2 at 0, against 1 for a linear ramp
+    assert (1.0 - minimum_jerk(1.0 - h)) / h < 1e-6
+    # The peak slope, at the middle, is 15/8.
+    assert (minimum_jerk(0.5 + h) - minimum_jerk(0.5 - h)) / (2 * h) == pytest.approx(15 / 8, rel=1e-6)
+    assert minimum_jerk(-0.5) == 0.0 and minimum_jerk(1.5) == 1.0
+
+
+def test_scheduled_offset_step():
+    """A step (duration 0) is 0 before its start and its full offset from the start on."""
+    moves = [TargetMove("com", start_s=0.5, duration_s=0.0, offset_m=[0.03, 0.0, -0.01])]
+    np.testing.assert_array_equal(scheduled_offset(moves, "com", 0.49), 0.0)
+    np.testing.assert_allclose(scheduled_offset(moves, "com", 0.5), [0.03, 0.0, -0.01])
+    np.testing.assert_allclose(scheduled_offset(moves, "com", 10.0), [0.03, 0.0, -0.01])
+    np.testing.assert_array_equal(scheduled_offset(moves, "right_hand", 10.0), 0.0)
+
+
+def test_scheduled_offset_ramp():
+    """A ramp follows the minimum-jerk profile from its start over its duration; moves of the same
+    target add up, moves of other targets are ignored."""
+    ramp = TargetMove("right_hand", start_s=0.5, duration_s=1.0, offset_m=[0.15, 0.0, 0.0])
+    np.testing.assert_array_equal(scheduled_offset([ramp], "right_hand", 0.2), 0.0)
+    np.testing.assert_allclose(scheduled_offset([ramp], "right_hand", 0.5), 0.0, atol=1e-15)
+    np.testing.assert_allclose(scheduled_offset([ramp], "right_hand", 1.0), [0.075, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(scheduled_offset([ramp], "right_hand", 1.5), [0.15, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(scheduled_offset([ramp], "right_hand", 3.0), [0.15, 0.0, 0.0], atol=1e-12)
+    quarter = scheduled_offset([ramp], "right_hand", 0.75)[0] / 0.15
+    assert quarter == pytest.approx(10 * 0.25**3 - 15 * 0.25**4 + 6 * 0.25**5)
+    step = TargetMove("right_hand", start_s=1.0, duration_s=0.0, offset_m=[0.0, 0.0, 0.02])
+    other = TargetMove("left_hand", start_s=0.0, duration_s=0.0, offset_m=[1.0, 1.0, 1.0])
+    np.testing.assert_allclose(
+        scheduled_offset([ramp, step, other], "right_hand", 1.0), [0.075, 0.0, 0.02], atol=1e-12
+    )
+
+
+def test_validate_scenario_names_balancer_field():
+    """validate_scenario passes the balancer's checks on, naming the field under `balancer`."""
+    scenario = Scenario(balancer=BalancerConfig(hand_stiffness_N_per_m=[100.0, -1.0, 100.0]))
+    with pytest.raises(UserError, match=r"balancer\.hand_stiffness_N_per_m"):
+        validate_scenario(scenario)
+    with pytest.raises(UserError, match="duration_s"):
+        validate_scenario(Scenario(duration_s=0.0))
+    with pytest.raises(UserError, match="controller"):
+        validate_scenario(Scenario(controller="pid"))
+    validate_scenario(Scenario())
