@@ -1,0 +1,288 @@
+"""The HUG master device: eq. (8) dynamics, its integration, and the operator-fault dead-man."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from teleop_drake.errors import UserError
+from teleop_drake.master import (
+    FAULT_NON_FINITE_FORCE,
+    FAULT_NONE,
+    FAULT_OPERATOR_TIMEOUT,
+    FAULT_POSE_JUMP,
+    HugMasterDevice,
+    MasterConfig,
+    handle_twists,
+    initial_master_state,
+    master_step,
+    quaternion_exp,
+    quaternion_multiply,
+    validate_master_config,
+)
+
+POSES = {
+    "right": RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.4, -0.25, 1.0]),
+    "left": RigidTransform(RollPitchYaw(-0.1, 0.2, 0.5), [0.4, 0.25, 1.0]),
+}
+
+
+def arm_wrench(right=(0, 0, 0, 0, 0, 0), left=(0, 0, 0, 0, 0, 0)) -> np.ndarray:
+    return np.concatenate([np.asarray(right, float), np.asarray(left, float)])
+
+
+def run_steps(state, F, config, n):
+    for _ in range(n):
+        state = master_step(state, F, config)
+    return state
+
+
+def fixed_device(config=None, operator_force=None, haptic_force=None, clutch=(0.0, 0.0), sample_time=0.0):
+    """A device in a Simulator with its inputs fixed in its context."""
+    device = HugMasterDevice(config or MasterConfig(), POSES)
+    simulator = Simulator(device)
+    context = simulator.get_mutable_context()
+    device.operator_force_input.FixValue(context, np.zeros(12) if operator_force is None else operator_force)
+    device.haptic_force_input.FixValue(context, np.zeros(12) if haptic_force is None else haptic_force)
+    device.clutch_input.FixValue(context, np.asarray(clutch, float))
+    device.operator_sample_time_input.FixValue(context, [sample_time])
+    simulator.Initialize()
+    return device, simulator, context
+
+
+def advance_with_fresh_samples(device, simulator, context, t_end):
+    """Advances step by step, the operator sample time always the current time (no timeout)."""
+    dt = device.model_config(context).time_step_s
+    while context.get_time() < t_end - 1e-12:
+        device.operator_sample_time_input.FixValue(context, [context.get_time()])
+        simulator.AdvanceTo(min(context.get_time() + dt, t_end))
+
+
+def test_constant_force_gives_eq8_velocities():
+    """A constant wrench on a free handle: one step is the semi-implicit formula
+    v' = (M/dt + B)^-1 (M/dt v + F); the early acceleration is F / M; the terminal
+    velocity is F / B_f (translation and rotation, each arm)."""
+    config = MasterConfig()
+    f = np.array([6.0, -3.0, 1.5])
+    tau = np.array([0.02, 0.0, -0.01])
+    F = arm_wrench(np.concatenate([tau, f]), np.concatenate([-tau, -f]))
+    state0 = initial_master_state(POSES)
+    dt, m, b = config.time_step_s, config.translational_mass_kg, config.translational_friction_N_s_per_m
+    one = master_step(state0, F, config)
+    np.testing.assert_allclose(handle_twists(one)[3:6], f / (m / dt + b), rtol=1e-12)
+
+    early = run_steps(state0, F, config, 10)  # 10 ms, a hundredth of the time constant m / b
+    a = handle_twists(early) / (10 * dt)
+    np.testing.assert_allclose(a[3:6], f / m, rtol=1e-2)
+    np.testing.assert_allclose(a[9:12], -f / m, rtol=1e-2)
+    np.testing.assert_allclose(a[0:3], tau / config.rotational_inertia_kg_m2, rtol=2e-2)
+
+    late = run_steps(state0, F, config, 12000)  # 12 s: 12 translational, 24 rotational time constants
+    twists = handle_twists(late)
+    np.testing.assert_allclose(twists[3:6], f / b, rtol=1e-4)
+    np.testing.assert_allclose(twists[9:12], -f / b, rtol=1e-4)
+    np.testing.assert_allclose(
+        twists[0:3], tau / config.rotational_friction_N_m_s_per_rad, rtol=1e-4, atol=1e-9
+    )
+
+
+def test_energy_balance():
+    """Over a run with time-varying wrenches, the work done (sum of F . xd' dt) equals the
+    kinetic energy change plus the viscous dissipation (sum of B xd'^2 dt) within 1 %."""
+    config = MasterConfig()
+    dt = config.time_step_s
+    m, inertia = config.translational_mass_kg, config.rotational_inertia_kg_m2
+    b, b_r = config.translational_friction_N_s_per_m, config.rotational_friction_N_m_s_per_rad
+
+    def kinetic(state):
+        tw = handle_twists(state).reshape(2, 6)
+        return 0.5 * inertia * np.sum(tw[:, :3] ** 2) + 0.5 * m * np.sum(tw[:, 3:] ** 2)
+
+    state = initial_master_state(POSES)
+    e0 = kinetic(state)
+    work = dissipated = 0.0
+    for n in range(3000):
+        t = n * dt
+        F = arm_wrench(
+            [0.05 * np.sin(3 * t), 0.02, -0.03 * np.cos(2 * t), 8 * np.sin(2 * t), 4.0, -6 * np.cos(5 * t)],
+            [0.01, -0.04 * np.sin(t), 0.03, -5.0 + 10 * t, 3 * np.sin(7 * t), 2.0],
+        )
+        state = master_step(state, F, config)
+        tw = handle_twists(state).reshape(2, 6)
+        work += float(F @ handle_twists(state)) * dt
+        dissipated += (b_r * np.sum(tw[:, :3] ** 2) + b * np.sum(tw[:, 3:] ** 2)) * dt
+    delta_e = kinetic(state) - e0
+    assert work > 1.0  # a real exchange of energy
+    assert abs(work - (delta_e + dissipated)) <= 0.01 * abs(work)
+
+
+def test_quaternions_stay_unit_and_follow_exact_exponential():
+    """Quaternions stay unit over a long run with varying torques, and a free spin
+    (no torque, no friction) turns the handle by exactly exp(T w) applied in the world frame."""
+    config = MasterConfig()
+    state = initial_master_state(POSES)
+    for n in range(5000):
+        t = n * config.time_step_s
+        F = arm_wrench(
+            [0.3 * np.sin(t), 0.2 * np.cos(3 * t), 0.1, 0, 0, 0], [0.2, -0.3 * np.sin(2 * t), 0.1, 0, 0, 0]
+        )
+        state = master_step(state, F, config)
+        assert abs(np.linalg.norm(state[3:7]) - 1) < 1e-12
+        assert abs(np.linalg.norm(state[16:20]) - 1) < 1e-12
+    assert np.linalg.norm(handle_twists(state)[0:3]) > 0.5  # it did spin
+
+    free = dataclasses.replace(config, rotational_friction_N_m_s_per_rad=0.0)
+    state0 = initial_master_state(POSES)
+    w = np.array([0.3, -1.2, 2.0])
+    state0[7:10] = w
+    state = run_steps(state0, np.zeros(12), free, 1500)
+    expected = quaternion_multiply(quaternion_exp(1.5 * w), state0[3:7])
+    np.testing.assert_allclose(state[3:7], expected, atol=1e-9)
+
+
+def test_clutched_arm_is_not_coupled_but_moves():
+    """A clutched arm's coupled twist is zero while its handle still moves; the unclutched
+    arm's coupled twist is its twist."""
+    F = arm_wrench([0, 0, 0, 5.0, 0, 0], [0, 0, 0, 0, 5.0, 0])
+    device, simulator, context = fixed_device(operator_force=F, clutch=(1.0, 0.0))
+    advance_with_fresh_samples(device, simulator, context, 0.1)
+    twists = device.handle_twists_output.Eval(context)
+    coupled = device.coupled_handle_twists_output.Eval(context)
+    assert twists[3] > 0.1 and twists[10] > 0.1
+    np.testing.assert_array_equal(coupled[:6], 0.0)
+    np.testing.assert_array_equal(coupled[6:], twists[6:])
+    positions = device.handle_positions_output.Eval(context)
+    assert positions[0] - POSES["right"].translation()[0] > 0.005
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
+
+
+def test_non_finite_operator_force_is_fault_1_and_state_stays_finite():
+    """A NaN operator force: fault 1, the state stays finite (zero operator force is used,
+    the haptic force still acts), both coupled twists are zero; with "hold" the coupling
+    resumes fault_recovery_s after the force is finite again."""
+    F = arm_wrench([0, 0, 0, 5.0, 0, 0], [0, 0, 0, 0, 5.0, 0])
+    device, simulator, context = fixed_device(operator_force=F)
+    advance_with_fresh_samples(device, simulator, context, 0.05)
+    assert np.all(device.coupled_handle_twists_output.Eval(context)[[3, 10]] > 0)
+    bad = F.copy()
+    bad[3] = np.nan
+    device.operator_force_input.FixValue(context, bad)
+    device.haptic_force_input.FixValue(context, arm_wrench([0, 0, 0, 0, 0, 1.0]))
+    before = device.device_state(context).copy()
+    advance_with_fresh_samples(device, simulator, context, 0.1)
+    state = device.device_state(context)
+    assert np.all(np.isfinite(state))
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NON_FINITE_FORCE
+    np.testing.assert_array_equal(device.coupled_handle_twists_output.Eval(context), 0.0)
+    # Only the haptic force (+z on the right arm) and friction acted: the left arm slows down.
+    assert state[12] > before[12] and abs(state[24]) < abs(before[24])
+    device.operator_force_input.FixValue(context, F)
+    advance_with_fresh_samples(
+        device, simulator, context, 0.1 + 0.5 * device.model_config(context).fault_recovery_s
+    )
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NON_FINITE_FORCE
+    advance_with_fresh_samples(
+        device, simulator, context, 0.1 + 1.5 * device.model_config(context).fault_recovery_s
+    )
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
+    assert np.all(device.coupled_handle_twists_output.Eval(context)[[3, 10]] > 0)
+
+
+def test_stop_policy_latches():
+    """With on_operator_fault "stop" a fault never clears, even after the cause is gone."""
+    config = MasterConfig(on_operator_fault="stop")
+    device, simulator, context = fixed_device(config=config, operator_force=np.full(12, np.nan))
+    advance_with_fresh_samples(device, simulator, context, 0.01)
+    device.operator_force_input.FixValue(context, np.zeros(12))
+    advance_with_fresh_samples(device, simulator, context, 1.0)
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NON_FINITE_FORCE
+
+
+def test_stale_operator_sample_is_fault_3():
+    """An operator sample older than operator_timeout_s: fault 3 (coupling off); a fresh-enough one: none."""
+    config = MasterConfig()
+    F = arm_wrench([0, 0, 0, 5.0, 0, 0])
+    device, simulator, context = fixed_device(operator_force=F, sample_time=0.0)
+    simulator.AdvanceTo(0.8 * config.operator_timeout_s)
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
+    simulator.AdvanceTo(config.operator_timeout_s + 0.01)
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_OPERATOR_TIMEOUT
+    np.testing.assert_array_equal(device.coupled_handle_twists_output.Eval(context), 0.0)
+    assert device.handle_twists_output.Eval(context)[3] > 0  # the device itself still moves
+
+
+def test_pose_jump_is_fault_2():
+    """A force that would move a handle faster than max_speed_m_s in one step: fault 2; a force
+    just below that: no fault."""
+    config = MasterConfig()
+    dt, m, b = config.time_step_s, config.translational_mass_kg, config.translational_friction_N_s_per_m
+    f_limit = config.max_speed_m_s * (m / dt + b)  # the force that reaches max_speed in one step from rest
+    device, simulator, context = fixed_device(operator_force=arm_wrench(left=[0, 0, 0, 0, 0.9 * f_limit, 0]))
+    simulator.AdvanceTo(dt)  # one update, from rest
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
+    device, simulator, context = fixed_device(operator_force=arm_wrench(left=[0, 0, 0, 0, 1.1 * f_limit, 0]))
+    simulator.AdvanceTo(dt)  # one update, from rest
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_POSE_JUMP
+    np.testing.assert_array_equal(device.coupled_handle_twists_output.Eval(context), 0.0)
+
+
+def test_system_in_simulator_matches_master_step():
+    """Wired to ConstantVectorSources, the system advances, its state after N periods is
+    master_step applied N times, and its outputs are read from that state."""
+    config = MasterConfig()
+    builder = DiagramBuilder()
+    device = builder.AddSystem(HugMasterDevice(config, POSES))
+    F_m = arm_wrench([0.01, 0, 0, 1.0, 0, -2.0], [0, 0.02, 0, 0, -1.0, 0])
+    F_h = arm_wrench([0, 0.01, 0, 3.0, 1.0, 0], [0.01, 0, 0, 0, 2.0, 1.0])
+    sources = {
+        device.haptic_force_input: F_m,
+        device.operator_force_input: F_h,
+        device.clutch_input: np.zeros(2),
+        device.operator_sample_time_input: np.zeros(1),
+    }
+    for port, value in sources.items():
+        builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(), port)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    root = simulator.get_mutable_context()
+    N = 150
+    simulator.AdvanceTo(N * config.time_step_s)
+    context = device.GetMyContextFromRoot(root)
+    expected = run_steps(initial_master_state(POSES), F_m + F_h, config, N)
+    np.testing.assert_allclose(device.device_state(context), expected, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(device.handle_positions_output.Eval(context), expected[[0, 1, 2, 13, 14, 15]])
+    np.testing.assert_allclose(
+        device.handle_quaternions_output.Eval(context), expected[[3, 4, 5, 6, 16, 17, 18, 19]]
+    )
+    np.testing.assert_allclose(device.coupled_handle_twists_output.Eval(context), handle_twists(expected))
+    assert np.linalg.norm(expected[:3] - POSES["right"].translation()) > 1e-3
+
+
+def test_no_direct_feedthrough_from_forces():
+    """The handle outputs depend on the state only: no algebraic loop through the forces."""
+    device = HugMasterDevice(MasterConfig(), POSES)
+    for port in (device.haptic_force_input, device.operator_force_input, device.operator_sample_time_input):
+        for out in range(device.num_output_ports()):
+            assert not device.HasDirectFeedthrough(port.get_index(), out)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("translational_mass_kg", 0.0),
+        ("rotational_inertia_kg_m2", -1.0),
+        ("translational_friction_N_s_per_m", -0.1),
+        ("max_speed_m_s", float("nan")),
+        ("operator_timeout_s", 0.0),
+        ("on_operator_fault", "ignore"),
+        ("time_step_s", 0.0),
+    ],
+)
+def test_validate_names_the_field(field, value):
+    """An out-of-range config value raises UserError naming the field."""
+    with pytest.raises(UserError, match=field):
+        validate_master_config(dataclasses.replace(MasterConfig(), **{field: value}))
