@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                 meshcat=not args.no_meshcat,
             )
             result = run_scenario(scenario, options)
-            return 0 if result.summary["ending"] in ("finished", "fell") else 1
+            return 0 if result.summary["ending"] in ("finished", "fell", "operator_fault") else 1
         if args.command == "bench":
             from teleop_drake.bench import run_benchmarks
 

@@ -38,15 +38,16 @@ class NullSpaceConfig:
         max_com_speed_m_s: the null-space term's CoM linear speed is saturated at this.
         max_com_angular_speed_rad_s: and its angular speed at this.
         integrate_com_orientation: integrate the angular part of v_c into the desired CoM
-            frame orientation (False: hold the initial orientation).
+            frame orientation (False: hold the initial orientation). On by default: a far
+            reach needs the pelvis to pitch forward (TORO's waist has only a yaw joint).
         time_step_s: integration period (the loop's 1 ms).
     """
 
     enabled: bool = True
-    gain: float = 0.002
-    max_com_speed_m_s: float = 0.05
+    gain: float = 0.2
+    max_com_speed_m_s: float = 0.1
     max_com_angular_speed_rad_s: float = 0.2
-    integrate_com_orientation: bool = False
+    integrate_com_orientation: bool = True
     time_step_s: float = 0.001
 
 

@@ -49,7 +49,22 @@ LOG_FIELDS = {
     "wrench_residual": "unmet part of the CoM wrench equality, [tau; f], N m and N (balancer)",
     "qp_status": "QP (status 0 = solved, iterations, solve time in us) (balancer)",
     "torque_saturation": "number of joints at their torque limit (balancer)",
+    "alpha": "the constraint activation alpha in [0, 1] (teleop)",
+    "balance_potential": "H_b (teleop)",
+    "workspace_potential": "H_d, both hands (teleop)",
+    "feedback_force": "F_m per arm [tau; f], master frame, N m and N (teleop)",
+    "guidance_direction": "v_tilde per hand [w; v], world (teleop)",
+    "hand_velocity_command": "v_h per hand after scaling [w; v], world, rad/s and m/s (teleop)",
+    "master_twist": "the master handles' twists [w; v] per arm, rad/s and m/s (teleop)",
+    "master_positions_m": "the master handles' positions, m (teleop)",
+    "operator_force": "F_h per arm [tau; f], N m and N (teleop)",
+    "clutch": "1 = clutched, right and left (teleop)",
+    "operator_fault": "0 none, 1 non-finite operator force, 2 pose jump, 3 timeout (teleop)",
+    "com_velocity_command": "v_c of eq. (19) [w; v] (teleop)",
 }
+
+
+_OUTPUT_FILES = {"recording.html", "log.npz", "run.log", "summary.json", "operator_log.npz"}
 
 
 @dataclass
@@ -161,6 +176,13 @@ def summarize(scenario: Scenario, systems, arrays: dict, ending: dict, wall_s: f
         summary["wrench_residual_max"] = float(np.abs(arrays["wrench_residual"]).max())
         settled = arrays["time_s"] >= 0.05  # contact forces build up over the first steps
         summary["min_foot_normal_force_N"] = float(np.min(arrays["foot_normal_forces_N"][settled], initial=np.inf))
+    if "alpha" in arrays and len(arrays["time_s"]):
+        summary["alpha_max"] = float(arrays["alpha"].max())
+        summary["peak_cue_force_N"] = float(
+            max(np.linalg.norm(arrays["feedback_force"][:, 3:6], axis=1).max(),
+                np.linalg.norm(arrays["feedback_force"][:, 9:12], axis=1).max())
+        )
+        summary["operator_faults"] = int(np.count_nonzero(np.diff(arrays["operator_fault"][:, 0]) > 0))
     return summary
 
 
@@ -180,7 +202,14 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
 
     builder = DiagramBuilder()
-    systems = add_balancing_systems(builder, scenario, meshcat=meshcat)
+    teleop = None
+    if scenario.teleop.enabled:
+        from teleop_drake.teleop import add_teleop_systems
+
+        systems = add_balancing_systems(builder, scenario, meshcat=meshcat, scripted_targets=False)
+        teleop = add_teleop_systems(builder, scenario, systems, meshcat=meshcat)
+    else:
+        systems = add_balancing_systems(builder, scenario, meshcat=meshcat)
     plant = systems.plant
     force_monitor = builder.AddNamedSystem("contact_force_monitor", ContactForceMonitor(plant))
     builder.Connect(plant.get_contact_results_output_port(), force_monitor.contact_results_input)
@@ -198,6 +227,22 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             systems.support_polygon.support_polygon_vertices_output, builder, period
         ),
     }
+    if teleop is not None:
+        h, m = teleop.haptics, teleop.master
+        for name in (
+            "alpha", "balance_potential", "workspace_potential", "feedback_force", "guidance_direction",
+            "hand_velocity_command",
+        ):
+            loggers[name] = LogVectorOutput(h.GetOutputPort(name), builder, period)
+        loggers["master_twist"] = LogVectorOutput(m.GetOutputPort("handle_twists"), builder, period)
+        loggers["master_positions_m"] = LogVectorOutput(m.GetOutputPort("handle_positions"), builder, period)
+        loggers["operator_fault"] = LogVectorOutput(m.GetOutputPort("operator_fault"), builder, period)
+        loggers["com_velocity_command"] = LogVectorOutput(
+            teleop.integrator.com_velocity_command_output, builder, period
+        )
+        if teleop.operator is not None:
+            loggers["operator_force"] = LogVectorOutput(teleop.operator.GetOutputPort("operator_force"), builder, period)
+            loggers["clutch"] = LogVectorOutput(teleop.operator.GetOutputPort("clutch"), builder, period)
     if systems.balancer is not None:
         b = systems.balancer
         loggers.update(
@@ -215,6 +260,8 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(options.realtime_rate)
     root = simulator.get_mutable_context()
+    if teleop is not None and teleop.operator is None:
+        diagram.GetInputPort("operator_force").FixValue(root, np.zeros(12))
     plant_context = plant.GetMyContextFromRoot(root)
     ending: dict = {"reason": "finished", "time_s": None}
 
@@ -232,6 +279,26 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     if systems.visualizer is not None:
         systems.visualizer.StartRecording(set_transforms_while_recording=True)
     events(0.0, f"start: scenario {scenario.name}, controller {scenario.controller}, {scenario.duration_s} s")
+    fault_state = {"code": 0}
+    if teleop is not None:
+        master_context = teleop.master.GetMyContextFromRoot(root)
+        fault_port = teleop.master.GetOutputPort("operator_fault")
+        fault_names = {1: "non-finite operator force", 2: "pose jump", 3: "operator timeout"}
+
+        def teleop_monitor(context, base=monitor):
+            code = int(fault_port.Eval(master_context)[0])
+            if code != fault_state["code"]:
+                if code:
+                    events(context.get_time(), f"operator fault {code} ({fault_names.get(code, '?')}): hands hold their pose")
+                else:
+                    events(context.get_time(), "operator fault cleared")
+                fault_state["code"] = code
+                if code and scenario.teleop.master.on_operator_fault == "stop":
+                    ending.update(reason="operator_fault", time_s=context.get_time())
+                    return EventStatus.ReachedTermination(diagram, "operator fault")
+            return base(context)
+
+        simulator.set_monitor(teleop_monitor)
     wall_start = time.perf_counter()
     try:
         simulator.Initialize()
@@ -259,6 +326,13 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         velocity_names=np.array(plant.GetVelocityNames(add_model_instance_prefix=False)),
         **arrays,
     )
+    if "operator_force" in arrays:
+        np.savez_compressed(
+            output_dir / "operator_log.npz",
+            time_s=arrays["time_s"],
+            operator_force=arrays["operator_force"],
+            clutch=arrays["clutch"],
+        )
     summary = summarize(scenario, systems, arrays, ending, wall, t_end)
     summary["scenario_config"] = asdict(scenario)
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
@@ -267,5 +341,6 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         systems.visualizer.StopRecording()
         systems.visualizer.PublishRecording()
         (output_dir / "recording.html").write_text(meshcat.StaticHtml())
-    print(f"wrote {output_dir}/ (recording.html, log.npz, run.log, summary.json)", flush=True)
+    written = sorted(p.name for p in output_dir.iterdir() if p.name in _OUTPUT_FILES)
+    print(f"wrote {output_dir}/ ({', '.join(written)})", flush=True)
     return RunResult(output_dir, summary)

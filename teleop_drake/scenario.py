@@ -17,7 +17,16 @@ from pydrake.common.yaml import yaml_load_typed
 from teleop_drake.balancer import BalancerConfig, validate_balancer_config
 from teleop_drake.diagram import PlantConfig
 from teleop_drake.errors import UserError
+from teleop_drake.haptics import HapticConfig, validate_haptic_config
+from teleop_drake.master import MasterConfig, validate_master_config
 from teleop_drake.model import REPO_ROOT
+from teleop_drake.nullspace import NullSpaceConfig, validate_nullspace_config
+from teleop_drake.operator import (
+    MeshcatOperatorConfig,
+    ScriptedOperatorConfig,
+    validate_meshcat_operator_config,
+    validate_scripted_operator_config,
+)
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
 
@@ -78,6 +87,31 @@ class PushConfig:
 
 
 @dataclass
+class TeleopConfig:
+    """The teleoperation loop (paper Fig. 2, upper block).
+
+    Fields:
+        enabled: run the loop (False: the balancer's targets follow target_moves).
+        operator: "scripted" (a compliant human arm following a script), "interactive"
+            (Meshcat sliders and gamepad), "replay" (an operator log of an earlier run)
+            or "external" (the diagram exports an operator_force input port).
+        scripted: the scripted human. interactive: the browser controls.
+        replay_file: the operator log (operator_log.npz of an earlier run) for "replay".
+        master: the HUG master device. haptics: cues and command scaling (eq. 20-23).
+        nullspace: the null-space CoM law (eq. 19).
+    """
+
+    enabled: bool = False
+    operator: str = "scripted"
+    scripted: ScriptedOperatorConfig = field(default_factory=ScriptedOperatorConfig)
+    interactive: MeshcatOperatorConfig = field(default_factory=MeshcatOperatorConfig)
+    replay_file: str = ""
+    master: MasterConfig = field(default_factory=MasterConfig)
+    haptics: HapticConfig = field(default_factory=HapticConfig)
+    nullspace: NullSpaceConfig = field(default_factory=NullSpaceConfig)
+
+
+@dataclass
 class Scenario:
     """One simulated scenario.
 
@@ -92,6 +126,7 @@ class Scenario:
         plant: the simulated plant.
         model, keyframe: files (empty: the defaults in models/toro/).
         stop_on_fall: end the run when the robot falls.
+        teleop: the teleoperation loop.
     """
 
     name: str = "stand"
@@ -105,6 +140,7 @@ class Scenario:
     model: str = ""
     keyframe: str = ""
     stop_on_fall: bool = True
+    teleop: TeleopConfig = field(default_factory=TeleopConfig)
 
 
 def _first_line(e: BaseException) -> str:
@@ -223,6 +259,21 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
             )
         if move.duration_s < 0 or move.start_s < 0:
             raise UserError(f"{source}: target_moves[{i}] start_s and duration_s must be >= 0")
+    teleop = scenario.teleop
+    if teleop.operator not in ("scripted", "interactive", "replay", "external"):
+        raise UserError(
+            f"{source}: teleop.operator must be scripted, interactive, replay or external, got {teleop.operator!r}"
+        )
+    if teleop.enabled:
+        if scenario.controller != "balancer":
+            raise UserError(f"{source}: teleop.enabled needs controller: balancer, got {scenario.controller!r}")
+        if teleop.operator == "replay" and not teleop.replay_file:
+            raise UserError(f"{source}: teleop.replay_file must name an operator log for operator: replay")
+        validate_scripted_operator_config(teleop.scripted, prefix=f"{source}: teleop.scripted")
+        validate_meshcat_operator_config(teleop.interactive, prefix=f"{source}: teleop.interactive")
+        validate_master_config(teleop.master, prefix=f"{source}: teleop.master")
+        validate_haptic_config(teleop.haptics, prefix=f"{source}: teleop.haptics")
+        validate_nullspace_config(teleop.nullspace, prefix=f"{source}: teleop.nullspace")
     for i, push in enumerate(scenario.pushes):
         if len(push.force_N) != 3 or not all(math.isfinite(v) for v in push.force_N):
             raise UserError(f"{source}: pushes[{i}].force_N must be 3 finite numbers, got {push.force_N!r}")

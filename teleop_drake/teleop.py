@@ -1,0 +1,135 @@
+"""The teleoperation Diagram (paper Fig. 2): operator, HUG master, haptic feedback and
+velocity scaling, null-space CoM integrator, on top of the compliance balancer.
+
+    operator ──F_h──▶ hug_master ──v_m──▶ haptic_feedback ──v_h, nu_des──▶ null_space_integrator
+       ▲                  ▲                    │  ▲                               │ desired poses
+       └──────F_m─────────┴────────F_m─────────┘  │ kinematics, support polygon    ▼
+                                                   └──────────────────── compliance_balancer ──τ──▶ plant
+
+:func:`build_teleop_diagram` returns the whole Diagram; :func:`add_teleop_systems`
+adds the upper block to a builder that already holds the balancing systems.
+Exported ports: outputs ``operator_force`` (12, the human's F_h) and
+``master_twist`` (12, the handles' twists); with ``operator: external`` also an
+input ``operator_force`` (12) in place of a human source.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource
+
+from teleop_drake.balancing import BalancingSystems, add_balancing_systems, initial_desired_poses
+from teleop_drake.haptics import HapticFeedback
+from teleop_drake.master import HugMasterDevice
+from teleop_drake.nullspace import NullSpaceIntegrator
+from teleop_drake.operator import MeshcatOperator, ReplayOperator, ScriptedOperator
+from teleop_drake.scenario import Scenario, validate_scenario
+from teleop_drake.teleop_visualizer import TeleopVisualizer
+
+
+class ClockSource(LeafSystem):
+    """Outputs the time: ``time_s`` (1, s)."""
+
+    def __init__(self):
+        super().__init__()
+        self.time_output = self.DeclareVectorOutputPort(
+            "time_s", 1, lambda context, out: out.SetFromVector([context.get_time()]),
+            prerequisites_of_calc={self.time_ticket()},
+        )
+
+
+@dataclass
+class TeleopSystems:
+    """Handles to the teleoperation blocks (and the balancing ones under them)."""
+
+    balancing: BalancingSystems
+    master: HugMasterDevice
+    operator: LeafSystem | None
+    haptics: HapticFeedback
+    integrator: NullSpaceIntegrator
+    visualizer: TeleopVisualizer | None
+
+
+def add_teleop_systems(
+    builder: DiagramBuilder, scenario: Scenario, balancing: BalancingSystems, *, meshcat: Meshcat | None = None
+) -> TeleopSystems:
+    """Adds operator, master, feedback and integrator, and wires them to the balancer."""
+    config = scenario.teleop
+    kin0 = balancing.initial_kinematics
+    poses0 = initial_desired_poses(kin0)
+    handles0 = {"right": poses0["right_hand"], "left": poses0["left_hand"]}
+    master = builder.AddNamedSystem("hug_master", HugMasterDevice(config.master, handles0))
+    haptics = builder.AddNamedSystem("haptic_feedback", HapticFeedback(config.haptics))
+    integrator = builder.AddNamedSystem("null_space_integrator", NullSpaceIntegrator(config.nullspace, poses0))
+
+    kinematics_out = balancing.kinematics.robot_kinematics_output
+    builder.Connect(kinematics_out, haptics.GetInputPort("robot_kinematics"))
+    builder.Connect(balancing.support_polygon.support_polygon_output, haptics.GetInputPort("support_polygon_W"))
+    builder.Connect(master.GetOutputPort("handle_twists"), haptics.GetInputPort("handle_twists"))
+    builder.Connect(master.GetOutputPort("coupled_handle_twists"), haptics.GetInputPort("coupled_handle_twists"))
+    builder.Connect(haptics.GetOutputPort("feedback_force"), master.GetInputPort("haptic_force"))
+    builder.Connect(kinematics_out, integrator.robot_kinematics_input)
+    builder.Connect(haptics.GetOutputPort("hand_velocity_command"), integrator.hand_velocity_command_input)
+    builder.Connect(haptics.GetOutputPort("desired_state_velocity"), integrator.desired_state_velocity_input)
+    balancer = balancing.balancer
+    builder.Connect(integrator.pose_outputs["com"], balancer.desired_com_pose_input)
+    builder.Connect(integrator.pose_outputs["right_hand"], balancer.desired_right_hand_pose_input)
+    builder.Connect(integrator.pose_outputs["left_hand"], balancer.desired_left_hand_pose_input)
+
+    operator = None
+    if config.operator == "external":
+        builder.ExportInput(master.GetInputPort("operator_force"), "operator_force")
+        clutch = builder.AddNamedSystem("no_clutch", ConstantVectorSource(np.zeros(2)))
+        clock = builder.AddNamedSystem("operator_clock", ClockSource())
+        builder.Connect(clutch.get_output_port(), master.GetInputPort("clutch"))
+        builder.Connect(clock.time_output, master.GetInputPort("operator_sample_time"))
+    else:
+        if config.operator == "scripted":
+            operator = ScriptedOperator(config.scripted, handles0)
+        elif config.operator == "interactive":
+            if meshcat is None:
+                meshcat = Meshcat()
+            operator = MeshcatOperator(meshcat, handles0, config.interactive)
+        else:
+            operator = ReplayOperator(config.replay_file)
+        builder.AddNamedSystem("operator", operator)
+        for name in ("handle_positions", "handle_quaternions", "handle_twists"):
+            if operator.HasInputPort(name):
+                builder.Connect(master.GetOutputPort(name), operator.GetInputPort(name))
+        if operator.HasInputPort("haptic_force"):
+            builder.Connect(haptics.GetOutputPort("feedback_force"), operator.GetInputPort("haptic_force"))
+        for name in ("operator_force", "clutch", "operator_sample_time"):
+            builder.Connect(operator.GetOutputPort(name), master.GetInputPort(name))
+        builder.ExportOutput(operator.GetOutputPort("operator_force"), "operator_force")
+    builder.ExportOutput(master.GetOutputPort("handle_twists"), "master_twist")
+
+    visualizer = None
+    if meshcat is not None:
+        if balancing.balance_visualizer is not None:
+            builder.Connect(haptics.GetOutputPort("alpha"), balancing.balance_visualizer.GetInputPort("alpha"))
+        visualizer = builder.AddNamedSystem("teleop_visualizer", TeleopVisualizer(meshcat))
+        builder.Connect(integrator.desired_positions_output, visualizer.desired_positions_input)
+        builder.Connect(master.GetOutputPort("handle_positions"), visualizer.handle_positions_input)
+        builder.Connect(master.GetOutputPort("handle_quaternions"), visualizer.handle_quaternions_input)
+        builder.Connect(haptics.GetOutputPort("feedback_force"), visualizer.feedback_force_input)
+    return TeleopSystems(balancing, master, operator, haptics, integrator, visualizer)
+
+
+def build_teleop_diagram(config: Scenario, *, meshcat: Meshcat | None = None) -> tuple[Diagram, TeleopSystems]:
+    """The whole closed loop of the paper's Fig. 2 as one Diagram, from a scenario.
+
+    ``config.teleop.enabled`` is implied. Every block is a named discrete system
+    with the plant's period, so one step of the Diagram is one discrete-time map.
+    """
+    config.teleop.enabled = True
+    validate_scenario(config)
+    builder = DiagramBuilder()
+    balancing = add_balancing_systems(builder, config, meshcat=meshcat, scripted_targets=False)
+    systems = add_teleop_systems(builder, config, balancing, meshcat=meshcat)
+    diagram = builder.Build()
+    diagram.set_name("teleop_drake")
+    return diagram, systems
