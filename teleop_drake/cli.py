@@ -1,6 +1,7 @@
 """The ``teleop-drake`` command line.
 
     teleop-drake run [SCENARIO] [--duration S] [--output DIR] [--realtime R] [--no-meshcat]
+    teleop-drake diagram [--output DIR] [--no-svg]
     teleop-drake bench [--duration S]
 
 A user's mistake (a bad file, field or value) is printed on one line, with
@@ -64,6 +65,10 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--model", default=None, help="robot model file (URDF)")
     run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
 
+    diagram = sub.add_parser("diagram", help="write the block diagrams (Graphviz source and SVG) to diagrams/")
+    diagram.add_argument("--output", default=None, help="folder (default diagrams/ in the repository)")
+    diagram.add_argument("--no-svg", action="store_true", help="only the Graphviz sources")
+
     bench = sub.add_parser("bench", help="print real-time factors and QP solve times, measured in one run")
     bench.add_argument("--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)")
     return parser
@@ -91,6 +96,12 @@ def main(argv: list[str] | None = None) -> int:
             )
             result = run_scenario(scenario, options)
             return 0 if result.summary["ending"] in ("finished", "fell", "operator_fault") else 1
+        if args.command == "diagram":
+            from teleop_drake.diagrams import DIAGRAM_DIR, export_diagrams
+
+            paths = export_diagrams(args.output or DIAGRAM_DIR, svg=not args.no_svg)
+            print(f"wrote {len(paths)} files to {paths[0].parent}/")
+            return 0
         if args.command == "bench":
             from teleop_drake.bench import run_benchmarks
 
