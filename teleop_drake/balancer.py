@@ -22,7 +22,6 @@ posture term acts in the one-dimensional null space of all four end-effector
 tasks (the internal degree of freedom): it changes no end-effector wrench.
 """
 
-from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
@@ -39,8 +38,8 @@ from teleop_drake.model import actuated_joint_indices
 from teleop_drake.wrench_distribution import (
     CopRectangle,
     WrenchDistributionQP,
-    foot_wrench_map,
-    gravity_compensation_wrench,
+    foot_wrench_map,  # noqa: F401 (re-exported: the law writes A = [A_r, A_l] out itself)
+    gravity_compensation_wrench,  # noqa: F401 (re-exported)
 )
 
 GRAVITY_M_S2 = 9.81
@@ -194,70 +193,248 @@ def compute_balancer_command(
     actuator_v_indices: np.ndarray,
 ) -> BalancerCommand:
     """The balancer's law, eq. (5)-(7), for one instant. Pure apart from updating the QP in place."""
-    F_c = compliance_wrench(
-        X_WCd,
-        kin.X_WC,
-        kin.V_WC,
-        np.asarray(config.com_rotational_stiffness_N_m_per_rad),
-        np.asarray(config.com_rotational_damping_N_m_s_per_rad),
-        np.asarray(config.com_stiffness_N_per_m),
-        np.asarray(config.com_damping_N_s_per_m),
+    desired = (X_WCd, X_WHd["right_hand"], X_WHd["left_hand"])
+    return _BalancerLaw(config, torque_limits, actuator_v_indices).command(
+        kin, desired, [X.GetAsMatrix4().tolist() for X in desired], qp, np.asarray(q_posture, float)
     )
-    b = gravity_compensation_wrench(kin.mass_kg, GRAVITY_M_S2) + F_c
-    tau_v = np.zeros(len(kin.v) - 6)
-    W_hands = []
-    for hand in HANDS:
-        ee = kin.end_effectors[hand]
-        W = compliance_wrench(
-            X_WHd[hand],
-            ee.X_WE,
-            ee.V_WE,
-            np.asarray(config.hand_rotational_stiffness_N_m_per_rad),
-            np.asarray(config.hand_rotational_damping_N_m_s_per_rad),
-            np.asarray(config.hand_stiffness_N_per_m),
-            np.asarray(config.hand_damping_N_s_per_m),
+
+
+_fma = getattr(math, "fma", None)  # Python >= 3.13
+
+try:
+    from numpy.linalg._umath_linalg import solve1 as _solve1
+except ImportError:  # pragma: no cover - numpy without it: its public solve
+    _solve1 = None
+
+#: The end effectors' order in the stacks the law works on: the feet, then the hands.
+_EE_ORDER = FEET + HANDS
+
+
+class _BalancerLaw:
+    """compute_balancer_command with its constants (gains, limits, index maps) computed once.
+
+    The small 3- and 6-vectors (spring errors, wrenches, the foot-wrench map A) are worked
+    out on Python floats, the large products (the QP's cost, J^T w, the null space) with
+    numpy on whole stacks: per step, each numpy or pydrake call costs more than its flops.
+    """
+
+    def __init__(self, config: BalancerConfig, torque_limits: np.ndarray, actuator_v_indices: np.ndarray):
+        def floats(name):
+            return [float(x) for x in getattr(config, name)]
+
+        # [tau; f] gains of the CoM frame's, the right and the left hand's spring-dampers.
+        hand_k = floats("hand_rotational_stiffness_N_m_per_rad") + floats("hand_stiffness_N_per_m")
+        hand_d = floats("hand_rotational_damping_N_m_s_per_rad") + floats("hand_damping_N_s_per_m")
+        self.stiffness = (
+            floats("com_rotational_stiffness_N_m_per_rad") + floats("com_stiffness_N_per_m") + hand_k + hand_k
         )
-        W_hands.append(W)
-        b += ee.Ad.T @ W
-        tau_v += ee.Jbar.T @ W
-    A_blocks, R_blocks = [], []
-    for foot in FEET:
-        ee = kin.end_effectors[foot]
-        R_WS = ee.X_WE.rotation().matrix()
-        A_blocks.append(foot_wrench_map(R_WS, ee.X_WE.translation() - kin.p_WCm))
-        R_blocks.append(R_WS)
-    A = np.hstack(A_blocks)
-    solution = qp.solve(A, b, qp.default_wrenches(kin.mass_kg * GRAVITY_M_S2))
-    F_feet_W = np.zeros(12)
-    for k, foot in enumerate(FEET):
-        R = R_blocks[k]
-        F_S = solution.F_S[6 * k : 6 * k + 6]
-        F_W = np.concatenate([R @ F_S[:3], R @ F_S[3:]])
-        F_feet_W[6 * k : 6 * k + 6] = F_W
-        tau_v -= kin.end_effectors[foot].Jbar.T @ F_W
-    # Posture in the null space of every end-effector task (the internal DoF).
-    q_joints = kin.q[7:]
-    tau_posture = config.posture_stiffness_N_m_per_rad * (q_posture - q_joints) - (
-        config.posture_damping_N_m_s_per_rad * kin.v[6:]
-    )
-    Jbar_stack = np.vstack([kin.end_effectors[name].Jbar for name in FEET + HANDS])
-    N = null_space_direction(Jbar_stack)
-    tau_v += N @ (N.T @ tau_posture)
-    u = tau_v[actuator_v_indices - 6]
-    u_clipped = np.minimum(np.maximum(u, -torque_limits), torque_limits)
-    return BalancerCommand(
-        joint_torques=u_clipped,
-        joint_torques_unclipped=u,
-        saturated=int(np.count_nonzero(np.abs(u) >= torque_limits)),
-        F_c=F_c,
-        W_hands=np.concatenate(W_hands),
-        F_feet_S=solution.F_S,
-        F_feet_W=F_feet_W,
-        residual=solution.residual,
-        qp_status=solution.status,
-        qp_iterations=solution.iterations,
-        qp_solve_us=solution.solve_us,
-    )
+        self.damping = floats("com_rotational_damping_N_m_s_per_rad") + floats("com_damping_N_s_per_m") + hand_d + hand_d
+        self.kp = config.posture_stiffness_N_m_per_rad
+        self.kd = config.posture_damping_N_m_s_per_rad
+        self.limit_list = [float(x) for x in torque_limits]
+        self.joint_index = np.asarray(actuator_v_indices) - 6
+        self._qp_key = None  # (qp, its Q, mass) for which F_def and Q F_def hold
+
+    def command(self, kin: RobotKinematics, desired, desired_M, qp: WrenchDistributionQP, q_posture):
+        """desired: X_WCd, X_WRd, X_WLd; desired_M: the same as nested lists (GetAsMatrix4().tolist())."""
+        ees = kin.end_effectors
+        right_hand, left_hand = ees["right_hand"], ees["left_hand"]
+        stack = getattr(kin, "_ee_stack", None)
+        if stack is not None and stack[0] == _EE_ORDER:
+            J_nu = stack[2]
+            V = kin.V_WC.tolist() + stack[3][12:24].tolist()
+        else:
+            J_nu = np.concatenate([ees[name].J_nu for name in _EE_ORDER])
+            V = kin.V_WC.tolist() + right_hand.V_WE.tolist() + left_hand.V_WE.tolist()
+        c0, c1, c2 = kin.p_WCm.tolist()
+        # The CoM frame (pelvis orientation at the CoM) and the hands, as nested lists.
+        M_C = kin.X_WC.GetAsMatrix4().tolist()
+        M_R = right_hand.X_WE.GetAsMatrix4().tolist()
+        M_L = left_hand.X_WE.GetAsMatrix4().tolist()
+
+        # The spring-dampers' errors [rotation vector; position] of the CoM frame and the hands,
+        # then their wrenches F_c, W_right, W_left (compliance_wrench).
+        e = []
+        for M_D, M_B in ((desired_M[0], M_C), (desired_M[1], M_R), (desired_M[2], M_L)):
+            e += _rotation_error(M_D, M_B)
+            e += (M_D[0][3] - M_B[0][3], M_D[1][3] - M_B[1][3], M_D[2][3] - M_B[2][3])
+        W = [k * x - d * v for k, x, d, v in zip(self.stiffness, e, self.damping, V, strict=True)]
+
+        # b = g_c + F_c + Ad_hands^T W_hands, Ad^T [tau; f] = [tau + r x f; f] with r = p_WH - p_WCm.
+        mass_kg = kin.mass_kg
+        weight_N = mass_kg * GRAVITY_M_S2
+        b0, b1, b2, b3, b4, b5 = W[0], W[1], W[2], W[3], W[4], weight_N + W[5]
+        for M, k in ((M_R, 6), (M_L, 12)):
+            rx, ry, rz = M[0][3] - c0, M[1][3] - c1, M[2][3] - c2
+            tx, ty, tz, fx, fy, fz = W[k : k + 6]
+            b0 += tx + (ry * fz - rz * fy)
+            b1 += ty + (rz * fx - rx * fz)
+            b2 += tz + (rx * fy - ry * fx)
+            b3 += fx
+            b4 += fy
+            b5 += fz
+        # b and -2 b (the QP's linear term is -2 (Q F_def + A^T b)).
+        b_both = np.fromiter((b0, b1, b2, b3, b4, b5, -2.0 * b0, -2.0 * b1, -2.0 * b2, -2.0 * b3, -2.0 * b4, -2.0 * b5), float, 12)
+        b = b_both[:6]
+
+        # A = [A_r, A_l], A_k = [[R, [r]x R], [0, R]] with r = p_WS - p_WCm (foot_wrench_map).
+        M_r = ees["right_foot"].X_WE.GetAsMatrix4().tolist()
+        M_l = ees["left_foot"].X_WE.GetAsMatrix4().tolist()
+        top = ([], [], [])
+        for M in (M_r, M_l):
+            R0, R1, R2 = M[0], M[1], M[2]
+            rx, ry, rz = R0[3] - c0, R1[3] - c1, R2[3] - c2
+            top[0].extend((R0[0], R0[1], R0[2], ry * R2[0] - rz * R1[0], ry * R2[1] - rz * R1[1], ry * R2[2] - rz * R1[2]))
+            top[1].extend((R1[0], R1[1], R1[2], rz * R0[0] - rx * R2[0], rz * R0[1] - rx * R2[1], rz * R0[2] - rx * R2[2]))
+            top[2].extend((R2[0], R2[1], R2[2], rx * R1[0] - ry * R0[0], rx * R1[1] - ry * R0[1], rx * R1[2] - ry * R0[2]))
+        A = np.fromiter(
+            (
+                *top[0], *top[1], *top[2],
+                0.0, 0.0, 0.0, M_r[0][0], M_r[0][1], M_r[0][2], 0.0, 0.0, 0.0, M_l[0][0], M_l[0][1], M_l[0][2],
+                0.0, 0.0, 0.0, M_r[1][0], M_r[1][1], M_r[1][2], 0.0, 0.0, 0.0, M_l[1][0], M_l[1][1], M_l[1][2],
+                0.0, 0.0, 0.0, M_r[2][0], M_r[2][1], M_r[2][2], 0.0, 0.0, 0.0, M_l[2][0], M_l[2][1], M_l[2][2],
+            ),
+            float,
+            72,
+        ).reshape(6, 12)
+
+        key = self._qp_key
+        if key is None or key[0] is not qp or key[1] is not qp.Q or key[2] != mass_kg:
+            F_def = qp.default_wrenches(weight_N)
+            self._qp_key = key = (qp, qp.Q, mass_kg, F_def, -2.0 * (qp.Q @ F_def))
+        g = A.T @ b_both[6:]
+        g += key[4]
+        solution = qp._solve(A, b, key[3], g)
+
+        # The foot wrenches in the world; w = [-F_r,W; -F_l,W; W_right; W_left] for Jbar^T w.
+        F = solution.F_S.tolist()
+        F_W = []
+        for k, M in enumerate((M_r, M_l)):
+            R0, R1, R2 = M[0], M[1], M[2]
+            for j in (6 * k, 6 * k + 3):
+                x, y, z = F[j], F[j + 1], F[j + 2]
+                F_W += (R0[0] * x + R0[1] * y + R0[2] * z, R1[0] * x + R1[1] * y + R1[2] * z, R2[0] * x + R2[1] * y + R2[2] * z)
+        w = [-f for f in F_W]
+        w += W[6:]
+
+        # Posture in the null space of every end-effector task (the internal DoF): with m spanning
+        # it, N N^T tau_posture = m (m . tau_posture) / |m|^2, appended to J^T w as one more row.
+        null_row = _null_direction_row(J_nu)
+        q_joints, v_joints = kin.q[7:], kin.v[6:]
+        if null_row is None:
+            N = null_space_direction(J_nu[:, 6:])
+            tau_v = np.fromiter(w, float, len(w)) @ J_nu[:, 6:]
+            tau_v += N @ (N.T @ (self.kp * (q_posture - q_joints) - self.kd * v_joints))
+        else:
+            J_aug, m_norm_sq = null_row
+            m = J_aug[-1]
+            sigma = (self.kp * float((q_posture - q_joints) @ m) - self.kd * float(v_joints @ m)) / m_norm_sq
+            w.append(sigma)
+            tau_v = np.fromiter(w, float, len(w)) @ J_aug
+        u = tau_v[self.joint_index]
+
+        # The torque limits (np.minimum(np.maximum(u, -limit), limit)) and the joints at them.
+        clipped, saturated = [], 0
+        for x, limit in zip(u.tolist(), self.limit_list, strict=True):
+            if x >= limit:
+                clipped.append(limit)
+                saturated += 1
+            elif x <= -limit:
+                clipped.append(-limit)
+                saturated += 1
+            else:
+                clipped.append(x)
+        W = np.fromiter(W, float, 18)
+        return BalancerCommand(
+            joint_torques=np.fromiter(clipped, float, len(clipped)),
+            joint_torques_unclipped=u,
+            saturated=saturated,
+            F_c=W[:6],
+            W_hands=W[6:],
+            F_feet_S=solution.F_S,
+            F_feet_W=np.fromiter(F_W, float, 12),
+            residual=solution.residual,
+            qp_status=solution.status,
+            qp_iterations=solution.iterations,
+            qp_solve_us=solution.solve_us,
+        )
+
+
+def _rotation_error(D: list, B: list) -> tuple[float, float, float]:
+    """rotation_error_W on nested lists (rows of R_WD and R_WB; extra columns ignored):
+    log(R_WD R_WB^T) by Drake's RotationMatrix.ToQuaternion and Eigen's AngleAxis."""
+    d0, d1, d2 = D[0], D[1], D[2]
+    b0, b1, b2 = B[0], B[1], B[2]
+    # M = R_WD R_WB^T, with Drake's rounding (fused multiply-adds) where Python has them: for
+    # nearly equal rotations M's off-diagonal part is all the error there is.
+    if _fma is not None:
+        m00 = _fma(d0[2], b0[2], _fma(d0[1], b0[1], d0[0] * b0[0]))
+        m01 = _fma(d0[2], b1[2], _fma(d0[1], b1[1], d0[0] * b1[0]))
+        m02 = _fma(d0[2], b2[2], _fma(d0[1], b2[1], d0[0] * b2[0]))
+        m10 = _fma(d1[2], b0[2], _fma(d1[1], b0[1], d1[0] * b0[0]))
+        m11 = _fma(d1[2], b1[2], _fma(d1[1], b1[1], d1[0] * b1[0]))
+        m12 = _fma(d1[2], b2[2], _fma(d1[1], b2[1], d1[0] * b2[0]))
+        m20 = _fma(d2[2], b0[2], _fma(d2[1], b0[1], d2[0] * b0[0]))
+        m21 = _fma(d2[2], b1[2], _fma(d2[1], b1[1], d2[0] * b1[0]))
+        m22 = _fma(d2[2], b2[2], _fma(d2[1], b2[1], d2[0] * b2[0]))
+    else:  # pragma: no cover - Python < 3.13
+        m00 = d0[0] * b0[0] + d0[1] * b0[1] + d0[2] * b0[2]
+        m01 = d0[0] * b1[0] + d0[1] * b1[1] + d0[2] * b1[2]
+        m02 = d0[0] * b2[0] + d0[1] * b2[1] + d0[2] * b2[2]
+        m10 = d1[0] * b0[0] + d1[1] * b0[1] + d1[2] * b0[2]
+        m11 = d1[0] * b1[0] + d1[1] * b1[1] + d1[2] * b1[2]
+        m12 = d1[0] * b2[0] + d1[1] * b2[1] + d1[2] * b2[2]
+        m20 = d2[0] * b0[0] + d2[1] * b0[1] + d2[2] * b0[2]
+        m21 = d2[0] * b1[0] + d2[1] * b1[1] + d2[2] * b1[2]
+        m22 = d2[0] * b2[0] + d2[1] * b2[1] + d2[2] * b2[2]
+    # The quaternion (w, x, y, z), unnormalised, from the largest of the trace and the diagonal.
+    trace = m00 + m11 + m22
+    if trace >= m00 and trace >= m11 and trace >= m22:
+        w, x, y, z = 1.0 + trace, m21 - m12, m02 - m20, m10 - m01
+    elif m00 >= m11 and m00 >= m22:
+        w, x, y, z = m21 - m12, 1.0 - (trace - 2.0 * m00), m01 + m10, m02 + m20
+    elif m11 >= m22:
+        w, x, y, z = m02 - m20, m01 + m10, 1.0 - (trace - 2.0 * m11), m12 + m21
+    else:
+        w, x, y, z = m10 - m01, m02 + m20, m12 + m21, 1.0 - (trace - 2.0 * m22)
+    # Normalised with w >= 0, then the angle 2 atan2(|v|, w) about v / |v|.
+    scale = (-1.0 if w < 0.0 else 1.0) / math.sqrt(x * x + y * y + z * z + w * w)
+    w, x, y, z = w * scale, x * scale, y * scale, z * scale
+    n = math.sqrt(x * x + y * y + z * z)
+    if n == 0.0:
+        return (0.0, 0.0, 0.0)
+    angle = 2.0 * math.atan2(n, abs(w))
+    return (x / n * angle, y / n * angle, z / n * angle)
+
+
+def _null_direction_row(J_nu: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """([J_nu[:, 6:]; m], |m|^2) with m = -(1, x), the unnormalised direction of null_space_direction's
+    fast solve (pivot 0) spanning the null space of Jbar^T, as a last row; None where that function
+    would take its QR fallback (other sizes, a singular or ill-posed solve)."""
+    rows, cols = J_nu.shape
+    if cols - 6 != rows + 1:
+        return None
+    if _solve1 is None:
+        try:
+            x = np.linalg.solve(J_nu[:, 7:], J_nu[:, 6])
+        except np.linalg.LinAlgError:
+            return None
+    else:
+        # np.linalg.solve's own kernel without its Python wrapper (which costs more than the
+        # 24 x 24 solve inside a simulation step). A singular matrix gives NaN, caught below
+        # (numpy flags it as an invalid value: a RuntimeWarning, or an error under np.errstate).
+        try:
+            x = _solve1(J_nu[:, 7:], J_nu[:, 6])  # = -x of null_space_direction
+        except FloatingPointError:
+            return None
+    x_norm_sq = float(x @ x)  # NaN or inf unless every entry is finite (and not huge)
+    if not math.sqrt(x_norm_sq) < 1e6:
+        return None
+    J_aug = np.empty((rows + 1, cols - 6))
+    J_aug[:rows] = J_nu[:, 6:]
+    J_aug[rows, 0] = -1.0
+    J_aug[rows, 1:] = x
+    return J_aug, 1.0 + x_norm_sq
 
 
 def _pose_to_vector(X: RigidTransform) -> np.ndarray:
@@ -338,6 +515,7 @@ class ComplianceBalancer(LeafSystem):
         )
         _, self._v_idx = actuated_joint_indices(plant)
         self._limits = np.array([plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()])
+        self._law = _BalancerLaw(config, self._limits, self._v_idx)
         self._q_posture = self.DeclareNumericParameter(BasicVector(np.asarray(q_posture, float)))
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(RobotKinematics.__new__(RobotKinematics))
@@ -347,21 +525,32 @@ class ComplianceBalancer(LeafSystem):
         initial = np.concatenate([_pose_to_vector(initial_desired_poses[name]) for name in POSE_INPUTS])
         self._held_poses = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(time_step_s, 0.0, self._update_held_poses)
-        tickets = {self.input_port_ticket(p.get_index()) for p in [self.robot_kinematics_input, *self._pose_inputs]}
-        tickets |= {
-            self.discrete_state_ticket(self._held_poses),
+        # The desired poses in use (validated once per step: the command and the held-pose
+        # update both read them), then the command from them and the kinematics.
+        pose_tickets = {self.input_port_ticket(p.get_index()) for p in self._pose_inputs}
+        pose_tickets.add(self.discrete_state_ticket(self._held_poses))
+        self._poses_cache = self.DeclareCacheEntry(
+            description="desired poses in use",
+            value_producer=ValueProducer(allocate=AbstractValue.Make((None, None, None, None)).Clone, calc=self._calc_poses),
+            prerequisites_of_calc=pose_tickets,
+        )
+        tickets = {
+            self.input_port_ticket(self.robot_kinematics_input.get_index()),
+            self._poses_cache.ticket(),
             self.numeric_parameter_ticket(NumericParameterIndex(self._q_posture)),
         }
         self._command_cache = self.DeclareCacheEntry(
             description="balancer command",
-            value_producer=ValueProducer(allocate=AbstractValue.Make((None, None, None)).Clone, calc=self._calc_command),
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(BalancerCommand.__new__(BalancerCommand)).Clone, calc=self._calc_command
+            ),
             prerequisites_of_calc=tickets,
         )
         after = {self._command_cache.ticket()}
 
         def vector_output(name, size, getter):
             return self.DeclareVectorOutputPort(
-                name, size, lambda context, out: out.SetFromVector(getter(self._command_cache.Eval(context)[0])),
+                name, size, lambda context, out: out.SetFromVector(getter(self._command_cache.Eval(context))),
                 prerequisites_of_calc=after,
             )
 
@@ -372,48 +561,61 @@ class ComplianceBalancer(LeafSystem):
             "qp_status", 3, lambda c: np.array([c.qp_status, c.qp_iterations, c.qp_solve_us], float)
         )
         self.torque_saturation_output = vector_output("torque_saturation", 1, lambda c: np.array([c.saturated], float))
+        # These two need the poses only, not the command.
         self.desired_pose_invalid_output = self.DeclareVectorOutputPort(
             "desired_pose_invalid", 3,
-            lambda context, out: out.SetFromVector(self._command_cache.Eval(context)[1]),
-            prerequisites_of_calc=after,
+            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[2]),
+            prerequisites_of_calc={self._poses_cache.ticket()},
         )
         self.com_compliance_wrench_output = vector_output("com_compliance_wrench", 6, lambda c: c.F_c)
         self.desired_positions_output = self.DeclareVectorOutputPort(
             "desired_positions_W", 9,
-            lambda context, out: out.SetFromVector(self._command_cache.Eval(context)[2]),
-            prerequisites_of_calc=after,
+            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[3][_POSITION_INDICES]),
+            prerequisites_of_calc={self._poses_cache.ticket()},
         )
-
-    def _valid_poses(self, context) -> tuple[list[RigidTransform], np.ndarray]:
-        held = context.get_discrete_state(self._held_poses).get_value()
-        poses, invalid = [], np.zeros(3)
-        for i, port in enumerate(self._pose_inputs):
-            X = port.Eval(context)
-            if _pose_is_valid(X):
-                poses.append(X)
-            else:
-                poses.append(_vector_to_pose(held[12 * i : 12 * i + 12]))
-                invalid[i] = 1.0
-        return poses, invalid
 
     def _update_held_poses(self, context, discrete_state):
-        poses, _ = self._valid_poses(context)  # cheap next to the command; keeps the update self-contained
-        discrete_state.get_mutable_vector(self._held_poses).SetFromVector(
-            np.concatenate([_pose_to_vector(X) for X in poses])
-        )
+        discrete_state.get_mutable_vector(self._held_poses).SetFromVector(self._poses_cache.Eval(context)[3])
+
+    def _calc_poses(self, context, value):
+        """The desired poses in use: each input pose, or the held one where it is not finite.
+
+        Value: (poses, their 4 x 4 matrices as nested lists, the invalid flags (3), the held-pose
+        vector (36) for the next state); the command and the held-pose update both read it.
+        """
+        poses, matrices, held_flat, invalid = [], [], [], _ALL_VALID
+        held = None
+        for i, port in enumerate(self._pose_inputs):
+            X = port.Eval(context)
+            M = X.GetAsMatrix4().tolist()
+            # A sum is finite when every entry is (the exact test only where it is not).
+            if not (math.isfinite(sum(M[0]) + sum(M[1]) + sum(M[2])) or _pose_is_valid(X)):
+                if held is None:
+                    held = context.get_discrete_state(self._held_poses).get_value()
+                    invalid = np.zeros(3)
+                X = _vector_to_pose(held[12 * i : 12 * i + 12])
+                M = X.GetAsMatrix4().tolist()
+                invalid[i] = 1.0
+            poses.append(X)
+            matrices.append(M)
+            # _pose_to_vector: p, then R row by row.
+            held_flat += (M[0][3], M[1][3], M[2][3], *M[0][:3], *M[1][:3], *M[2][:3])
+        value.set_value((poses, matrices, invalid, np.fromiter(held_flat, float, 36)))
 
     def _calc_command(self, context, value):
-        kin = self.robot_kinematics_input.Eval(context)
-        (X_WCd, X_WRd, X_WLd), invalid = self._valid_poses(context)
-        command = compute_balancer_command(
-            kin,
-            X_WCd,
-            {"right_hand": X_WRd, "left_hand": X_WLd},
-            self._config,
-            self._qp,
-            context.get_numeric_parameter(self._q_posture).value(),
-            self._limits,
-            self._v_idx,
+        poses, matrices, _, _ = self._poses_cache.Eval(context)
+        value.set_value(
+            self._law.command(
+                self.robot_kinematics_input.Eval(context),
+                poses,
+                matrices,
+                self._qp,
+                context.get_numeric_parameter(self._q_posture).value(),
+            )
         )
-        positions = np.concatenate([X_WCd.translation(), X_WRd.translation(), X_WLd.translation()])
-        value.set_value((command, invalid, positions))
+
+
+#: The desired positions' entries of the held-pose vector (3 x (p, R)).
+_POSITION_INDICES = np.array([0, 1, 2, 12, 13, 14, 24, 25, 26])
+_ALL_VALID = np.zeros(3)
+_ALL_VALID.flags.writeable = False

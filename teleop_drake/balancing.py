@@ -19,8 +19,14 @@ from teleop_drake.balance_visualizer import BalanceVisualizer
 from teleop_drake.balancer import GRAVITY_M_S2, ComplianceBalancer
 from teleop_drake.diagram import add_standing_systems
 from teleop_drake.errors import UserError
-from teleop_drake.kinematics import FEET, HANDS, RobotKinematics, RobotKinematicsSystem, compute_robot_kinematics
-from teleop_drake.model import DEFAULT_KEYFRAME, DEFAULT_URDF, Keyframe
+from teleop_drake.kinematics import (
+    FEET,
+    HANDS,
+    RobotKinematics,
+    RobotKinematicsSystem,
+    compute_robot_kinematics,
+)
+from teleop_drake.model import DEFAULT_KEYFRAME, DEFAULT_URDF, REPO_ROOT, Keyframe
 from teleop_drake.scenario import Scenario, StanceConfig
 from teleop_drake.sources import PushSource, ScriptedTargets
 from teleop_drake.support_polygon_system import SupportPolygonSystem
@@ -47,6 +53,15 @@ class BalancingSystems:
     initial_kinematics: RobotKinematics
     cops: list[CopRectangle]
     weight_N: float
+
+
+def resolve_repo_path(path: str) -> Path:
+    """A scenario's file path: as given if it exists, else relative to the repository."""
+    candidate = Path(path)
+    if candidate.is_absolute() or candidate.exists():
+        return candidate
+    in_repo = REPO_ROOT / candidate
+    return in_repo if in_repo.exists() else candidate
 
 
 def stance_cops(stance: StanceConfig) -> list[CopRectangle]:
@@ -97,8 +112,8 @@ def add_balancing_systems(
         builder,
         controller=controller,
         plant_config=scenario.plant,
-        urdf=scenario.model or DEFAULT_URDF,
-        keyframe=Path(scenario.keyframe) if scenario.keyframe else DEFAULT_KEYFRAME,
+        urdf=resolve_repo_path(scenario.model) if scenario.model else DEFAULT_URDF,
+        keyframe=resolve_repo_path(scenario.keyframe) if scenario.keyframe else DEFAULT_KEYFRAME,
         meshcat=meshcat,
     )
     plant = standing.plant

@@ -4,6 +4,8 @@ Each figure is simulated time divided by wall time (higher is faster; 1.0 is
 real time), for the robot standing over the same simulated duration, without
 Meshcat. The baseline, "plant alone", is the plant with a joint PD made of
 Drake's C++ systems (no Python in the loop); later loops are compared with it.
+The foot-wrench QP's solve times are measured inside the balancer's loop and,
+per solver, on one fixed set of random demands.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Adder, ConstantVectorSource, MatrixGain, Saturation
+from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, MatrixGain, Saturation
 
 from teleop_drake.diagram import add_standing_systems
 from teleop_drake.model import actuated_joint_indices
@@ -63,15 +65,53 @@ def _build_stand_in():
     return builder.Build(), systems.plant
 
 
-def real_time_factor(diagram, plant, duration_s: float) -> tuple[float, float]:
-    """(real-time factor, final pelvis height in m) of simulating ``duration_s``."""
+def _build_balancer():
+    from teleop_drake.balancing import add_balancing_systems
+    from teleop_drake.scenario import load_scenario
+
+    builder = DiagramBuilder()
+    systems = add_balancing_systems(builder, load_scenario("stand"))
+    qp_log = LogVectorOutput(systems.balancer.qp_status_output, builder, 0.001)
+    diagram = builder.Build()
+    return diagram, systems.plant, qp_log
+
+
+def qp_solve_times(num_problems: int = 2000, seed: int = 0) -> dict[str, tuple[float, float]]:
+    """Median and 99th percentile solve time (us) of the foot-wrench QP per solver, on the
+    same random demands around standing (some beyond what the feet can give)."""
+    from teleop_drake.wrench_distribution import (
+        CopRectangle,
+        WrenchDistributionQP,
+        foot_wrench_map,
+        gravity_compensation_wrench,
+    )
+
+    rng = np.random.default_rng(seed)
+    cops = [CopRectangle(-0.03, 0.07, -0.05, 0.05)] * 2
+    A = np.hstack([foot_wrench_map(np.eye(3), np.array([0.0, y, -0.94])) for y in (-0.1, 0.1)])
+    weight = 76.4 * 9.81
+    demands = [
+        gravity_compensation_wrench(76.4) + rng.normal(0, 1, 6) * np.array([20, 20, 5, 30, 30, 50])
+        for _ in range(num_problems)
+    ]
+    out = {}
+    for solver in ("daqp", "osqp", "clarabel"):
+        qp = WrenchDistributionQP(cops, solver=solver)
+        F_def = qp.default_wrenches(weight)
+        times = [qp.solve(A, b, F_def).solve_us for b in demands]
+        out[solver] = (float(np.median(times)), float(np.percentile(times, 99)))
+    return out
+
+
+def real_time_factor(diagram, plant, duration_s: float):
+    """(real-time factor, final pelvis height in m, final context) of simulating ``duration_s``."""
     simulator = Simulator(diagram)
     simulator.Initialize()
     start = time.perf_counter()
     simulator.AdvanceTo(duration_s)
     wall = time.perf_counter() - start
     plant_context = plant.GetMyContextFromRoot(simulator.get_context())
-    return duration_s / wall, float(plant.GetPositions(plant_context)[6])
+    return duration_s / wall, float(plant.GetPositions(plant_context)[6]), simulator.get_context()
 
 
 def run_benchmarks(duration_s: float = 5.0) -> dict[str, float]:
@@ -79,15 +119,28 @@ def run_benchmarks(duration_s: float = 5.0) -> dict[str, float]:
     loops = {
         "plant alone (C++ joint PD)": _build_plant_alone,
         "plant + stand-in controller (Python)": _build_stand_in,
+        "plant + kinematics + balancer QP": _build_balancer,
     }
     results: dict[str, float] = {}
     print(f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster)")
+    in_loop_qp = None
     for name, build in loops.items():
-        diagram, plant = build()
-        rtf, pelvis_z = real_time_factor(diagram, plant, duration_s)
+        built = build()
+        diagram, plant = built[0], built[1]
+        rtf, pelvis_z, context = real_time_factor(diagram, plant, duration_s)
+        if len(built) > 2:
+            in_loop_qp = built[2].FindLog(context).data()[2]
         results[name] = rtf
         print(f"  {name:40s} {rtf:6.2f}x real time   (pelvis at {pelvis_z:.3f} m at the end)")
     base = results["plant alone (C++ joint PD)"]
     for name, rtf in results.items():
         print(f"  {name:40s} {rtf / base:6.2f} of plant alone")
+    if in_loop_qp is not None:
+        print(
+            f"foot-wrench QP inside the balancer loop ({len(in_loop_qp)} solves): "
+            f"median {np.median(in_loop_qp):.1f} us, 99th percentile {np.percentile(in_loop_qp, 99):.1f} us"
+        )
+    print("foot-wrench QP on 2000 random demands around standing, per solver (same problems):")
+    for solver, (median, p99) in qp_solve_times().items():
+        print(f"  {solver:10s} median {median:7.1f} us   99th percentile {p99:7.1f} us")
     return results

@@ -1,6 +1,7 @@
 """The ``teleop-drake`` command line.
 
     teleop-drake run [SCENARIO] [--duration S] [--output DIR] [--realtime R] [--no-meshcat]
+    teleop-drake experiments [--output DIR] [--duration S]
     teleop-drake diagram [--output DIR] [--no-svg]
     teleop-drake bench [--duration S]
 
@@ -65,6 +66,12 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--model", default=None, help="robot model file (URDF)")
     run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
 
+    experiments = sub.add_parser(
+        "experiments", help="run the paper's experiments I-III and write results.md beside the paper's numbers"
+    )
+    experiments.add_argument("--output", default="output/experiments", help="folder (default output/experiments)")
+    experiments.add_argument("--duration", type=_duration, default=None, help="simulated seconds per experiment")
+
     diagram = sub.add_parser("diagram", help="write the block diagrams (Graphviz source and SVG) to diagrams/")
     diagram.add_argument("--output", default=None, help="folder (default diagrams/ in the repository)")
     diagram.add_argument("--no-svg", action="store_true", help="only the Graphviz sources")
@@ -93,9 +100,16 @@ def main(argv: list[str] | None = None) -> int:
                 output_dir=args.output or f"output/{Path(args.scenario).stem}",
                 realtime_rate=args.realtime,
                 meshcat=not args.no_meshcat,
+                progress=True,
             )
             result = run_scenario(scenario, options)
-            return 0 if result.summary["ending"] in ("finished", "fell", "operator_fault") else 1
+            return 0 if result.summary["ending"] in ("finished", "fell", "lost_balance", "operator_fault") else 1
+        if args.command == "experiments":
+            from teleop_drake.experiments import run_experiments
+
+            results = run_experiments(args.output, duration_s=args.duration)
+            print(f"wrote {args.output}/results.md ({len(results)} experiments)")
+            return 0
         if args.command == "diagram":
             from teleop_drake.diagrams import DIAGRAM_DIR, export_diagrams
 

@@ -25,10 +25,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 END_EFFECTOR_FRAMES = {
@@ -132,6 +132,11 @@ def paper_coordinates(J_Cm_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return S, S_inv
 
 
+_KV = JacobianWrtVariable.kV
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
+
 def compute_robot_kinematics(
     plant: MultibodyPlant, plant_context, frames: dict | None = None, mass_kg: float | None = None
 ) -> RobotKinematics:
@@ -141,39 +146,75 @@ def compute_robot_kinematics(
     pelvis's translational velocity is the identity), which is checked.
     """
     frames = frames or {name: plant.GetFrameByName(f) for name, f in END_EFFECTOR_FRAMES.items()}
-    world = plant.world_frame()
-    q = plant.GetPositions(plant_context)
-    v = plant.GetVelocities(plant_context)
-    p_WCm = plant.CalcCenterOfMassPositionInWorld(plant_context)
-    J_Cm_v = plant.CalcJacobianCenterOfMassTranslationalVelocity(plant_context, JacobianWrtVariable.kV, world, world)
-    if np.abs(J_Cm_v[:, 3:6] - _I3).max() > 1e-9:
-        raise ValueError("the CoM Jacobian's translational base block is not the identity")
-    nu = v.copy()
-    nu[3:6] = J_Cm_v @ v
-    X_WP = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("pelvis"))
-    X_WC = RigidTransform(X_WP.rotation(), p_WCm)
-    end_effectors = {}
-    for name, frame in frames.items():
-        J_v = plant.CalcJacobianSpatialVelocity(plant_context, JacobianWrtVariable.kV, frame, np.zeros(3), world, world)
-        end_effectors[name] = EndEffectorState(
-            X_WE=plant.CalcRelativeTransform(plant_context, world, frame),
-            V_WE=J_v @ v,
-            J_v=J_v,
-            J_nu=jacobian_in_paper_coordinates(J_v, J_Cm_v),
-        )
-    return RobotKinematics(
-        time_s=plant_context.get_time(),
-        q=q,
-        v=v,
-        nu=nu,
-        mass_kg=plant.CalcTotalMass(plant_context) if mass_kg is None else mass_kg,
-        p_WCm=p_WCm,
-        v_WCm=nu[3:6].copy(),
-        J_Cm_v=J_Cm_v,
-        X_WC=X_WC,
-        V_WC=nu[:6].copy(),
-        end_effectors=end_effectors,
+    return _compute_robot_kinematics(
+        plant,
+        plant_context,
+        tuple(frames),
+        tuple(frames.values()),
+        plant.CalcTotalMass(plant_context) if mass_kg is None else mass_kg,
+        plant.GetBodyByName("pelvis"),
+        plant.GetPositions(plant_context),
+        plant.GetVelocities(plant_context),
+        plant_context.get_time(),
+        True,
     )
+
+
+def _compute_robot_kinematics(
+    plant: MultibodyPlant,
+    plant_context,
+    names: tuple,
+    frames: tuple,
+    mass_kg: float,
+    pelvis,
+    q,
+    v,
+    time_s,
+    check,
+    world=None,
+    J_Cm_v=None,
+) -> RobotKinematics:
+    """compute_robot_kinematics with everything looked up beforehand (the per-step path).
+
+    J_Cm_v: the CoM Jacobian when the caller has it (see RobotKinematicsSystem), else Drake's.
+    The end effectors' Jacobians and velocities are computed as one stack
+    (6 rows per end effector, in ``names`` order); each EndEffectorState holds
+    views of it, and the stacks are kept on the result as ``_ee_stack`` =
+    (names, J_v, J_nu, V) for the balancer.
+    """
+    if world is None:
+        world = plant.world_frame()
+    p_WCm = plant.CalcCenterOfMassPositionInWorld(plant_context)
+    if J_Cm_v is None:
+        J_Cm_v = plant.CalcJacobianCenterOfMassTranslationalVelocity(plant_context, _KV, world, world)
+    if check and np.abs(J_Cm_v[:, 3:6] - _I3).max() > 1e-9:
+        raise ValueError("the CoM Jacobian's translational base block is not the identity")
+    X_WC = RigidTransform(plant.EvalBodyPoseInWorld(plant_context, pelvis).rotation(), p_WCm)
+    # One stack [J_Cm; J_v of each end effector], so that one product gives v_WCm and every V_WE.
+    J_all = np.concatenate(
+        [J_Cm_v]
+        + [plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, _ZERO3, world, world) for frame in frames]
+    )
+    J_v = J_all[3:]
+    V_all = J_all @ v
+    V = V_all[3:]
+    nu = v.copy()
+    nu[3:6] = V_all[:3]
+    # jacobian_in_paper_coordinates in one product: J_nu = J_v - J_lin J_Cm, then the
+    # translational base columns (where J_Cm is I) set back to J_v's.
+    J_lin = J_v[:, 3:6]
+    J_nu = J_v - J_lin @ J_Cm_v
+    J_nu[:, 3:6] = J_lin
+    end_effectors = {}
+    for k, name in enumerate(names):
+        rows = slice(6 * k, 6 * k + 6)
+        end_effectors[name] = EndEffectorState(
+            plant.CalcRelativeTransform(plant_context, world, frames[k]), V[rows], J_v[rows], J_nu[rows]
+        )
+    # v_WCm: the CoM velocity row of the product (the same numbers as nu[3:6], not a view of nu).
+    kin = RobotKinematics(time_s, q, v, nu, mass_kg, p_WCm, V_all[:3], J_Cm_v, X_WC, nu[:6].copy(), end_effectors)
+    kin._ee_stack = (names, J_v, J_nu, V)
+    return kin
 
 
 class RobotKinematicsSystem(LeafSystem):
@@ -216,45 +257,83 @@ class RobotKinematicsSystem(LeafSystem):
             value_producer=ValueProducer(allocate=scratch_model.Clone, calc=lambda context, value: None),
             prerequisites_of_calc={self.nothing_ticket()},
         )
+        self._names = tuple(self._frames)
+        self._frame_list = tuple(self._frames.values())
+        self._pelvis = plant.GetBodyByName("pelvis")
+        self._world = plant.world_frame()
+        self._nq = plant.num_positions()
+        self._check_base = True  # the base block's check is state-independent: once is enough
+        self._com_from_mass_matrix = False  # decided on the first computation
         state_ticket = {self.input_port_ticket(self.robot_state_input.get_index())}
-        self._kinematics_cache = self.DeclareCacheEntry(
-            description="robot kinematics",
-            value_producer=ValueProducer(
-                allocate=AbstractValue.Make(_placeholder()).Clone, calc=self._calc_kinematics
-            ),
-            prerequisites_of_calc=state_ticket,
-        )
+        # The output port's own cache holds the kinematics (no separate cache entry: one
+        # Python call per step fewer); the other outputs evaluate this port.
         self.robot_kinematics_output = self.DeclareAbstractOutputPort(
             "robot_kinematics",
             alloc=lambda: AbstractValue.Make(_placeholder()),
-            calc=self._copy_kinematics,
-            prerequisites_of_calc={self._kinematics_cache.ticket()},
+            calc=self._calc_kinematics,
+            prerequisites_of_calc=state_ticket,
         )
+        after = {self.robot_kinematics_output.cache_entry().ticket()}
         self.end_effector_positions_output = self.DeclareVectorOutputPort(
             "end_effector_positions_W",
             12,
             lambda context, output: output.SetFromVector(
                 np.concatenate(
-                    [self._kinematics_cache.Eval(context).end_effectors[n].X_WE.translation() for n in END_EFFECTOR_FRAMES]
+                    [
+                        self.robot_kinematics_output.Eval(context).end_effectors[n].X_WE.translation()
+                        for n in END_EFFECTOR_FRAMES
+                    ]
                 )
             ),
-            prerequisites_of_calc={self._kinematics_cache.ticket()},
+            prerequisites_of_calc=after,
         )
         self.com_position_output = self.DeclareVectorOutputPort(
             "com_position_W",
             3,
-            lambda context, output: output.SetFromVector(self._kinematics_cache.Eval(context).p_WCm),
-            prerequisites_of_calc={self._kinematics_cache.ticket()},
+            lambda context, output: output.SetFromVector(self.robot_kinematics_output.Eval(context).p_WCm),
+            prerequisites_of_calc=after,
         )
 
     def _calc_kinematics(self, context, value):
+        plant = self._plant
         plant_context = self._scratch_plant_context.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
-        plant_context.SetTime(context.get_time())
-        self._plant.SetPositionsAndVelocities(plant_context, self.robot_state_input.Eval(context))
-        value.set_value(compute_robot_kinematics(self._plant, plant_context, self._frames, self._mass_kg))
+        # A copy of the input (value() is a view of it), so q and v may be views of this.
+        x = self.robot_state_input.EvalBasicVector(context).value().copy()
+        plant.SetPositionsAndVelocities(plant_context, x)
+        # The CoM Jacobian from the mass matrix once that is known to give it (see _com_jacobian).
+        J_Cm_v = plant.CalcMassMatrix(plant_context)[3:6] / self._mass_kg if self._com_from_mass_matrix else None
+        nq = self._nq
+        kin = _compute_robot_kinematics(
+            plant,
+            plant_context,
+            self._names,
+            self._frame_list,
+            self._mass_kg,
+            self._pelvis,
+            x[:nq],
+            x[nq:],
+            context.get_time(),
+            self._check_base,
+            self._world,
+            J_Cm_v,
+        )
+        if self._check_base:
+            self._check_base = False
+            self._com_from_mass_matrix = _mass_matrix_gives_com_jacobian(plant, plant_context, kin)
+        value.set_value(kin)
 
-    def _copy_kinematics(self, context, output):
-        output.set_value(self._kinematics_cache.Eval(context))
+
+def _mass_matrix_gives_com_jacobian(plant: MultibodyPlant, plant_context, kin: RobotKinematics) -> bool:
+    """Whether the CoM Jacobian is rows 3-5 of the mass matrix over the mass, as for TORO.
+
+    With Drake's floating base (v[3:6] the pelvis origin's velocity in the world, which moves
+    every body one for one), the momentum conjugate to v[3:6] is the robot's linear momentum,
+    m v_WCm = m J_Cm v: rows 3-5 of M(q) are m J_Cm. CalcMassMatrix (composite bodies) costs a
+    sixth of CalcJacobianCenterOfMassTranslationalVelocity (a Jacobian per body). This checks
+    the identity on the first state (it is structural, not state-dependent) against Drake's.
+    """
+    J_mm = plant.CalcMassMatrix(plant_context)[3:6] / kin.mass_kg
+    return bool(np.abs(J_mm - kin.J_Cm_v).max() <= 1e-12 * max(1.0, np.abs(kin.J_Cm_v).max()))
 
 
 def _placeholder() -> RobotKinematics:

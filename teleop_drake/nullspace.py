@@ -44,8 +44,8 @@ class NullSpaceConfig:
     """
 
     enabled: bool = True
-    gain: float = 0.2
-    max_com_speed_m_s: float = 0.1
+    gain: float = 0.1
+    max_com_speed_m_s: float = 0.03
     max_com_angular_speed_rad_s: float = 0.2
     integrate_com_orientation: bool = True
     time_step_s: float = 0.001

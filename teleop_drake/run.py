@@ -28,10 +28,13 @@ from teleop_drake.balancing import add_balancing_systems
 from teleop_drake.errors import UserError
 from teleop_drake.monitors import ContactForceMonitor
 from teleop_drake.scenario import Scenario, validate_scenario
+from teleop_drake.support_polygon import signed_distance_to_edges
 from teleop_drake.wrench_distribution import constraint_violation
 
 #: The pelvis below this height (m) means the robot fell.
 FALL_PELVIS_HEIGHT_M = 0.55
+#: A foot whose ground force drops below this (N) has lost contact.
+LOST_CONTACT_FORCE_N = 5.0
 
 #: What log.npz holds (each sampled every log_period_s; time first).
 LOG_FIELDS = {
@@ -64,7 +67,9 @@ LOG_FIELDS = {
 }
 
 
-_OUTPUT_FILES = {"recording.html", "log.npz", "run.log", "summary.json", "operator_log.npz"}
+_OUTPUT_FILES = {
+    "recording.html", "log.npz", "run.log", "summary.json", "operator_log.npz", "fig_timeseries.png", "fig_sagittal.png",
+}
 
 
 @dataclass
@@ -77,6 +82,7 @@ class RunOptions:
         meshcat: serve the scene live in Meshcat and record it.
         log_period_s: sampling period of log.npz, s.
         duration_s: overrides the scenario's duration when set (> 0).
+        progress: show a progress bar on stderr once a run takes more than 2 s of wall time.
     """
 
     output_dir: str = "output/stand"
@@ -84,6 +90,7 @@ class RunOptions:
     meshcat: bool = True
     log_period_s: float = 0.01
     duration_s: float | None = None
+    progress: bool = False
 
 
 @dataclass
@@ -114,6 +121,33 @@ def prepare_output_dir(path: Path | str) -> Path:
     except OSError as e:
         raise UserError(f"output folder cannot be written: {path} ({e.strerror or e})") from None
     return path
+
+
+class _Progress:
+    """A one-line progress bar on stderr, shown once a run has taken more than ``after_s`` of wall time."""
+
+    def __init__(self, duration_s: float, enabled: bool, after_s: float = 2.0, width: int = 30):
+        self.duration_s, self.enabled, self.after_s, self.width = duration_s, enabled, after_s, width
+        self.start = time.perf_counter()
+        self.last = 0.0
+        self.shown = False
+
+    def __call__(self, t: float) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter() - self.start
+        if now < self.after_s or now - self.last < 0.25:
+            return
+        self.last, self.shown = now, True
+        fraction = min(t / self.duration_s, 1.0)
+        filled = int(round(fraction * self.width))
+        bar = "#" * filled + "-" * (self.width - filled)
+        print(f"\r[{bar}] {100 * fraction:5.1f}%  t = {t:6.2f} / {self.duration_s:g} s  "
+              f"({t / now:4.2f}x real time)", end="", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.shown:
+            print(file=sys.stderr, flush=True)
 
 
 class _Events:
@@ -149,6 +183,8 @@ def summarize(scenario: Scenario, systems, arrays: dict, ending: dict, wall_s: f
         "simulated_s": t_end,
         "ending": ending["reason"],
         "fell": ending["reason"] == "fell",
+        "lost_balance": ending["reason"] in ("lost_balance", "fell"),
+        "lost_balance_time_s": ending["time_s"] if ending["reason"] in ("lost_balance", "fell") else None,
         "stopped_time_s": ending["time_s"],
         "weight_N": weight,
         "normal_force_sum_N": fz_end if math.isfinite(fz_end) else None,
@@ -264,15 +300,42 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         diagram.GetInputPort("operator_force").FixValue(root, np.zeros(12))
     plant_context = plant.GetMyContextFromRoot(root)
     ending: dict = {"reason": "finished", "time_s": None}
+    progress = _Progress(scenario.duration_s, enabled=options.progress)
+    polygon_port = systems.support_polygon.support_polygon_output
+    polygon_context = systems.support_polygon.GetMyContextFromRoot(root)
+    com_port = systems.kinematics.com_position_output
+    kinematics_context = systems.kinematics.GetMyContextFromRoot(root)
+    feet_port = force_monitor.foot_normal_forces_output
+    force_context = force_monitor.GetMyContextFromRoot(root)
+
+    def lost_balance(t: float) -> str | None:
+        if t < 0.05:  # contact forces build up over the first steps
+            return None
+        feet = feet_port.Eval(force_context)
+        if feet.min() < LOST_CONTACT_FORCE_N:
+            side = "right" if feet[0] < feet[1] else "left"
+            return f"the {side} foot lost contact ({feet.min():.1f} N)"
+        vertices = polygon_port.Eval(polygon_context)
+        p = com_port.Eval(kinematics_context)[:2]
+        if len(vertices) >= 3 and signed_distance_to_edges(vertices, p).min() < 0.0:
+            return f"the CoM's ground projection left the support polygon at x = {p[0]:.3f} m"
+        return None
 
     def monitor(context):
+        t = context.get_time()
+        progress(t)
         x = plant.GetPositionsAndVelocities(plant_context)
         if not np.all(np.isfinite(x)):
-            ending.update(reason="non_finite_state", time_s=context.get_time())
+            ending.update(reason="non_finite_state", time_s=t)
             return EventStatus.ReachedTermination(diagram, "the robot's state is not finite")
         if scenario.stop_on_fall and x[6] < FALL_PELVIS_HEIGHT_M:
-            ending.update(reason="fell", time_s=context.get_time())
+            ending.update(reason="fell", time_s=t)
             return EventStatus.ReachedTermination(diagram, "the robot fell")
+        if scenario.stop_on_lost_balance:
+            why = lost_balance(t)
+            if why is not None:
+                ending.update(reason="lost_balance", time_s=t, message=why)
+                return EventStatus.ReachedTermination(diagram, why)
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
@@ -308,6 +371,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         # the run; the logs up to here are still written.
         ending.update(reason="simulation_error", time_s=root.get_time(), message=str(e).strip().splitlines()[0])
     wall = time.perf_counter() - wall_start
+    progress.close()
     t_end = root.get_time()
     events(t_end, "finished" if ending["reason"] == "finished" else f"stopped: {ending['reason']} {ending.get('message', '')}".rstrip())
 
@@ -334,6 +398,14 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             clutch=arrays["clutch"],
         )
     summary = summarize(scenario, systems, arrays, ending, wall, t_end)
+    if teleop is not None and len(arrays["time_s"]) > 1:
+        from teleop_drake.experiments import experiment_metrics, write_figures
+
+        summary.update(experiment_metrics(arrays))
+        try:
+            write_figures(arrays, output_dir, scenario.name, scenario.teleop.haptics.max_force_N)
+        except Exception as e:  # a figure must not cost the run its log
+            events(t_end, f"figures not written: {type(e).__name__}: {e}")
     summary["scenario_config"] = asdict(scenario)
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     (output_dir / "run.log").write_text("\n".join(events.lines) + "\n")

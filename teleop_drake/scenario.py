@@ -126,6 +126,8 @@ class Scenario:
         plant: the simulated plant.
         model, keyframe: files (empty: the defaults in models/toro/).
         stop_on_fall: end the run when the robot falls.
+        stop_on_lost_balance: end the run when the CoM's ground projection leaves the
+            support polygon or a foot loses contact (as the paper's experiment I did).
         teleop: the teleoperation loop.
     """
 
@@ -140,6 +142,7 @@ class Scenario:
     model: str = ""
     keyframe: str = ""
     stop_on_fall: bool = True
+    stop_on_lost_balance: bool = False
     teleop: TeleopConfig = field(default_factory=TeleopConfig)
 
 

@@ -14,6 +14,9 @@ from teleop_drake.wrench_distribution import CopRectangle
 
 #: Size of the padded vertex vector output (at most this many vertices).
 MAX_POLYGON_VERTICES = 16
+#: How far (m, rad) the feet's planar poses may be from those of the last computed polygon for it
+#: to be reused.
+_MEMO_TOLERANCE = 1e-9
 
 
 def foot_contacts_from_kinematics(kin: RobotKinematics, cops: list[CopRectangle]) -> list[FootContact]:
@@ -64,6 +67,7 @@ class SupportPolygonSystem(LeafSystem):
         self._cops = list(cops)
         self._f_min_N = f_min_N
         self._weight_N = weight_N
+        self._memo = None  # (the feet's x, y, yaw, the polygon)
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(RobotKinematics.__new__(RobotKinematics))
         )
@@ -88,8 +92,17 @@ class SupportPolygonSystem(LeafSystem):
 
     def _calc_polygon(self, context, value):
         kin = self.robot_kinematics_input.Eval(context)
-        feet = foot_contacts_from_kinematics(kin, self._cops)
-        value.set_value(support_polygon(feet, self._f_min_N, self._weight_N))
+        # The feet rarely move: the polygon is kept for feet within _MEMO_TOLERANCE (m, rad) of
+        # the planar poses it was computed for (each output gets its own copy).
+        key = []
+        for name in FEET:
+            M = kin.end_effectors[name].X_WE.GetAsMatrix4().tolist()
+            key += (M[0][3], M[1][3], math.atan2(M[1][0], M[0][0]))
+        memo = self._memo
+        if memo is None or any(not abs(a - b) <= _MEMO_TOLERANCE for a, b in zip(key, memo[0], strict=True)):
+            feet = foot_contacts_from_kinematics(kin, self._cops)
+            self._memo = memo = (key, support_polygon(feet, self._f_min_N, self._weight_N))
+        value.set_value(memo[1].copy())
 
     def _calc_padded(self, context, output):
         vertices = self._polygon_cache.Eval(context)[:MAX_POLYGON_VERTICES]

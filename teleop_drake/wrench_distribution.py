@@ -32,11 +32,14 @@ from pydrake.solvers import (
     DaqpSolver,
     DaqpSolverDetails,
     MathematicalProgram,
+    MathematicalProgramResult,
     OsqpSolver,
     SolverOptions,
 )
 
 from teleop_drake.errors import UserError
+
+_perf_counter = time.perf_counter
 
 
 @dataclass
@@ -155,10 +158,13 @@ class WrenchDistributionQP:
             self.solver = ClarabelSolver()
         self.options = SolverOptions()
         if isinstance(self.solver, OsqpSolver):
-            self.options.SetOption(OsqpSolver.id(), "polishing", True)
+            self.options.SetOption(OsqpSolver.id(), "polishing", 0)  # its message prints to stdout
+            self.options.SetOption(OsqpSolver.id(), "verbose", 0)
             self.options.SetOption(OsqpSolver.id(), "eps_abs", 1e-7)
             self.options.SetOption(OsqpSolver.id(), "eps_rel", 1e-7)
         self.fallback = ClarabelSolver()
+        self._result = MathematicalProgramResult()  # reused by every solve
+        self._named_solver, self._solver_name = None, ""
 
     def default_wrenches(self, weight_N: float) -> np.ndarray:
         """F_def: half the weight on each foot, no torque (sole frames)."""
@@ -168,21 +174,38 @@ class WrenchDistributionQP:
 
     def solve(self, A: np.ndarray, b: np.ndarray, F_def: np.ndarray) -> WrenchSolution:
         """Solves with the equality A F = b weighted by 1 and the regulariser Q toward F_def."""
-        # Cost 0.5 x^T H x + g^T x, H = 2 (Q + A^T A), g = -2 (Q F_def + A^T b).
-        H = 2.0 * (self.Q + A.T @ A)
-        g = -2.0 * (self.Q @ F_def + A.T @ b)
-        self._cost_evaluator.UpdateCoefficients(new_Q=H, new_b=g, is_convex=True)
-        start = time.perf_counter()
-        result = self.solver.Solve(self.prog, None, self.options)
-        solve_us = (time.perf_counter() - start) * 1e6
-        solver_name = self.solver.SolverName()
-        if not result.is_success():
+        return self._solve(A, b, F_def, -2.0 * (self.Q @ F_def + A.T @ b))
+
+    def _solve(self, A: np.ndarray, b: np.ndarray, F_def: np.ndarray, g: np.ndarray) -> WrenchSolution:
+        """:meth:`solve` with the cost's linear term g = -2 (Q F_def + A^T b) given."""
+        # Cost 0.5 x^T H x + g^T x, H = 2 (Q + A^T A).
+        H = A.T @ A  # exactly symmetric (numpy computes A^T A as a symmetric rank-k update)
+        H += self.Q
+        H *= 2.0
+        # H.T: the same (symmetric) matrix in the column-major order the binding wants, without a copy.
+        self._cost_evaluator.UpdateCoefficients(H.T, g, 0.0, True)
+        solver = self.solver
+        if solver is not self._named_solver:
+            self._named_solver, self._solver_name = solver, solver.SolverName()
+        result = self._result
+        start = _perf_counter()
+        solver.Solve(self.prog, None, self.options, result)
+        solve_us = (_perf_counter() - start) * 1e6
+        solver_name = self._solver_name
+        success = result.is_success()
+        if not success:
             result = self.fallback.Solve(self.prog, None, None)
             solver_name = "clarabel (fallback)"
-        status = 0 if result.is_success() else int(result.get_solution_result().value) or 1
-        F = result.get_x_val() if result.is_success() else F_def.copy()
-        iterations = _iterations(result)
-        return WrenchSolution(F, A @ F - b, status, iterations, solve_us, solver_name)
+            success = result.is_success()
+        if success:
+            status = 0
+            F = result.get_x_val()
+        else:
+            status = int(result.get_solution_result().value) or 1
+            F = F_def.copy()
+        residual = A @ F
+        residual -= b
+        return WrenchSolution(F, residual, status, _iterations(result), solve_us, solver_name)
 
 
 def _iterations(result) -> int:

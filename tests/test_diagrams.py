@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from teleop_drake.diagrams import DIAGRAM_DIR, BLOCKS, build_graphviz, normalized_graphviz
+from teleop_drake.diagrams import BLOCKS, DIAGRAM_DIR, build_graphviz, normalized_graphviz
 
 
 def test_committed_diagrams_match_the_code():

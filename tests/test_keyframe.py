@@ -75,6 +75,25 @@ def test_committed_keyframe_matches_solver():
         assert committed.joint_positions_rad[name] == pytest.approx(value, abs=1e-6)
 
 
+def test_paper_keyframe_centres_the_com_over_the_paper_polygon():
+    """The experiments' keyframe: feet flat at the same places, CoM projection at x = +2 cm (the centre
+    of the paper's polygon from -3 to +7 cm), and it is what the solver gives."""
+    from teleop_drake.keyframe import PAPER_COM_X_M, PAPER_KEYFRAME
+
+    plant = MultibodyPlant(0.0)
+    add_toro(plant)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    set_keyframe(plant, context, load_keyframe(PAPER_KEYFRAME))
+    corners = _sole_corners_W(plant, context)
+    assert np.abs(corners[:, 2]).max() < 1e-3
+    np.testing.assert_allclose(corners[:, :2].mean(axis=0), [0.0, 0.0], atol=1e-6)
+    p_WCm = plant.CalcCenterOfMassPositionInWorld(context)
+    np.testing.assert_allclose(p_WCm[:2], [PAPER_COM_X_M, 0.0], atol=1e-4)
+    solved = compute_standing_keyframe(com_x_m=PAPER_COM_X_M)
+    np.testing.assert_allclose(solved.pelvis_position_m, load_keyframe(PAPER_KEYFRAME).pelvis_position_m, atol=1e-6)
+
+
 def test_missing_keyframe_file(tmp_path):
     """A missing keyframe file is a UserError that names the file."""
     with pytest.raises(UserError, match="nope.yaml"):

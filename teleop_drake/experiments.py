@@ -1,0 +1,219 @@
+"""The paper's experiments I-III (Sec. IV): figures, figures of merit, the comparison table.
+
+``teleop-drake run experiment3`` (the README's main job) runs one; ``teleop-drake
+experiments`` runs all three and writes ``results.md`` beside the paper's numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from teleop_drake.errors import UserError
+
+EXPERIMENTS = ("experiment1", "experiment2", "experiment3")
+
+#: The paper's results (Sec. IV): hand reach along x (m), whether balance was lost.
+PAPER_RESULTS = {
+    "experiment1": {"guidance": "off", "null_space": "off", "reach_right_m": 0.527, "reach_left_m": None,
+                    "lost_balance": True,
+                    "com": "crossed the polygon's front edge; the right foot lost contact"},
+    "experiment2": {"guidance": "on", "null_space": "off", "reach_right_m": 0.527 + 0.349, "reach_left_m": None,
+                    "lost_balance": False, "com": "stayed inside; the left hand went back following the cue"},
+    "experiment3": {"guidance": "on", "null_space": "on", "reach_right_m": 0.914, "reach_left_m": 0.914,
+                    "lost_balance": False,
+                    "com": "stayed near the centre until the hands were near 60 cm"},
+}
+
+
+def polygon_x_extent(log: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The support polygon's back and front edges along x (m) at each sample."""
+    v = log["support_polygon_vertices_W_m"]
+    xs = v[:, 0::2]
+    return np.nanmin(xs, axis=1), np.nanmax(xs, axis=1)
+
+
+def min_edge_distances(log: dict) -> np.ndarray:
+    """At each sample, the CoM's ground projection's distance to the nearest polygon edge (m, < 0 outside)."""
+    from teleop_drake.support_polygon import signed_distance_to_edges
+
+    out = np.empty(len(log["time_s"]))
+    for i, row in enumerate(log["support_polygon_vertices_W_m"]):
+        vertices = row[np.isfinite(row)].reshape(-1, 2)
+        out[i] = signed_distance_to_edges(vertices, log["com_position_W_m"][i, :2]).min() if len(vertices) >= 3 else np.nan
+    return out
+
+
+def experiment_metrics(log: dict) -> dict:
+    """The figures of merit of a teleoperation run.
+
+    max_reach_right_m, max_reach_left_m: the hands' largest x (world, m).
+    min_edge_distance_m: the CoM's smallest distance to a polygon edge (m; < 0: it left).
+    peak_cue_force_N: the largest cue force on either handle (N).
+    com_x_range_m: the CoM's smallest and largest x. com_stays_near_centre_until_hand_x_m: the
+    hands' (mean) x when the CoM first strayed more than 1 cm from the polygon's centroid.
+    cue_force_below_10pct_until_hand_x_m: the hands' x when a cue first exceeded 10 % of F_max.
+    """
+    from teleop_drake.support_polygon import polygon_centroid
+
+    hands = log["end_effector_positions_W_m"]
+    com = log["com_position_W_m"]
+    edges = min_edge_distances(log)
+    force = log["feedback_force"]
+    cue = np.maximum(np.linalg.norm(force[:, 3:6], axis=1), np.linalg.norm(force[:, 9:12], axis=1))
+    row = log["support_polygon_vertices_W_m"][0]
+    centroid = polygon_centroid(row[np.isfinite(row)].reshape(-1, 2))
+    mean_hand_x = 0.5 * (hands[:, 6] + hands[:, 9])
+    strayed = np.nonzero(np.linalg.norm(com[:, :2] - centroid, axis=1) > 0.01)[0]
+    return {
+        "max_reach_right_m": float(hands[:, 6].max()),
+        "max_reach_left_m": float(hands[:, 9].max()),
+        "initial_hand_x_m": float(hands[0, 6]),
+        "min_edge_distance_m": float(np.nanmin(edges)),
+        "peak_cue_force_N": float(cue.max()),
+        "com_x_range_m": [float(com[:, 0].min()), float(com[:, 0].max())],
+        "polygon_centroid_m": [float(centroid[0]), float(centroid[1])],
+        "com_stays_near_centre_until_hand_x_m": float(mean_hand_x[strayed[0]]) if len(strayed) else None,
+        "cue_force_peak_by_hand_x": [[float(x), float(f)] for x, f in zip(mean_hand_x[::50], cue[::50], strict=True)],
+    }
+
+
+def write_figures(log: dict, out_dir: Path, title: str, max_force_N: float | None = None) -> list[Path]:
+    """Fig. 4-6 (x of hands, cue forces, CoM x with the polygon's edges, potentials) and
+    Fig. 7 (right hand and CoM in the sagittal plane), as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = log["time_s"]
+    hands = log["end_effector_positions_W_m"]
+    com = log["com_position_W_m"]
+    back, front = polygon_x_extent(log)
+    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
+    axes[0].plot(t, hands[:, 6], label="right hand")
+    axes[0].plot(t, hands[:, 9], label="left hand")
+    axes[0].set_ylabel("hand x (m)")
+    axes[0].legend(loc="upper left")
+    axes[0].set_title(title)
+    force = log["feedback_force"]
+    axes[1].plot(t, force[:, 3], label="right handle")
+    axes[1].plot(t, force[:, 9], label="left handle")
+    if max_force_N:
+        axes[1].axhline(-max_force_N, color="grey", lw=0.8, ls=":")
+        axes[1].axhline(max_force_N, color="grey", lw=0.8, ls=":", label="±F_max")
+    axes[1].set_ylabel("cue force x (N)")
+    axes[1].legend(loc="upper left")
+    axes[2].plot(t, com[:, 0], label="CoM x")
+    axes[2].plot(t, back, "k--", lw=1, label="polygon edges")
+    axes[2].plot(t, front, "k--", lw=1)
+    axes[2].set_ylabel("x (m)")
+    axes[2].legend(loc="upper left")
+    axes[3].semilogy(t, np.maximum(log["balance_potential"][:, 0], 1e-6), label="H_b")
+    axes[3].semilogy(t, np.maximum(log["workspace_potential"][:, 0], 1e-6), label="H_d")
+    axes[3].set_ylabel("potential")
+    axes[3].set_xlabel("time (s)")
+    axes[3].legend(loc="upper left")
+    fig.tight_layout()
+    series = out_dir / "fig_timeseries.png"
+    fig.savefig(series, dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(hands[:, 6], hands[:, 8], label="right hand")
+    ax.plot(com[:, 0], com[:, 2], label="CoM")
+    ax.plot(hands[0, 6], hands[0, 8], "ko", ms=4)
+    ax.plot(com[0, 0], com[0, 2], "ko", ms=4, label="start")
+    ax.axvline(back[0], color="k", ls="--", lw=1, label="polygon edges")
+    ax.axvline(front[0], color="k", ls="--", lw=1)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_aspect("equal")
+    ax.set_title(f"{title}: sagittal plane")
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    sagittal = out_dir / "fig_sagittal.png"
+    fig.savefig(sagittal, dpi=110)
+    plt.close(fig)
+    return [series, sagittal]
+
+
+def _cm(x) -> str:
+    return "—" if x is None else f"{100 * x:.1f} cm"
+
+
+def results_table(results: dict[str, dict]) -> str:
+    """A Markdown table of this project's figures beside the paper's."""
+    lines = [
+        "| experiment | guidance | null-space | reach right (paper / here) | reach left (paper / here) "
+        "| lost balance (paper / here) | closest CoM-edge distance | peak cue force | CoM (paper) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in EXPERIMENTS:
+        if name not in results:
+            continue
+        paper, here = PAPER_RESULTS[name], results[name]
+        lost = here.get("lost_balance")
+        when = here.get("lost_balance_time_s")
+        lines.append(
+            f"| {name[-1]} | {paper['guidance']} | {paper['null_space']} "
+            f"| {_cm(paper['reach_right_m'])} / {_cm(here['max_reach_right_m'])} "
+            f"| {_cm(paper['reach_left_m'])} / {_cm(here['max_reach_left_m'])} "
+            f"| {'yes' if paper['lost_balance'] else 'no'} / {'yes' if lost else 'no'}"
+            f"{f' (t = {when:.1f} s)' if lost and when is not None else ''} "
+            f"| {_cm(here['min_edge_distance_m'])} | {here['peak_cue_force_N']:.1f} N | {paper['com']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run_experiments(
+    output_dir: Path | str = "output/experiments", *, progress: bool = True, duration_s: float | None = None
+) -> dict[str, dict]:
+    """Runs experiments I-III, each into output_dir/<name>/, and writes output_dir/results.md."""
+    from teleop_drake.run import RunOptions, prepare_output_dir, run_scenario
+    from teleop_drake.scenario import load_scenario
+
+    scenarios = {name: load_scenario(name) for name in EXPERIMENTS}  # all validated before anything is written
+    output_dir = prepare_output_dir(output_dir)
+    results = {}
+    for name, scenario in scenarios.items():
+        result = run_scenario(
+            scenario,
+            RunOptions(
+                output_dir=str(output_dir / name), realtime_rate=0.0, meshcat=False, progress=progress,
+                duration_s=duration_s,
+            ),
+            echo=False,
+        )
+        results[name] = result.summary
+    table = results_table(results)
+    (output_dir / "results.md").write_text(
+        "# Experiments I-III: this project beside the paper\n\n" + table
+        + "\nFigures: `<experiment>/fig_timeseries.png` (Fig. 4-6 of the paper) and "
+        "`<experiment>/fig_sagittal.png` (Fig. 7).\n"
+    )
+    (output_dir / "results.json").write_text(json.dumps(
+        {k: {m: v[m] for m in ("max_reach_right_m", "max_reach_left_m", "lost_balance", "lost_balance_time_s",
+                               "min_edge_distance_m", "peak_cue_force_N")} for k, v in results.items()},
+        indent=2) + "\n")
+    return results
+
+
+def check_experiment_name(name: str) -> str:
+    if name not in EXPERIMENTS:
+        raise UserError(f"unknown experiment {name!r} (known: {', '.join(EXPERIMENTS)})")
+    return name
+
+
+def copy_figures(src: Path, dst: Path) -> None:
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in ("fig_timeseries.png", "fig_sagittal.png"):
+        if (src / name).is_file():
+            shutil.copy(src / name, dst / name)
+
+
+assert math.isclose(PAPER_RESULTS["experiment2"]["reach_right_m"], 0.876)
