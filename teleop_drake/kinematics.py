@@ -300,7 +300,8 @@ class RobotKinematicsSystem(LeafSystem):
         # A copy of the input (value() is a view of it), so q and v may be views of this.
         x = self.robot_state_input.EvalBasicVector(context).value().copy()
         plant.SetPositionsAndVelocities(plant_context, x)
-        # The CoM Jacobian from the mass matrix once that is known to give it (see _com_jacobian).
+        # The CoM Jacobian from the mass matrix once that is known to give it
+        # (see _mass_matrix_gives_com_jacobian).
         J_Cm_v = plant.CalcMassMatrix(plant_context)[3:6] / self._mass_kg if self._com_from_mass_matrix else None
         nq = self._nq
         kin = _compute_robot_kinematics(
