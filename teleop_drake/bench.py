@@ -76,6 +76,70 @@ def _build_balancer():
     return diagram, systems.plant, qp_log
 
 
+class BlockTimer:
+    """Wall time per step spent inside each Python block's callbacks (exclusive: a callback
+    called from within another is counted once, in the outermost one).
+
+    Patches the callback methods of the given classes while active; build the diagram
+    inside the ``with`` block so that the systems bind the patched methods.
+    """
+
+    def __init__(self, classes):
+        self._classes = list(classes)
+        self.seconds: dict[str, float] = {}
+        self._depth = 0
+        self._saved = []
+
+    def __enter__(self):
+        for cls in self._classes:
+            for name, function in list(vars(cls).items()):
+                if callable(function) and name.startswith(("_calc", "_update", "_integrate")):
+                    self._saved.append((cls, name, function))
+                    setattr(cls, name, self._wrap(cls.__name__, function))
+        return self
+
+    def __exit__(self, *exc):
+        for cls, name, function in self._saved:
+            setattr(cls, name, function)
+
+    def _wrap(self, label, function):
+        def timed(*args, **kwargs):
+            if self._depth:
+                return function(*args, **kwargs)
+            self._depth += 1
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                self.seconds[label] = self.seconds.get(label, 0.0) + time.perf_counter() - start
+                self._depth -= 1
+
+        return timed
+
+
+def _teleop_classes():
+    from teleop_drake.balancer import ComplianceBalancer
+    from teleop_drake.haptics import HapticFeedback
+    from teleop_drake.kinematics import RobotKinematicsSystem
+    from teleop_drake.master import HugMasterDevice
+    from teleop_drake.nullspace import NullSpaceIntegrator
+    from teleop_drake.operator import ScriptedOperator
+    from teleop_drake.support_polygon_system import SupportPolygonSystem
+
+    return [
+        RobotKinematicsSystem, ComplianceBalancer, SupportPolygonSystem, HapticFeedback, NullSpaceIntegrator,
+        HugMasterDevice, ScriptedOperator,
+    ]
+
+
+def _build_teleop():
+    from teleop_drake.scenario import load_scenario
+    from teleop_drake.teleop import build_teleop_diagram
+
+    diagram, systems = build_teleop_diagram(load_scenario("experiment3"))
+    return diagram, systems.balancing.plant
+
+
 def qp_solve_times(num_problems: int = 2000, seed: int = 0) -> dict[str, tuple[float, float]]:
     """Median and 99th percentile solve time (us) of the foot-wrench QP per solver, on the
     same random demands around standing (some beyond what the feet can give)."""
@@ -120,14 +184,23 @@ def run_benchmarks(duration_s: float = 5.0) -> dict[str, float]:
         "plant alone (C++ joint PD)": _build_plant_alone,
         "plant + stand-in controller (Python)": _build_stand_in,
         "plant + kinematics + balancer QP": _build_balancer,
+        "full teleoperation loop (experiment3)": _build_teleop,
     }
     results: dict[str, float] = {}
     print(f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster)")
     in_loop_qp = None
+    block_us: dict[str, float] = {}
     for name, build in loops.items():
-        built = build()
-        diagram, plant = built[0], built[1]
-        rtf, pelvis_z, context = real_time_factor(diagram, plant, duration_s)
+        timer = BlockTimer(_teleop_classes()) if name.startswith("full") else None
+        if timer is not None:
+            with timer:
+                built = build()
+                rtf, pelvis_z, context = real_time_factor(built[0], built[1], duration_s)
+            steps = duration_s / 0.001
+            block_us = {label: seconds / steps * 1e6 for label, seconds in timer.seconds.items()}
+        else:
+            built = build()
+            rtf, pelvis_z, context = real_time_factor(built[0], built[1], duration_s)
         if len(built) > 2:
             in_loop_qp = built[2].FindLog(context).data()[2]
         results[name] = rtf
@@ -135,6 +208,13 @@ def run_benchmarks(duration_s: float = 5.0) -> dict[str, float]:
     base = results["plant alone (C++ joint PD)"]
     for name, rtf in results.items():
         print(f"  {name:40s} {rtf / base:6.2f} of plant alone")
+    if block_us:
+        step_us = 1e6 * 0.001 / results["full teleoperation loop (experiment3)"]
+        print(f"cost per 1 ms step in the full loop ({step_us:.0f} us in all), by block:")
+        for label, us in sorted(block_us.items(), key=lambda item: -item[1]):
+            print(f"  {label:28s} {us:7.1f} us")
+        rest = step_us - sum(block_us.values())
+        print(f"  {'plant, framework and rest':28s} {rest:7.1f} us")
     if in_loop_qp is not None:
         print(
             f"foot-wrench QP inside the balancer loop ({len(in_loop_qp)} solves): "
