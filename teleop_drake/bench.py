@@ -77,8 +77,8 @@ def _build_balancer():
 
 
 class BlockTimer:
-    """Wall time per step spent inside each Python block's callbacks (exclusive: a callback
-    called from within another is counted once, in the outermost one).
+    """Wall time per step spent in each Python block's own callbacks (exclusive: when one
+    block's callback evaluates another block's output, that time goes to the other block).
 
     Patches the callback methods of the given classes while active; build the diagram
     inside the ``with`` block so that the systems bind the patched methods.
@@ -87,7 +87,7 @@ class BlockTimer:
     def __init__(self, classes):
         self._classes = list(classes)
         self.seconds: dict[str, float] = {}
-        self._depth = 0
+        self._children: list[float] = []
         self._saved = []
 
     def __enter__(self):
@@ -104,15 +104,16 @@ class BlockTimer:
 
     def _wrap(self, label, function):
         def timed(*args, **kwargs):
-            if self._depth:
-                return function(*args, **kwargs)
-            self._depth += 1
+            self._children.append(0.0)
             start = time.perf_counter()
             try:
                 return function(*args, **kwargs)
             finally:
-                self.seconds[label] = self.seconds.get(label, 0.0) + time.perf_counter() - start
-                self._depth -= 1
+                elapsed = time.perf_counter() - start
+                nested = self._children.pop()
+                self.seconds[label] = self.seconds.get(label, 0.0) + elapsed - nested
+                if self._children:
+                    self._children[-1] += elapsed
 
         return timed
 
