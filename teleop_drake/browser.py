@@ -6,7 +6,9 @@ is mapped to nothing, so the page cannot reach the network.
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -37,28 +39,24 @@ def screenshot_html(
         raise FileNotFoundError("no Chromium found (Debian: apt-get install chromium)")
     html, png = Path(html).resolve(), Path(png).resolve()
     with tempfile.TemporaryDirectory() as profile:
-        subprocess.run(
-            [
-                chromium,
-                "--headless",
-                "--no-sandbox",
-                "--disable-gpu",
-                "--disable-quic",
-                "--no-first-run",
-                "--disable-background-networking",
-                "--disable-component-update",
-                "--disable-sync",
-                "--enable-unsafe-swiftshader",
-                f"--user-data-dir={profile}",
-                "--host-resolver-rules=MAP * ~NOTFOUND",
-                f"--virtual-time-budget={wait_ms}",
-                f"--screenshot={png}",
-                f"--window-size={width},{height}",
-                html.as_uri(),
-            ],
-            check=True,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            timeout=timeout_s,
+        command = [
+            chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--enable-unsafe-swiftshader", f"--user-data-dir={profile}",
+            "--host-resolver-rules=MAP * ~NOTFOUND",
+            f"--virtual-time-budget={wait_ms}", f"--screenshot={png}", f"--window-size={width},{height}",
+            html.as_uri(),
+        ]
+        # Its own process group, so that a hung Chromium is killed with all its helpers.
+        process = subprocess.Popen(
+            command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
         )
+        try:
+            code = process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+            raise
+        if code != 0:
+            raise subprocess.CalledProcessError(code, command)
     return png
