@@ -115,6 +115,19 @@ def validate_balancer_config(config: BalancerConfig, weight_N: float | None = No
         raise UserError(f"{prefix}.qp_solver must be daqp, osqp or clarabel, got {config.qp_solver!r}")
 
 
+def make_wrench_qp(config: BalancerConfig, cops: list[CopRectangle]) -> WrenchDistributionQP:
+    """The foot-wrench QP with the contact model and weights of a BalancerConfig."""
+    return WrenchDistributionQP(
+        cops,
+        f_min_N=config.f_min_N,
+        mu=config.friction_coefficient,
+        mu_torsion_m=config.torsional_friction_m,
+        regularization_torque=config.qp_regularization_torque,
+        regularization_force=config.qp_regularization_force,
+        solver=config.qp_solver,
+    )
+
+
 def rotation_error_W(R_WD: RotationMatrix, R_WB: RotationMatrix) -> np.ndarray:
     """The rotation vector (rad, world frame) that turns B's orientation into D's: log(R_WD R_WB^T)."""
     angle_axis = (R_WD @ R_WB.inverse()).ToAngleAxis()
@@ -504,15 +517,7 @@ class ComplianceBalancer(LeafSystem):
         super().__init__()
         validate_balancer_config(config, plant.CalcTotalMass(plant.CreateDefaultContext()) * GRAVITY_M_S2)
         self._config = config
-        self._qp = WrenchDistributionQP(
-            cops,
-            f_min_N=config.f_min_N,
-            mu=config.friction_coefficient,
-            mu_torsion_m=config.torsional_friction_m,
-            regularization_torque=config.qp_regularization_torque,
-            regularization_force=config.qp_regularization_force,
-            solver=config.qp_solver,
-        )
+        self._qp = make_wrench_qp(config, cops)
         _, self._v_idx = actuated_joint_indices(plant)
         self._limits = np.array([plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()])
         self._law = _BalancerLaw(config, self._limits, self._v_idx)

@@ -7,13 +7,10 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, SceneGraph
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource
 
 from teleop_drake.balance_visualizer import BalanceVisualizer
 from teleop_drake.balancer import GRAVITY_M_S2, ComplianceBalancer
@@ -21,7 +18,6 @@ from teleop_drake.diagram import add_standing_systems
 from teleop_drake.errors import UserError
 from teleop_drake.kinematics import (
     FEET,
-    HANDS,
     RobotKinematics,
     RobotKinematicsSystem,
     compute_robot_kinematics,
@@ -78,7 +74,11 @@ def check_stance_matches(kin: RobotKinematics, stance: StanceConfig) -> None:
         X = kin.end_effectors[name].X_WE
         p, R = X.translation(), X.rotation().matrix()
         yaw = math.atan2(R[1, 0], R[0, 0])
-        for field_name, want, have in (("x_m", foot.x_m, p[0]), ("y_m", foot.y_m, p[1]), ("yaw_rad", foot.yaw_rad, yaw)):
+        for field_name, want, have in (
+            ("x_m", foot.x_m, p[0]),
+            ("y_m", foot.y_m, p[1]),
+            ("yaw_rad", foot.yaw_rad, yaw),
+        ):
             if abs(want - have) > STANCE_TOLERANCE:
                 raise UserError(
                     f"stance.{side}.{field_name} = {want} but the keyframe puts that foot at {have:.4f}; "
@@ -151,7 +151,9 @@ def add_balancing_systems(
         builder.Connect(kinematics.robot_kinematics_output, balancer.robot_kinematics_input)
         builder.Connect(balancer.joint_torques_output, plant.get_actuation_input_port())
         if scripted_targets:
-            targets = builder.AddNamedSystem("scripted_targets", ScriptedTargets(poses0, scenario.target_moves))
+            targets = builder.AddNamedSystem(
+                "scripted_targets", ScriptedTargets(poses0, scenario.target_moves)
+            )
             builder.Connect(targets.outputs["com"], balancer.desired_com_pose_input)
             builder.Connect(targets.outputs["right_hand"], balancer.desired_right_hand_pose_input)
             builder.Connect(targets.outputs["left_hand"], balancer.desired_left_hand_pose_input)
@@ -187,20 +189,11 @@ def add_balancing_systems(
     )
 
 
-def build_balancing_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> tuple[Diagram, BalancingSystems]:
+def build_balancing_diagram(
+    scenario: Scenario, *, meshcat: Meshcat | None = None
+) -> tuple[Diagram, BalancingSystems]:
     builder = DiagramBuilder()
     systems = add_balancing_systems(builder, scenario, meshcat=meshcat)
     diagram = builder.Build()
     diagram.set_name(f"teleop_drake_{scenario.name}")
     return diagram, systems
-
-
-__all__ = [
-    "AbstractValue",
-    "BalancingSystems",
-    "ConstantValueSource",
-    "HANDS",
-    "add_balancing_systems",
-    "build_balancing_diagram",
-    "np",
-]

@@ -1,6 +1,5 @@
 """Builds the simulation Diagram: plant, scene graph, ground, robot, controller, Meshcat."""
 
-
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,18 +56,6 @@ class PlantConfig:
     time_step_s: float = 0.001
     contact_model: str = "point"
     discrete_contact_approximation: str = "sap"
-
-
-@dataclass
-class StandingSetup:
-    """What :func:`build_standing_diagram` returns: the diagram and handles to its parts."""
-
-    diagram: Diagram
-    plant: MultibodyPlant
-    scene_graph: SceneGraph
-    controller: StandInStandingController | None
-    visualizer: MeshcatVisualizer | None
-    keyframe: Keyframe
 
 
 def add_ground(plant: MultibodyPlant) -> None:
@@ -183,12 +170,17 @@ def add_standing_systems(
     return StandingSystems(plant, scene_graph, stand_in, visualizer, keyframe)
 
 
+@dataclass
+class StandingSetup(StandingSystems):
+    """What :func:`build_standing_diagram` returns: the handles to the parts, and the diagram."""
+
+    diagram: Diagram
+
+
 def build_standing_diagram(**kwargs) -> StandingSetup:
     """The robot standing at its keyframe, as a built Diagram (see :func:`add_standing_systems`)."""
     builder = DiagramBuilder()
     systems = add_standing_systems(builder, **kwargs)
     diagram = builder.Build()
     diagram.set_name("teleop_drake_standing")
-    return StandingSetup(
-        diagram, systems.plant, systems.scene_graph, systems.controller, systems.visualizer, systems.keyframe
-    )
+    return StandingSetup(**vars(systems), diagram=diagram)

@@ -7,26 +7,38 @@ experiments`` runs all three and writes ``results.md`` beside the paper's number
 from __future__ import annotations
 
 import json
-import math
-import shutil
 from pathlib import Path
 
 import numpy as np
-
-from teleop_drake.errors import UserError
 
 EXPERIMENTS = ("experiment1", "experiment2", "experiment3")
 
 #: The paper's results (Sec. IV): hand reach along x (m), whether balance was lost.
 PAPER_RESULTS = {
-    "experiment1": {"guidance": "off", "null_space": "off", "reach_right_m": 0.527, "reach_left_m": None,
-                    "lost_balance": True,
-                    "com": "crossed the polygon's front edge; the right foot lost contact"},
-    "experiment2": {"guidance": "on", "null_space": "off", "reach_right_m": 0.527 + 0.349, "reach_left_m": None,
-                    "lost_balance": False, "com": "stayed inside; the left hand went back following the cue"},
-    "experiment3": {"guidance": "on", "null_space": "on", "reach_right_m": 0.914, "reach_left_m": 0.914,
-                    "lost_balance": False,
-                    "com": "stayed near the centre until the hands were near 60 cm"},
+    "experiment1": {
+        "guidance": "off",
+        "null_space": "off",
+        "reach_right_m": 0.527,
+        "reach_left_m": None,
+        "lost_balance": True,
+        "com": "crossed the polygon's front edge; the right foot lost contact",
+    },
+    "experiment2": {
+        "guidance": "on",
+        "null_space": "off",
+        "reach_right_m": 0.527 + 0.349,
+        "reach_left_m": None,
+        "lost_balance": False,
+        "com": "stayed inside; the left hand went back following the cue",
+    },
+    "experiment3": {
+        "guidance": "on",
+        "null_space": "on",
+        "reach_right_m": 0.914,
+        "reach_left_m": 0.914,
+        "lost_balance": False,
+        "com": "stayed near the centre until the hands were near 60 cm",
+    },
 }
 
 
@@ -44,7 +56,11 @@ def min_edge_distances(log: dict) -> np.ndarray:
     out = np.empty(len(log["time_s"]))
     for i, row in enumerate(log["support_polygon_vertices_W_m"]):
         vertices = row[np.isfinite(row)].reshape(-1, 2)
-        out[i] = signed_distance_to_edges(vertices, log["com_position_W_m"][i, :2]).min() if len(vertices) >= 3 else np.nan
+        out[i] = (
+            signed_distance_to_edges(vertices, log["com_position_W_m"][i, :2]).min()
+            if len(vertices) >= 3
+            else np.nan
+        )
     return out
 
 
@@ -78,7 +94,9 @@ def experiment_metrics(log: dict) -> dict:
         "com_x_range_m": [float(com[:, 0].min()), float(com[:, 0].max())],
         "polygon_centroid_m": [float(centroid[0]), float(centroid[1])],
         "com_stays_near_centre_until_hand_x_m": float(mean_hand_x[strayed[0]]) if len(strayed) else None,
-        "cue_force_peak_by_hand_x": [[float(x), float(f)] for x, f in zip(mean_hand_x[::50], cue[::50], strict=True)],
+        "cue_force_peak_by_hand_x": [
+            [float(x), float(f)] for x, f in zip(mean_hand_x[::50], cue[::50], strict=True)
+        ],
     }
 
 
@@ -177,14 +195,19 @@ def run_experiments(
     from teleop_drake.run import RunOptions, prepare_output_dir, run_scenario
     from teleop_drake.scenario import load_scenario
 
-    scenarios = {name: load_scenario(name) for name in EXPERIMENTS}  # all validated before anything is written
+    scenarios = {
+        name: load_scenario(name) for name in EXPERIMENTS
+    }  # all validated before anything is written
     output_dir = prepare_output_dir(output_dir)
     results = {}
     for name, scenario in scenarios.items():
         result = run_scenario(
             scenario,
             RunOptions(
-                output_dir=str(output_dir / name), realtime_rate=0.0, meshcat=False, progress=progress,
+                output_dir=str(output_dir / name),
+                realtime_rate=0.0,
+                meshcat=False,
+                progress=progress,
                 duration_s=duration_s,
             ),
             echo=False,
@@ -192,28 +215,29 @@ def run_experiments(
         results[name] = result.summary
     table = results_table(results)
     (output_dir / "results.md").write_text(
-        "# Experiments I-III: this project beside the paper\n\n" + table
+        "# Experiments I-III: this project beside the paper\n\n"
+        + table
         + "\nFigures: `<experiment>/fig_timeseries.png` (Fig. 4-6 of the paper) and "
         "`<experiment>/fig_sagittal.png` (Fig. 7).\n"
     )
-    (output_dir / "results.json").write_text(json.dumps(
-        {k: {m: v[m] for m in ("max_reach_right_m", "max_reach_left_m", "lost_balance", "lost_balance_time_s",
-                               "min_edge_distance_m", "peak_cue_force_N")} for k, v in results.items()},
-        indent=2) + "\n")
+    (output_dir / "results.json").write_text(
+        json.dumps(
+            {
+                k: {
+                    m: v[m]
+                    for m in (
+                        "max_reach_right_m",
+                        "max_reach_left_m",
+                        "lost_balance",
+                        "lost_balance_time_s",
+                        "min_edge_distance_m",
+                        "peak_cue_force_N",
+                    )
+                }
+                for k, v in results.items()
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     return results
-
-
-def check_experiment_name(name: str) -> str:
-    if name not in EXPERIMENTS:
-        raise UserError(f"unknown experiment {name!r} (known: {', '.join(EXPERIMENTS)})")
-    return name
-
-
-def copy_figures(src: Path, dst: Path) -> None:
-    dst.mkdir(parents=True, exist_ok=True)
-    for name in ("fig_timeseries.png", "fig_sagittal.png"):
-        if (src / name).is_file():
-            shutil.copy(src / name, dst / name)
-
-
-assert math.isclose(PAPER_RESULTS["experiment2"]["reach_right_m"], 0.876)

@@ -4,7 +4,7 @@ handles, and the haptic cue forces as arrows on them."""
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.eigen_geometry import Quaternion
+from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.geometry import Box, Cylinder, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
@@ -22,8 +22,6 @@ def rotation_z_to(direction: np.ndarray) -> RotationMatrix:
     s, c = np.linalg.norm(axis), float(z @ d)
     if s < 1e-12:
         return RotationMatrix() if c > 0 else RotationMatrix.MakeXRotation(np.pi)
-    from pydrake.common.eigen_geometry import AngleAxis
-
     return RotationMatrix(AngleAxis(np.arctan2(s, c), axis / s))
 
 
@@ -63,14 +61,14 @@ class TeleopVisualizer(LeafSystem):
         self.DeclareForcedPublishEvent(self._publish)
         for arm in ARMS:
             meshcat.SetObject(f"{self._prefix}/target/{arm}", Sphere(0.025), Rgba(0.1, 0.6, 1.0, 0.5))
-            meshcat.SetObject(f"{self._prefix}/master/{arm}/handle", Box(0.04, 0.04, 0.12), Rgba(0.3, 0.3, 0.9, 0.35))
+            meshcat.SetObject(
+                f"{self._prefix}/master/{arm}/handle", Box(0.04, 0.04, 0.12), Rgba(0.3, 0.3, 0.9, 0.35)
+            )
             # The arrow's length is a scale on a child node (SetTransform resets scale).
             meshcat.SetObject(
                 f"{self._prefix}/cue/{arm}/length/shaft", Cylinder(0.006, 1.0), Rgba(1.0, 0.45, 0.0, 0.9)
             )
-            meshcat.SetTransform(
-                f"{self._prefix}/cue/{arm}/length/shaft", RigidTransform([0.0, 0.0, 0.5])
-            )
+            meshcat.SetTransform(f"{self._prefix}/cue/{arm}/length/shaft", RigidTransform([0.0, 0.0, 0.5]))
 
     def _publish(self, context):
         t = context.get_time()

@@ -22,7 +22,6 @@ step only updates the quadratic cost in place (``UpdateCoefficients``).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -242,5 +241,3 @@ def gravity_compensation_wrench(mass_kg: float, gravity_m_s2: float = 9.81) -> n
     """g_c: the wrench [tau; f] at the CoM that holds the robot's weight (world frame)."""
     return np.array([0.0, 0.0, 0.0, 0.0, 0.0, mass_kg * gravity_m_s2])
 
-
-assert math.isclose(gravity_compensation_wrench(1.0)[5], 9.81)

@@ -22,6 +22,7 @@ from teleop_drake.balancer import (
     ComplianceBalancer,
     compliance_wrench,
     compute_balancer_command,
+    make_wrench_qp,
     null_space_direction,
     rotation_error_W,
     validate_balancer_config,
@@ -61,15 +62,7 @@ def robot():
 
 
 def _make_qp(config: BalancerConfig) -> WrenchDistributionQP:
-    return WrenchDistributionQP(
-        PAPER_COPS,
-        f_min_N=config.f_min_N,
-        mu=config.friction_coefficient,
-        mu_torsion_m=config.torsional_friction_m,
-        regularization_torque=config.qp_regularization_torque,
-        regularization_force=config.qp_regularization_force,
-        solver=config.qp_solver,
-    )
+    return make_wrench_qp(config, PAPER_COPS)
 
 
 def _command(robot, q_posture=None, X_WCd=None, config=None):

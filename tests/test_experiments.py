@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from teleop_drake.errors import UserError
-from teleop_drake.experiments import PAPER_RESULTS, check_experiment_name, run_experiments
+from teleop_drake.experiments import PAPER_RESULTS, run_experiments
 from teleop_drake.scenario import load_scenario
 
 
@@ -69,7 +69,10 @@ def test_experiment3_cues_small_until_near_full_reach(experiments):
     hands_x = 0.5 * (log["end_effector_positions_W_m"][:, 6] + log["end_effector_positions_W_m"][:, 9])
     far = min(results["experiment3"]["max_reach_right_m"], results["experiment3"]["max_reach_left_m"])
     before = hands_x < far - 0.10
-    cue = np.maximum(np.linalg.norm(log["feedback_force"][:, 3:6], axis=1), np.linalg.norm(log["feedback_force"][:, 9:12], axis=1))
+    cue = np.maximum(
+        np.linalg.norm(log["feedback_force"][:, 3:6], axis=1),
+        np.linalg.norm(log["feedback_force"][:, 9:12], axis=1),
+    )
     assert before.sum() > 100
     assert cue[before].max() < 0.1 * f_max
 
@@ -82,15 +85,21 @@ def test_results_table_and_summaries(experiments):
         assert row in table
     for name in ("experiment1", "experiment2", "experiment3"):
         summary = json.loads((out / name / "summary.json").read_text())
-        for key in ("max_reach_right_m", "max_reach_left_m", "lost_balance", "lost_balance_time_s",
-                    "min_edge_distance_m", "peak_cue_force_N"):
+        for key in (
+            "max_reach_right_m",
+            "max_reach_left_m",
+            "lost_balance",
+            "lost_balance_time_s",
+            "min_edge_distance_m",
+            "peak_cue_force_N",
+        ):
             assert key in summary, (name, key)
 
 
 def test_unknown_experiment_lists_the_known_ones():
     """An unknown experiment name is an error that lists the known names."""
     with pytest.raises(UserError, match="experiment1, experiment2, experiment3"):
-        check_experiment_name("experiment4")
+        load_scenario("experiment4")
 
 
 def test_bad_scenario_field_writes_nothing(tmp_path):
