@@ -22,7 +22,6 @@ posture term acts in the one-dimensional null space of all four end-effector
 tasks (the internal degree of freedom): it changes no end-effector wrench.
 """
 
-
 import math
 from dataclasses import dataclass, field
 
@@ -83,7 +82,9 @@ class BalancerConfig:
     qp_regularization_force: float = 1e-5
 
 
-def validate_balancer_config(config: BalancerConfig, weight_N: float | None = None, prefix: str = "balancer") -> None:
+def validate_balancer_config(
+    config: BalancerConfig, weight_N: float | None = None, prefix: str = "balancer"
+) -> None:
     """Raises UserError naming the field when a gain is not positive (definite) or out of range."""
     for name in (
         "com_stiffness_N_per_m",
@@ -97,7 +98,9 @@ def validate_balancer_config(config: BalancerConfig, weight_N: float | None = No
     ):
         value = getattr(config, name)
         if len(value) != 3 or not all(math.isfinite(v) and v > 0 for v in value):
-            raise UserError(f"{prefix}.{name} must be 3 positive numbers (a positive definite diagonal gain), got {value!r}")
+            raise UserError(
+                f"{prefix}.{name} must be 3 positive numbers (a positive definite diagonal gain), got {value!r}"
+            )
     for name in ("posture_stiffness_N_m_per_rad", "posture_damping_N_m_s_per_rad", "friction_coefficient"):
         value = getattr(config, name)
         if not (math.isfinite(value) and value > 0):
@@ -144,7 +147,10 @@ def compliance_wrench(
     damping: np.ndarray,
 ) -> np.ndarray:
     """A 6-D spring-damper's wrench [tau; f] on frame B toward the desired pose D (world frame)."""
-    tau = rotational_stiffness * rotation_error_W(X_WD.rotation(), X_WB.rotation()) - rotational_damping * V_WB[:3]
+    tau = (
+        rotational_stiffness * rotation_error_W(X_WD.rotation(), X_WB.rotation())
+        - rotational_damping * V_WB[:3]
+    )
     f = stiffness * (X_WD.translation() - X_WB.translation()) - damping * V_WB[3:]
     return np.concatenate([tau, f])
 
@@ -241,7 +247,9 @@ class _BalancerLaw:
         self.stiffness = (
             floats("com_rotational_stiffness_N_m_per_rad") + floats("com_stiffness_N_per_m") + hand_k + hand_k
         )
-        self.damping = floats("com_rotational_damping_N_m_s_per_rad") + floats("com_damping_N_s_per_m") + hand_d + hand_d
+        self.damping = (
+            floats("com_rotational_damping_N_m_s_per_rad") + floats("com_damping_N_s_per_m") + hand_d + hand_d
+        )
         self.kp = config.posture_stiffness_N_m_per_rad
         self.kd = config.posture_damping_N_m_s_per_rad
         self.limit_list = [float(x) for x in torque_limits]
@@ -287,7 +295,11 @@ class _BalancerLaw:
             b4 += fy
             b5 += fz
         # b and -2 b (the QP's linear term is -2 (Q F_def + A^T b)).
-        b_both = np.fromiter((b0, b1, b2, b3, b4, b5, -2.0 * b0, -2.0 * b1, -2.0 * b2, -2.0 * b3, -2.0 * b4, -2.0 * b5), float, 12)
+        b_both = np.fromiter(
+            (b0, b1, b2, b3, b4, b5, -2.0 * b0, -2.0 * b1, -2.0 * b2, -2.0 * b3, -2.0 * b4, -2.0 * b5),
+            float,
+            12,
+        )
         b = b_both[:6]
 
         # A = [A_r, A_l], A_k = [[R, [r]x R], [0, R]] with r = p_WS - p_WCm (foot_wrench_map).
@@ -297,15 +309,77 @@ class _BalancerLaw:
         for M in (M_r, M_l):
             R0, R1, R2 = M[0], M[1], M[2]
             rx, ry, rz = R0[3] - c0, R1[3] - c1, R2[3] - c2
-            top[0].extend((R0[0], R0[1], R0[2], ry * R2[0] - rz * R1[0], ry * R2[1] - rz * R1[1], ry * R2[2] - rz * R1[2]))
-            top[1].extend((R1[0], R1[1], R1[2], rz * R0[0] - rx * R2[0], rz * R0[1] - rx * R2[1], rz * R0[2] - rx * R2[2]))
-            top[2].extend((R2[0], R2[1], R2[2], rx * R1[0] - ry * R0[0], rx * R1[1] - ry * R0[1], rx * R1[2] - ry * R0[2]))
+            top[0].extend(
+                (
+                    R0[0],
+                    R0[1],
+                    R0[2],
+                    ry * R2[0] - rz * R1[0],
+                    ry * R2[1] - rz * R1[1],
+                    ry * R2[2] - rz * R1[2],
+                )
+            )
+            top[1].extend(
+                (
+                    R1[0],
+                    R1[1],
+                    R1[2],
+                    rz * R0[0] - rx * R2[0],
+                    rz * R0[1] - rx * R2[1],
+                    rz * R0[2] - rx * R2[2],
+                )
+            )
+            top[2].extend(
+                (
+                    R2[0],
+                    R2[1],
+                    R2[2],
+                    rx * R1[0] - ry * R0[0],
+                    rx * R1[1] - ry * R0[1],
+                    rx * R1[2] - ry * R0[2],
+                )
+            )
         A = np.fromiter(
             (
-                *top[0], *top[1], *top[2],
-                0.0, 0.0, 0.0, M_r[0][0], M_r[0][1], M_r[0][2], 0.0, 0.0, 0.0, M_l[0][0], M_l[0][1], M_l[0][2],
-                0.0, 0.0, 0.0, M_r[1][0], M_r[1][1], M_r[1][2], 0.0, 0.0, 0.0, M_l[1][0], M_l[1][1], M_l[1][2],
-                0.0, 0.0, 0.0, M_r[2][0], M_r[2][1], M_r[2][2], 0.0, 0.0, 0.0, M_l[2][0], M_l[2][1], M_l[2][2],
+                *top[0],
+                *top[1],
+                *top[2],
+                0.0,
+                0.0,
+                0.0,
+                M_r[0][0],
+                M_r[0][1],
+                M_r[0][2],
+                0.0,
+                0.0,
+                0.0,
+                M_l[0][0],
+                M_l[0][1],
+                M_l[0][2],
+                0.0,
+                0.0,
+                0.0,
+                M_r[1][0],
+                M_r[1][1],
+                M_r[1][2],
+                0.0,
+                0.0,
+                0.0,
+                M_l[1][0],
+                M_l[1][1],
+                M_l[1][2],
+                0.0,
+                0.0,
+                0.0,
+                M_r[2][0],
+                M_r[2][1],
+                M_r[2][2],
+                0.0,
+                0.0,
+                0.0,
+                M_l[2][0],
+                M_l[2][1],
+                M_l[2][2],
             ),
             float,
             72,
@@ -326,7 +400,11 @@ class _BalancerLaw:
             R0, R1, R2 = M[0], M[1], M[2]
             for j in (6 * k, 6 * k + 3):
                 x, y, z = F[j], F[j + 1], F[j + 2]
-                F_W += (R0[0] * x + R0[1] * y + R0[2] * z, R1[0] * x + R1[1] * y + R1[2] * z, R2[0] * x + R2[1] * y + R2[2] * z)
+                F_W += (
+                    R0[0] * x + R0[1] * y + R0[2] * z,
+                    R1[0] * x + R1[1] * y + R1[2] * z,
+                    R2[0] * x + R2[1] * y + R2[2] * z,
+                )
         w = [-f for f in F_W]
         w += W[6:]
 
@@ -519,14 +597,20 @@ class ComplianceBalancer(LeafSystem):
         self._config = config
         self._qp = make_wrench_qp(config, cops)
         _, self._v_idx = actuated_joint_indices(plant)
-        self._limits = np.array([plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()])
+        self._limits = np.array(
+            [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()]
+        )
         self._law = _BalancerLaw(config, self._limits, self._v_idx)
         self._q_posture = self.DeclareNumericParameter(BasicVector(np.asarray(q_posture, float)))
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(RobotKinematics.__new__(RobotKinematics))
         )
-        self._pose_inputs = [self.DeclareAbstractInputPort(name, AbstractValue.Make(RigidTransform())) for name in POSE_INPUTS]
-        self.desired_com_pose_input, self.desired_right_hand_pose_input, self.desired_left_hand_pose_input = self._pose_inputs
+        self._pose_inputs = [
+            self.DeclareAbstractInputPort(name, AbstractValue.Make(RigidTransform())) for name in POSE_INPUTS
+        ]
+        self.desired_com_pose_input, self.desired_right_hand_pose_input, self.desired_left_hand_pose_input = (
+            self._pose_inputs
+        )
         initial = np.concatenate([_pose_to_vector(initial_desired_poses[name]) for name in POSE_INPUTS])
         self._held_poses = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(time_step_s, 0.0, self._update_held_poses)
@@ -536,7 +620,9 @@ class ComplianceBalancer(LeafSystem):
         pose_tickets.add(self.discrete_state_ticket(self._held_poses))
         self._poses_cache = self.DeclareCacheEntry(
             description="desired poses in use",
-            value_producer=ValueProducer(allocate=AbstractValue.Make((None, None, None, None)).Clone, calc=self._calc_poses),
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make((None, None, None, None)).Clone, calc=self._calc_poses
+            ),
             prerequisites_of_calc=pose_tickets,
         )
         tickets = {
@@ -547,7 +633,8 @@ class ComplianceBalancer(LeafSystem):
         self._command_cache = self.DeclareCacheEntry(
             description="balancer command",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make(BalancerCommand.__new__(BalancerCommand)).Clone, calc=self._calc_command
+                allocate=AbstractValue.Make(BalancerCommand.__new__(BalancerCommand)).Clone,
+                calc=self._calc_command,
             ),
             prerequisites_of_calc=tickets,
         )
@@ -555,26 +642,34 @@ class ComplianceBalancer(LeafSystem):
 
         def vector_output(name, size, getter):
             return self.DeclareVectorOutputPort(
-                name, size, lambda context, out: out.SetFromVector(getter(self._command_cache.Eval(context))),
+                name,
+                size,
+                lambda context, out: out.SetFromVector(getter(self._command_cache.Eval(context))),
                 prerequisites_of_calc=after,
             )
 
-        self.joint_torques_output = vector_output("joint_torques", len(self._limits), lambda c: c.joint_torques)
+        self.joint_torques_output = vector_output(
+            "joint_torques", len(self._limits), lambda c: c.joint_torques
+        )
         self.foot_wrenches_output = vector_output("foot_wrenches", 12, lambda c: c.F_feet_S)
         self.wrench_residual_output = vector_output("wrench_residual", 6, lambda c: c.residual)
         self.qp_status_output = vector_output(
             "qp_status", 3, lambda c: np.array([c.qp_status, c.qp_iterations, c.qp_solve_us], float)
         )
-        self.torque_saturation_output = vector_output("torque_saturation", 1, lambda c: np.array([c.saturated], float))
+        self.torque_saturation_output = vector_output(
+            "torque_saturation", 1, lambda c: np.array([c.saturated], float)
+        )
         # These two need the poses only, not the command.
         self.desired_pose_invalid_output = self.DeclareVectorOutputPort(
-            "desired_pose_invalid", 3,
+            "desired_pose_invalid",
+            3,
             lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[2]),
             prerequisites_of_calc={self._poses_cache.ticket()},
         )
         self.com_compliance_wrench_output = vector_output("com_compliance_wrench", 6, lambda c: c.F_c)
         self.desired_positions_output = self.DeclareVectorOutputPort(
-            "desired_positions_W", 9,
+            "desired_positions_W",
+            9,
             lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[3][_POSITION_INDICES]),
             prerequisites_of_calc={self._poses_cache.ticket()},
         )

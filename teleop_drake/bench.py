@@ -128,8 +128,13 @@ def _teleop_classes():
     from teleop_drake.support_polygon_system import SupportPolygonSystem
 
     return [
-        RobotKinematicsSystem, ComplianceBalancer, SupportPolygonSystem, HapticFeedback, NullSpaceIntegrator,
-        HugMasterDevice, ScriptedOperator,
+        RobotKinematicsSystem,
+        ComplianceBalancer,
+        SupportPolygonSystem,
+        HapticFeedback,
+        NullSpaceIntegrator,
+        HugMasterDevice,
+        ScriptedOperator,
     ]
 
 

@@ -40,11 +40,21 @@ def screenshot_html(
     html, png = Path(html).resolve(), Path(png).resolve()
     with tempfile.TemporaryDirectory() as profile:
         command = [
-            chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            "--enable-unsafe-swiftshader", f"--user-data-dir={profile}",
+            chromium,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--enable-unsafe-swiftshader",
+            f"--user-data-dir={profile}",
             "--host-resolver-rules=MAP * ~NOTFOUND",
-            f"--virtual-time-budget={wait_ms}", f"--screenshot={png}", f"--window-size={width},{height}",
+            f"--virtual-time-budget={wait_ms}",
+            f"--screenshot={png}",
+            f"--window-size={width},{height}",
             html.as_uri(),
         ]
         # Its own process group, so that a hung Chromium is killed with all its helpers.

@@ -57,27 +57,41 @@ def make_parser() -> argparse.ArgumentParser:
         default="stand",
         help="a scenario name (scenarios/NAME.yaml: stand, fall, push_forward, ...) or a YAML file (default stand)",
     )
-    run.add_argument("--duration", type=_duration, default=None, help="simulated seconds (default: the scenario's)")
+    run.add_argument(
+        "--duration", type=_duration, default=None, help="simulated seconds (default: the scenario's)"
+    )
     run.add_argument("--output", default=None, help="output folder (default output/<scenario>)")
     run.add_argument(
-        "--realtime", type=_rate, default=1.0, help="target real-time rate; 0 runs as fast as possible (default 1)"
+        "--realtime",
+        type=_rate,
+        default=1.0,
+        help="target real-time rate; 0 runs as fast as possible (default 1)",
     )
     run.add_argument("--no-meshcat", action="store_true", help="no live view and no recording.html")
     run.add_argument("--model", default=None, help="robot model file (URDF)")
     run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
 
     experiments = sub.add_parser(
-        "experiments", help="run the paper's experiments I-III and write results.md beside the paper's numbers"
+        "experiments",
+        help="run the paper's experiments I-III and write results.md beside the paper's numbers",
     )
-    experiments.add_argument("--output", default="output/experiments", help="folder (default output/experiments)")
-    experiments.add_argument("--duration", type=_duration, default=None, help="simulated seconds per experiment")
+    experiments.add_argument(
+        "--output", default="output/experiments", help="folder (default output/experiments)"
+    )
+    experiments.add_argument(
+        "--duration", type=_duration, default=None, help="simulated seconds per experiment"
+    )
 
-    diagram = sub.add_parser("diagram", help="write the block diagrams (Graphviz source and SVG) to diagrams/")
+    diagram = sub.add_parser(
+        "diagram", help="write the block diagrams (Graphviz source and SVG) to diagrams/"
+    )
     diagram.add_argument("--output", default=None, help="folder (default diagrams/ in the repository)")
     diagram.add_argument("--no-svg", action="store_true", help="only the Graphviz sources")
 
     bench = sub.add_parser("bench", help="print real-time factors and QP solve times, measured in one run")
-    bench.add_argument("--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)")
+    bench.add_argument(
+        "--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)"
+    )
     return parser
 
 
@@ -103,7 +117,9 @@ def main(argv: list[str] | None = None) -> int:
                 progress=True,
             )
             result = run_scenario(scenario, options)
-            return 0 if result.summary["ending"] in ("finished", "fell", "lost_balance", "operator_fault") else 1
+            return (
+                0 if result.summary["ending"] in ("finished", "fell", "lost_balance", "operator_fault") else 1
+            )
         if args.command == "experiments":
             from teleop_drake.experiments import run_experiments
 

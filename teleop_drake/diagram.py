@@ -51,11 +51,19 @@ class PlantConfig:
         time_step_s: discrete period of the plant and of every controller, s (1 ms: 1 kHz as TORO).
         contact_model: Drake's contact model name ("point").
         discrete_contact_approximation: "sap", "lagged" or "similar".
+        use_sampled_output_ports: Drake's default (true): the plant's state is advanced by a
+            periodic *unrestricted* update that also samples its output ports (contact results
+            are those of the last step). False: a periodic *discrete* update, outputs computed
+            from the current state; then one step of the whole Diagram is
+            ``EvalUniquePeriodicDiscreteUpdate``, which linearisation (teleop_drake.linearize)
+            needs. The two agree closely, not bit for bit (about 2e-6 m/s in the pelvis
+            velocity after 0.3 s of standing).
     """
 
     time_step_s: float = 0.001
     contact_model: str = "point"
     discrete_contact_approximation: str = "sap"
+    use_sampled_output_ports: bool = True
 
 
 def add_ground(plant: MultibodyPlant) -> None:
@@ -90,6 +98,7 @@ def make_plant(
             time_step=config.time_step_s,
             contact_model=config.contact_model,
             discrete_contact_approximation=config.discrete_contact_approximation,
+            use_sampled_output_ports=config.use_sampled_output_ports,
         ),
         builder,
     )

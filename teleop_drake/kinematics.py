@@ -193,7 +193,10 @@ def _compute_robot_kinematics(
     # One stack [J_Cm; J_v of each end effector], so that one product gives v_WCm and every V_WE.
     J_all = np.concatenate(
         [J_Cm_v]
-        + [plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, _ZERO3, world, world) for frame in frames]
+        + [
+            plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, _ZERO3, world, world)
+            for frame in frames
+        ]
     )
     J_v = J_all[3:]
     V_all = J_all @ v
@@ -212,7 +215,9 @@ def _compute_robot_kinematics(
             plant.CalcRelativeTransform(plant_context, world, frames[k]), V[rows], J_v[rows], J_nu[rows]
         )
     # v_WCm: the CoM velocity row of the product (the same numbers as nu[3:6], not a view of nu).
-    kin = RobotKinematics(time_s, q, v, nu, mass_kg, p_WCm, V_all[:3], J_Cm_v, X_WC, nu[:6].copy(), end_effectors)
+    kin = RobotKinematics(
+        time_s, q, v, nu, mass_kg, p_WCm, V_all[:3], J_Cm_v, X_WC, nu[:6].copy(), end_effectors
+    )
     kin._ee_stack = (names, J_v, J_nu, V)
     return kin
 
@@ -296,13 +301,17 @@ class RobotKinematicsSystem(LeafSystem):
 
     def _calc_kinematics(self, context, value):
         plant = self._plant
-        plant_context = self._scratch_plant_context.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
+        plant_context = self._scratch_plant_context.get_mutable_cache_entry_value(
+            context
+        ).GetMutableValueOrThrow()
         # A copy of the input (value() is a view of it), so q and v may be views of this.
         x = self.robot_state_input.EvalBasicVector(context).value().copy()
         plant.SetPositionsAndVelocities(plant_context, x)
         # The CoM Jacobian from the mass matrix once that is known to give it
         # (see _mass_matrix_gives_com_jacobian).
-        J_Cm_v = plant.CalcMassMatrix(plant_context)[3:6] / self._mass_kg if self._com_from_mass_matrix else None
+        J_Cm_v = (
+            plant.CalcMassMatrix(plant_context)[3:6] / self._mass_kg if self._com_from_mass_matrix else None
+        )
         nq = self._nq
         kin = _compute_robot_kinematics(
             plant,

@@ -7,7 +7,9 @@ from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.systems.framework import LeafSystem
 
 
-def contact_force_on_bodies_W(plant: MultibodyPlant, contact_results: ContactResults, body_indices) -> np.ndarray:
+def contact_force_on_bodies_W(
+    plant: MultibodyPlant, contact_results: ContactResults, body_indices
+) -> np.ndarray:
     """The ground's contact force (world, N) on each of the given bodies, (len(body_indices), 3)."""
     world = plant.world_body().index()
     rows = {index: k for k, index in enumerate(body_indices)}
@@ -74,9 +76,12 @@ class ContactForceMonitor(LeafSystem):
 
         self._feet = [plant.GetBodyByName("r_foot").index(), plant.GetBodyByName("l_foot").index()]
         self.foot_normal_forces_output = self.DeclareVectorOutputPort(
-            "foot_normal_forces", 2,
+            "foot_normal_forces",
+            2,
             lambda context, output: output.SetFromVector(
-                contact_force_on_bodies_W(self._plant, self.contact_results_input.Eval(context), self._feet)[:, 2]
+                contact_force_on_bodies_W(self._plant, self.contact_results_input.Eval(context), self._feet)[
+                    :, 2
+                ]
             ),
             prerequisites_of_calc={self.input_port_ticket(self.contact_results_input.get_index())},
         )

@@ -157,15 +157,23 @@ class NullSpaceIntegrator(LeafSystem):
         )
         self.hand_velocity_command_input = self.DeclareVectorInputPort("hand_velocity_command", 12)
         self.desired_state_velocity_input = self.DeclareVectorInputPort("desired_state_velocity", 31)
-        self._poses = self.DeclareDiscreteState(np.concatenate([_pose_vector(initial_poses[n]) for n in POSES]))
+        self._poses = self.DeclareDiscreteState(
+            np.concatenate([_pose_vector(initial_poses[n]) for n in POSES])
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(config.time_step_s, 0.0, self._integrate)
         inputs = {
             self.input_port_ticket(p.get_index())
-            for p in (self.robot_kinematics_input, self.hand_velocity_command_input, self.desired_state_velocity_input)
+            for p in (
+                self.robot_kinematics_input,
+                self.hand_velocity_command_input,
+                self.desired_state_velocity_input,
+            )
         }
         self._command_cache = self.DeclareCacheEntry(
             description="com velocity command",
-            value_producer=ValueProducer(allocate=AbstractValue.Make(np.zeros(6)).Clone, calc=self._calc_command),
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(np.zeros(6)).Clone, calc=self._calc_command
+            ),
             prerequisites_of_calc=inputs,
         )
         state = {self.discrete_state_ticket(self._poses)}

@@ -31,11 +31,51 @@ energy exchanged.
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from teleop_drake.errors import UserError
+
+# ----------------------------------------------------------------------------------------------
+# Configuration.
+
+
+@dataclass
+class PassivityConfig:
+    """The passivity observer and controller on the teleoperation loop's operator port (F_h, v_m).
+
+    Fields (units in the names):
+        observer_tolerance_J: the observer reports the port active when E < -observer_tolerance_J.
+        controller_enabled: add the passivity controller's variable damping to the haptic force
+            the master renders (off by default: the loop with the corrected damping sign is
+            passive without it).
+        controller_max_damping_N_s_per_m: the controller's damping saturates here (N s/m; the
+            same number in N m s/rad on the angular entries).
+
+    The observer is always in the loop (it only watches); its energy is logged as
+    ``observed_energy_J``.
+    """
+
+    observer_tolerance_J: float = 1e-6
+    controller_enabled: bool = False
+    controller_max_damping_N_s_per_m: float = 200.0
+
+
+def validate_passivity_config(config: PassivityConfig, prefix: str = "passivity") -> None:
+    """Raises UserError naming the field when a value is out of range."""
+    for name in ("observer_tolerance_J", "controller_max_damping_N_s_per_m"):
+        value = getattr(config, name)
+        if isinstance(value, bool) or not (
+            isinstance(value, int | float) and math.isfinite(value) and value >= 0
+        ):
+            raise UserError(f"{prefix}.{name} must be >= 0, got {value!r}")
+    if not isinstance(config.controller_enabled, bool):
+        raise UserError(
+            f"{prefix}.controller_enabled must be true or false, got {config.controller_enabled!r}"
+        )
+
 
 # ----------------------------------------------------------------------------------------------
 # Pure functions.
@@ -277,7 +317,10 @@ class PassivityController(LeafSystem):
             when the controller is disabled. Direct feedthrough from both inputs.
 
     No state. The damping is one scalar alpha for all n entries (N s/m on linear entries,
-    N m s/rad on angular ones).
+    N m s/rad on angular ones), each entry's capped at ``entry_max_damping`` (default: no cap).
+    The damper is explicit (from v_k): on a mass M sampled at dt it is stable only below 2 M / dt,
+    so a device with light entries (the master's 0.05 kg m^2 handle rotation: 100 N m s/rad)
+    needs the cap; teleop.add_teleop_systems sets it to M / dt.
     """
 
     def __init__(
@@ -286,9 +329,18 @@ class PassivityController(LeafSystem):
         time_step_s: float = 0.001,
         max_damping_N_s_per_m: float = 200.0,
         enabled: bool = True,
+        entry_max_damping: np.ndarray | None = None,
     ):
         super().__init__()
         _check_port_arguments(size, time_step_s)
+        if entry_max_damping is None:
+            entry_max_damping = np.full(size, math.inf)
+        entry_max_damping = np.asarray(entry_max_damping, float).ravel()
+        if entry_max_damping.shape != (size,) or np.any(~(entry_max_damping >= 0)):
+            raise UserError(
+                f"passivity: entry_max_damping must be {size} values >= 0, got {entry_max_damping!r}"
+            )
+        self._entry_max_damping = entry_max_damping
         if not (
             isinstance(max_damping_N_s_per_m, int | float)
             and math.isfinite(max_damping_N_s_per_m)
@@ -324,4 +376,5 @@ class PassivityController(LeafSystem):
         if alpha == 0.0:
             out.SetFromVector(np.zeros(self._size))
             return
-        out.SetFromVector(-alpha * np.asarray(self.port_velocity_input.Eval(context), float))
+        damping = np.minimum(alpha, self._entry_max_damping)
+        out.SetFromVector(-damping * np.asarray(self.port_velocity_input.Eval(context), float))

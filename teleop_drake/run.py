@@ -64,11 +64,19 @@ LOG_FIELDS = {
     "clutch": "1 = clutched, right and left (teleop)",
     "operator_fault": "0 none, 1 non-finite operator force, 2 pose jump, 3 timeout (teleop)",
     "com_velocity_command": "v_c of eq. (19) [w; v] (teleop)",
+    "observed_energy_J": "the passivity observer's E on the operator port (F_h, v_m), J (teleop)",
+    "passivity_damping_force": "the passivity controller's force per arm [tau; f], N m and N (when enabled)",
 }
 
 
 _OUTPUT_FILES = {
-    "recording.html", "log.npz", "run.log", "summary.json", "operator_log.npz", "fig_timeseries.png", "fig_sagittal.png",
+    "recording.html",
+    "log.npz",
+    "run.log",
+    "summary.json",
+    "operator_log.npz",
+    "fig_timeseries.png",
+    "fig_sagittal.png",
 }
 
 
@@ -102,7 +110,9 @@ class RunResult:
 def check_options(options: RunOptions) -> None:
     """Raises UserError naming the field and value of a bad option."""
     d = options.duration_s
-    if d is not None and (isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0):
+    if d is not None and (
+        isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0
+    ):
         raise UserError(f"duration_s must be a positive number of seconds, got {d!r}")
     if not (math.isfinite(options.realtime_rate) and options.realtime_rate >= 0):
         raise UserError(f"realtime_rate must be >= 0, got {options.realtime_rate!r}")
@@ -142,8 +152,13 @@ class _Progress:
         fraction = min(t / self.duration_s, 1.0)
         filled = int(round(fraction * self.width))
         bar = "#" * filled + "-" * (self.width - filled)
-        print(f"\r[{bar}] {100 * fraction:5.1f}%  t = {t:6.2f} / {self.duration_s:g} s  "
-              f"({t / now:4.2f}x real time)", end="", file=sys.stderr, flush=True)
+        print(
+            f"\r[{bar}] {100 * fraction:5.1f}%  t = {t:6.2f} / {self.duration_s:g} s  "
+            f"({t / now:4.2f}x real time)",
+            end="",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def close(self) -> None:
         if self.shown:
@@ -200,8 +215,12 @@ def summarize(scenario: Scenario, systems, arrays: dict, ending: dict, wall_s: f
         wrenches = arrays["foot_wrenches_S"]
         cfg = scenario.balancer
         violation = max(
-            (constraint_violation(F, systems.cops, cfg.f_min_N, cfg.friction_coefficient, cfg.torsional_friction_m)
-             for F in wrenches),
+            (
+                constraint_violation(
+                    F, systems.cops, cfg.f_min_N, cfg.friction_coefficient, cfg.torsional_friction_m
+                )
+                for F in wrenches
+            ),
             default=0.0,
         )
         summary["qp_constraint_violation_max"] = violation / weight
@@ -211,12 +230,16 @@ def summarize(scenario: Scenario, systems, arrays: dict, ending: dict, wall_s: f
         summary["qp_failures"] = int(np.count_nonzero(arrays["qp_status"][:, 0]))
         summary["wrench_residual_max"] = float(np.abs(arrays["wrench_residual"]).max())
         settled = arrays["time_s"] >= 0.05  # contact forces build up over the first steps
-        summary["min_foot_normal_force_N"] = float(np.min(arrays["foot_normal_forces_N"][settled], initial=np.inf))
+        summary["min_foot_normal_force_N"] = float(
+            np.min(arrays["foot_normal_forces_N"][settled], initial=np.inf)
+        )
     if "alpha" in arrays and len(arrays["time_s"]):
         summary["alpha_max"] = float(arrays["alpha"].max())
         summary["peak_cue_force_N"] = float(
-            max(np.linalg.norm(arrays["feedback_force"][:, 3:6], axis=1).max(),
-                np.linalg.norm(arrays["feedback_force"][:, 9:12], axis=1).max())
+            max(
+                np.linalg.norm(arrays["feedback_force"][:, 3:6], axis=1).max(),
+                np.linalg.norm(arrays["feedback_force"][:, 9:12], axis=1).max(),
+            )
         )
         summary["operator_faults"] = int(np.count_nonzero(np.diff(arrays["operator_fault"][:, 0]) > 0))
     return summary
@@ -234,7 +257,9 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     meshcat = None
     if options.meshcat:
         meshcat = Meshcat()
-        meshcat.SetCameraPose(camera_in_world=np.array([1.5, -1.7, 1.35]), target_in_world=np.array([0.1, 0.0, 0.8]))
+        meshcat.SetCameraPose(
+            camera_in_world=np.array([1.5, -1.7, 1.35]), target_in_world=np.array([0.1, 0.0, 0.8])
+        )
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
 
     builder = DiagramBuilder()
@@ -266,7 +291,11 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     if teleop is not None:
         h, m = teleop.haptics, teleop.master
         for name in (
-            "alpha", "balance_potential", "workspace_potential", "feedback_force", "guidance_direction",
+            "alpha",
+            "balance_potential",
+            "workspace_potential",
+            "feedback_force",
+            "guidance_direction",
             "hand_velocity_command",
         ):
             loggers[name] = LogVectorOutput(h.GetOutputPort(name), builder, period)
@@ -276,8 +305,17 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         loggers["com_velocity_command"] = LogVectorOutput(
             teleop.integrator.com_velocity_command_output, builder, period
         )
+        loggers["observed_energy_J"] = LogVectorOutput(
+            teleop.passivity_observer.observed_energy_output, builder, period
+        )
+        if teleop.passivity_controller is not None:
+            loggers["passivity_damping_force"] = LogVectorOutput(
+                teleop.passivity_controller.damping_force_output, builder, period
+            )
         if teleop.operator is not None:
-            loggers["operator_force"] = LogVectorOutput(teleop.operator.GetOutputPort("operator_force"), builder, period)
+            loggers["operator_force"] = LogVectorOutput(
+                teleop.operator.GetOutputPort("operator_force"), builder, period
+            )
             loggers["clutch"] = LogVectorOutput(teleop.operator.GetOutputPort("clutch"), builder, period)
     if systems.balancer is not None:
         b = systems.balancer
@@ -352,7 +390,10 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             code = int(fault_port.Eval(master_context)[0])
             if code != fault_state["code"]:
                 if code:
-                    events(context.get_time(), f"operator fault {code} ({fault_names.get(code, '?')}): hands hold their pose")
+                    events(
+                        context.get_time(),
+                        f"operator fault {code} ({fault_names.get(code, '?')}): hands hold their pose",
+                    )
                 else:
                     events(context.get_time(), "operator fault cleared")
                 fault_state["code"] = code
@@ -369,11 +410,18 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     except RuntimeError as e:
         # A failure inside the simulation (for example on a non-finite state) ends
         # the run; the logs up to here are still written.
-        ending.update(reason="simulation_error", time_s=root.get_time(), message=str(e).strip().splitlines()[0])
+        ending.update(
+            reason="simulation_error", time_s=root.get_time(), message=str(e).strip().splitlines()[0]
+        )
     wall = time.perf_counter() - wall_start
     progress.close()
     t_end = root.get_time()
-    events(t_end, "finished" if ending["reason"] == "finished" else f"stopped: {ending['reason']} {ending.get('message', '')}".rstrip())
+    events(
+        t_end,
+        "finished"
+        if ending["reason"] == "finished"
+        else f"stopped: {ending['reason']} {ending.get('message', '')}".rstrip(),
+    )
 
     # Write everything, whatever the ending.
     arrays: dict[str, np.ndarray] = {}

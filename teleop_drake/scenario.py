@@ -27,6 +27,7 @@ from teleop_drake.operator import (
     validate_meshcat_operator_config,
     validate_scripted_operator_config,
 )
+from teleop_drake.passivity import PassivityConfig, validate_passivity_config
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
 
@@ -99,6 +100,8 @@ class TeleopConfig:
         replay_file: the operator log (operator_log.npz of an earlier run) for "replay".
         master: the HUG master device. haptics: cues and command scaling (eq. 20-23).
         nullspace: the null-space CoM law (eq. 19).
+        passivity: the passivity observer (always on) and controller (off by default) on
+            the operator port.
     """
 
     enabled: bool = False
@@ -109,6 +112,7 @@ class TeleopConfig:
     master: MasterConfig = field(default_factory=MasterConfig)
     haptics: HapticConfig = field(default_factory=HapticConfig)
     nullspace: NullSpaceConfig = field(default_factory=NullSpaceConfig)
+    passivity: PassivityConfig = field(default_factory=PassivityConfig)
 
 
 @dataclass
@@ -269,7 +273,9 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
         )
     if teleop.enabled:
         if scenario.controller != "balancer":
-            raise UserError(f"{source}: teleop.enabled needs controller: balancer, got {scenario.controller!r}")
+            raise UserError(
+                f"{source}: teleop.enabled needs controller: balancer, got {scenario.controller!r}"
+            )
         if teleop.operator == "replay" and not teleop.replay_file:
             raise UserError(f"{source}: teleop.replay_file must name an operator log for operator: replay")
         validate_scripted_operator_config(teleop.scripted, prefix=f"{source}: teleop.scripted")
@@ -277,6 +283,7 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
         validate_master_config(teleop.master, prefix=f"{source}: teleop.master")
         validate_haptic_config(teleop.haptics, prefix=f"{source}: teleop.haptics")
         validate_nullspace_config(teleop.nullspace, prefix=f"{source}: teleop.nullspace")
+        validate_passivity_config(teleop.passivity, prefix=f"{source}: teleop.passivity")
     for i, push in enumerate(scenario.pushes):
         if len(push.force_N) != 3 or not all(math.isfinite(v) for v in push.force_N):
             raise UserError(f"{source}: pushes[{i}].force_N must be 3 finite numbers, got {push.force_N!r}")

@@ -45,7 +45,11 @@ class ScriptedTargets(LeafSystem):
     the initial ones. The schedule is a list of scenario ``TargetMove``s.
     """
 
-    TARGETS = (("desired_com_pose", "com"), ("desired_right_hand_pose", "right_hand"), ("desired_left_hand_pose", "left_hand"))
+    TARGETS = (
+        ("desired_com_pose", "com"),
+        ("desired_right_hand_pose", "right_hand"),
+        ("desired_left_hand_pose", "left_hand"),
+    )
 
     def __init__(self, initial: dict[str, RigidTransform], moves):
         super().__init__()
@@ -56,7 +60,9 @@ class ScriptedTargets(LeafSystem):
             self.outputs[target] = self.DeclareAbstractOutputPort(
                 port_name,
                 alloc=lambda: AbstractValue.Make(RigidTransform()),
-                calc=lambda context, output, target=target: output.set_value(self._pose(target, context.get_time())),
+                calc=lambda context, output, target=target: output.set_value(
+                    self._pose(target, context.get_time())
+                ),
                 prerequisites_of_calc={self.time_ticket()},
             )
 
@@ -83,7 +89,9 @@ class PushSource(LeafSystem):
         self._pushes = []
         for push in pushes:
             body = plant.GetBodyByName(push.body)
-            self._pushes.append((body.index(), np.asarray(push.force_N, float), push.start_s, push.duration_s))
+            self._pushes.append(
+                (body.index(), np.asarray(push.force_N, float), push.start_s, push.duration_s)
+            )
         self.applied_spatial_forces_output = self.DeclareAbstractOutputPort(
             "applied_spatial_forces",
             alloc=lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),

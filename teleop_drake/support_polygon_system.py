@@ -87,7 +87,10 @@ class SupportPolygonSystem(LeafSystem):
             prerequisites_of_calc=after,
         )
         self.support_polygon_vertices_output = self.DeclareVectorOutputPort(
-            "support_polygon_vertices_W", 2 * MAX_POLYGON_VERTICES, self._calc_padded, prerequisites_of_calc=after
+            "support_polygon_vertices_W",
+            2 * MAX_POLYGON_VERTICES,
+            self._calc_padded,
+            prerequisites_of_calc=after,
         )
 
     def _calc_polygon(self, context, value):

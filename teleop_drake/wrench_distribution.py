@@ -108,7 +108,9 @@ def constraint_violation(F_S: np.ndarray, cops, f_min_N: float, mu: float, mu_to
     for k, cop in enumerate(cops):
         C, lb, ub = foot_constraints(cop, f_min_N, mu, mu_torsion_m)
         value = C @ F_S[6 * k : 6 * k + 6]
-        worst = max(worst, float(np.max(np.maximum(lb - value, 0.0))), float(np.max(np.maximum(value - ub, 0.0))))
+        worst = max(
+            worst, float(np.max(np.maximum(lb - value, 0.0))), float(np.max(np.maximum(value - ub, 0.0)))
+        )
     return worst
 
 
@@ -240,4 +242,3 @@ def solve_wrench_distribution(
 def gravity_compensation_wrench(mass_kg: float, gravity_m_s2: float = 9.81) -> np.ndarray:
     """g_c: the wrench [tau; f] at the CoM that holds the robot's weight (world frame)."""
     return np.array([0.0, 0.0, 0.0, 0.0, 0.0, mass_kg * gravity_m_s2])
-

@@ -1,0 +1,380 @@
+"""``teleop-drake analyze passivity``: is the operator port of the closed loop passive?
+
+Three checks on the port (F_h, v_m) of the whole teleoperation Diagram (scenario ``analysis``),
+each for the corrected cue damping (- B v_m) and the paper's printed one (+ B v_m, eq. 23):
+
+1. time domain, an energy audit: the operator (a relaxed grip: an intent force behind the
+   hand's own damping, F_h = F_intent - D_h v_m) drives the loop with a scripted and a
+   band-limited random intent; the energy put in, sum dt F_h,k . v_m,k+1, is balanced against
+   the handles' kinetic energy and what the device's friction, the cue forces and the implicit
+   integration took out (passivity.energy_audit);
+2. time domain, the passivity observer (Hannaford and Ryu 2002) in the Diagram: E must stay
+   >= 0 for the corrected sign and go negative for the printed one; with the passivity
+   controller switched on, the printed variant's deficit is damped away;
+3. frequency domain: the smallest eigenvalue of the Hermitian part of the linearised
+   admittance Y(e^{j w dt}) (operator force to master twist, 12 x 12) over frequency, with the
+   held pairing (force at step k, velocity during the step: frequency.frequency_response).
+   A stable Y with a non-negative minimum is positive real: passive.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from teleop_drake.errors import UserError
+from teleop_drake.frequency import (
+    PATHS,
+    AnalysisLoop,
+    frequency_grid,
+    hermitian_min_eigenvalues,
+    linearize_loop,
+    make_analysis_loop,
+    path_response,
+    standing_point,
+)
+from teleop_drake.master import MasterConfig
+from teleop_drake.passivity import energy_audit
+from teleop_drake.scenario import Scenario, load_scenario
+
+#: The relaxed grip's damping, per arm [rotational (N m s/rad) x 3, translational (N s/m) x 3].
+GRIP_DAMPING = np.array(([0.3] * 3 + [15.0] * 3) * 2)
+OPERATOR_INPUTS = ("scripted", "random")
+
+
+def band_limited_force(
+    steps: int,
+    dt: float,
+    *,
+    seed: int = 7,
+    bandwidth_hz: float = 2.0,
+    force_rms_N: float = 10.0,
+    torque_rms_N_m: float = 0.3,
+) -> np.ndarray:
+    """(steps, 12) white noise through two first-order low-passes at bandwidth_hz, scaled to
+    torque_rms_N_m and force_rms_N per axis ([tau; f] per arm)."""
+    rng = np.random.default_rng(seed)
+    a = dt / (dt + 1.0 / (2 * np.pi * bandwidth_hz))
+    white = rng.normal(size=(steps, 12))
+    out = np.zeros((steps, 12))
+    y1 = y2 = np.zeros(12)
+    for k in range(steps):
+        y1 = y1 + a * (white[k] - y1)
+        y2 = y2 + a * (y1 - y2)
+        out[k] = y2
+    out /= out.std(axis=0)
+    return out * np.array(([torque_rms_N_m] * 3 + [force_rms_N] * 3) * 2)
+
+
+def scripted_force(steps: int, dt: float, peak_N: float = 4.0, period_s: float = 2.0) -> np.ndarray:
+    """(steps, 12) the scripted intent: both hands pushed forward then pulled back (x), and a slower
+    sideways sway (y, half the peak), smooth sinusoids of period_s and 2 period_s."""
+    t = dt * np.arange(steps)
+    out = np.zeros((steps, 12))
+    for arm in range(2):
+        out[:, 6 * arm + 3] = peak_N * np.sin(2 * np.pi * t / period_s)
+        out[:, 6 * arm + 4] = 0.5 * peak_N * np.sin(np.pi * t / period_s)
+    return out
+
+
+def master_energy_terms(
+    operator_force: np.ndarray, rendered_force: np.ndarray, master_twist: np.ndarray, config: MasterConfig
+) -> dict:
+    """The master's own energy terms over a log (rows k: F_h,k, the force rendered on the handle F_m,k
+    and v_m,k, all (T, 12)): kinetic energy (T,), and over each step k (displacement dt v_k+1)
+    the friction's loss (implicit, at v_k+1), the work the rendered force takes out
+    (- dt F_m,k . v_k+1) and the implicit integration's loss 1/2 M |v_k+1 - v_k|^2 (J)."""
+    dt = config.time_step_s
+    mass = np.array(([config.rotational_inertia_kg_m2] * 3 + [config.translational_mass_kg] * 3) * 2)
+    friction = np.array(
+        ([config.rotational_friction_N_m_s_per_rad] * 3 + [config.translational_friction_N_s_per_m] * 3) * 2
+    )
+    v = np.asarray(master_twist, float)
+    v_next = v[1:]
+    kinetic = 0.5 * np.einsum("ij,j,ij->i", v, mass, v)
+    return {
+        "kinetic_energy_J": kinetic,
+        "friction_J": float(dt * np.einsum("ij,j,ij->", v_next, friction, v_next)),
+        "rendered_force_J": float(-dt * np.einsum("ij,ij->", np.asarray(rendered_force)[:-1], v_next)),
+        "integration_J": float(0.5 * np.einsum("ij,j,ij->", v_next - v[:-1], mass, v_next - v[:-1])),
+    }
+
+
+#: The loop variants of the time-domain runs: label -> (damping sign, guidance cue on, passivity
+#: controller on). The first three isolate the damping term of eq. (23), whose sign the paper
+#: misprints; the last two add the guidance cue, F_max alpha v_tilde / |v_tilde|, a force the
+#: controller generates from the robot's state, not from the handle's: an active element by design.
+VARIANTS = {
+    "corrected": ("corrected", False, False),
+    "printed": ("printed", False, False),
+    "printed+controller": ("printed", False, True),
+    "corrected+guidance": ("corrected", True, False),
+    "corrected+guidance+controller": ("corrected", True, True),
+}
+
+
+def _variant(scenario: Scenario, damping_sign: str, guidance: bool, controller: bool) -> Scenario:
+    variant = copy.deepcopy(scenario)
+    variant.teleop.haptics.damping_sign = damping_sign
+    variant.teleop.haptics.guidance_enabled = guidance
+    variant.teleop.passivity.controller_enabled = controller
+    return variant
+
+
+def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
+    """Drives ``loop`` from its current state with F_h,k = intent[k] - GRIP_DAMPING v_m,k, one 1 ms step
+    at a time, and logs F_h, the force rendered on the handles, v_m and the observer's E (rows k at t_k,
+    before the step's update; one more row at the end)."""
+    diagram, context, systems = loop.diagram, loop.context, loop.systems
+    master = systems.master
+    master_context = master.GetMyContextFromRoot(context)
+    twist_port = diagram.GetOutputPort("master_twist")
+    energy_port = diagram.GetOutputPort("observed_energy")
+    haptic_port = master.GetInputPort("haptic_force")
+    dt = loop.scenario.teleop.master.time_step_s
+    steps = intent.shape[0]
+    rows = {
+        name: []
+        for name in ("time_s", "operator_force", "rendered_force", "master_twist", "observed_energy_J")
+    }
+    t0 = context.get_time()
+    if abs(t0 / dt - round(t0 / dt)) > 1e-6:
+        raise UserError(f"run_operator_port: start on a step boundary, got t = {t0!r} s")
+    stopped = None
+    for k in range(steps + 1):
+        v = np.array(twist_port.Eval(context))
+        F_h = (intent[min(k, steps - 1)] - GRIP_DAMPING * v) if k < steps else -GRIP_DAMPING * v
+        loop.set_inputs(operator_force=F_h)
+        rows["time_s"].append(k * dt)
+        rows["operator_force"].append(F_h)
+        rows["rendered_force"].append(np.array(haptic_port.Eval(master_context)))
+        rows["master_twist"].append(v)
+        rows["observed_energy_J"].append(float(energy_port.Eval(context)[0]))
+        if not np.all(np.isfinite(v)):
+            stopped = f"the master twist became non-finite at t = {rows['time_s'][-1]:.3f} s"
+            break
+        if k < steps:
+            # To the middle of the next step: each call then handles exactly one update, whatever
+            # the rounding of the event times.
+            loop.simulator.AdvanceTo(t0 + (k + 0.5) * dt)
+    out = {name: np.array(values) for name, values in rows.items()}
+    out["stopped"] = stopped
+    return out
+
+
+def audit_run(run: dict, config: MasterConfig) -> dict:
+    """energy_audit of a run_operator_port log, with the master's energy terms as the dissipation
+    model; also the observer's least E. Relative closures with and without the integration term."""
+    terms = master_energy_terms(run["operator_force"], run["rendered_force"], run["master_twist"], config)
+    physical = terms["friction_J"] + terms["rendered_force_J"]
+    audit = energy_audit(
+        run["time_s"],
+        run["operator_force"],
+        run["master_twist"],
+        terms["kinetic_energy_J"],
+        physical + terms["integration_J"],
+    )
+    without = energy_audit(
+        run["time_s"], run["operator_force"], run["master_twist"], terms["kinetic_energy_J"], physical
+    )
+    energy = run["observed_energy_J"]
+    return {
+        "energy_in_J": audit["energy_in_rectangle_J"],
+        "energy_in_observer_J": audit["energy_in_observer_J"],
+        "energy_exchanged_J": audit["energy_exchanged_J"],
+        "kinetic_energy_change_J": audit["stored_energy_change_J"],
+        "friction_loss_J": terms["friction_J"],
+        "rendered_force_loss_J": terms["rendered_force_J"],
+        "integration_loss_J": terms["integration_J"],
+        "relative_closure": audit["relative_closure"],
+        "relative_closure_without_integration_loss": without["relative_closure"],
+        "observer_min_energy_J": float(np.min(energy)),
+        "observer_final_energy_J": float(energy[-1]),
+        "port_active": bool(np.min(energy) < -1e-6),
+        "stopped": run["stopped"],
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# The command.
+
+
+@dataclass
+class PassivityOptions:
+    """What ``teleop-drake analyze passivity`` computes.
+
+    Fields (units in the names):
+        output_dir: where the figures and passivity.json go.
+        scenario: the analysis scenario (operator external).
+        duration_s: simulated time of each time-domain run (about 2 s of wall time per second).
+        settle_s: the standing settle before each run and the linearisation.
+        inputs: which operator intents to run: "scripted", "random".
+        controller: also run the variants with the passivity controller on (VARIANTS).
+        min_frequency_hz, max_frequency_hz, points: the frequency-domain test's grid.
+        random_seed: the band-limited intent's seed.
+    """
+
+    output_dir: str = "output/analysis/passivity"
+    scenario: str = "analysis"
+    duration_s: float = 3.0
+    settle_s: float = 0.5
+    inputs: list[str] = field(default_factory=lambda: list(OPERATOR_INPUTS))
+    controller: bool = True
+    min_frequency_hz: float = 0.05
+    max_frequency_hz: float = 400.0
+    points: int = 150
+    random_seed: int = 7
+
+
+def check_passivity_options(options: PassivityOptions) -> None:
+    if not (math.isfinite(options.duration_s) and options.duration_s > 0):
+        raise UserError(f"duration_s must be positive, got {options.duration_s!r}")
+    if not (math.isfinite(options.settle_s) and options.settle_s >= 0):
+        raise UserError(f"settle_s must be >= 0, got {options.settle_s!r}")
+    for name in options.inputs:
+        if name not in OPERATOR_INPUTS:
+            raise UserError(f"inputs: unknown operator input {name!r} (known: {', '.join(OPERATOR_INPUTS)})")
+    frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, 0.001)
+
+
+def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
+    """Runs the three checks of the module docstring and writes passivity.json and the figures."""
+    check_passivity_options(options)
+    say = print if echo else (lambda *a, **k: None)
+    output_dir = Path(options.output_dir)
+    try:
+        output_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"output_dir {str(output_dir)!r}: cannot create it ({e.strerror})") from None
+    base = load_scenario(options.scenario)
+    dt = base.teleop.master.time_step_s
+    steps = int(round(options.duration_s / dt))
+    intents = {
+        "scripted": scripted_force(steps, dt),
+        "random": band_limited_force(steps, dt, seed=options.random_seed),
+    }
+    variants = {label: v for label, v in VARIANTS.items() if options.controller or not v[2]}
+    summary: dict = {
+        "scenario": options.scenario,
+        "duration_s": options.duration_s,
+        "runs": {},
+        "frequency_domain": {},
+    }
+    logs = {}
+    for input_name in options.inputs:
+        for variant_name, (sign, guidance, controller) in variants.items():
+            label = f"{input_name}/{variant_name}"
+            wall = time.perf_counter()
+            loop = make_analysis_loop(_variant(base, sign, guidance, controller), label)
+            loop.simulator.AdvanceTo(options.settle_s)
+            run = run_operator_port(loop, intents[input_name])
+            record = audit_run(run, base.teleop.master)
+            record["wall_s"] = time.perf_counter() - wall
+            summary["runs"][label] = record
+            logs[label] = run
+            say(
+                f"{label}: energy in {record['energy_in_J']:+.3f} J, observer min {record['observer_min_energy_J']:+.3f} J, "
+                f"closure {100 * record['relative_closure']:.2g} % ({record['wall_s']:.1f} s wall)"
+            )
+    frequencies = frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, dt)
+    eigen_curves = {}
+    for sign in ("corrected", "printed"):
+        # Both variants stand still until the operator moves: the same settle gives their operating point.
+        loop = standing_point(
+            _variant(base, sign, base.teleop.haptics.guidance_enabled, False), settle_s=options.settle_s
+        )
+        model, wall = linearize_loop(loop)
+        Y = path_response(model, PATHS["admittance"], frequencies, pairing="held")
+        Y_sampled = path_response(model, PATHS["admittance"], frequencies, pairing="sampled")
+        curve = hermitian_min_eigenvalues(Y)
+        eigen_curves[sign] = (curve, hermitian_min_eigenvalues(Y_sampled))
+        eigenvalues = np.linalg.eigvals(model.A)
+        i_min = int(np.argmin(curve))
+        summary["frequency_domain"][sign] = {
+            "admittance_hermitian_min_eig": float(curve[i_min]),
+            "at_frequency_hz": float(frequencies[i_min]),
+            "sampled_pairing_min_eig": float(eigen_curves[sign][1].min()),
+            "spectral_radius": float(np.abs(eigenvalues).max()),
+            "linearization_wall_s": wall,
+        }
+    corrected_runs = [r for label, r in summary["runs"].items() if label.endswith("/corrected")]
+    printed_runs = [r for label, r in summary["runs"].items() if label.endswith("/printed")]
+    summary["observer_min_energy_J"] = min((r["observer_min_energy_J"] for r in corrected_runs), default=None)
+    summary["printed_observer_min_energy_J"] = min(
+        (r["observer_min_energy_J"] for r in printed_runs), default=None
+    )
+    summary["admittance_hermitian_min_eig"] = summary["frequency_domain"]["corrected"][
+        "admittance_hermitian_min_eig"
+    ]
+    summary["printed_admittance_hermitian_min_eig"] = summary["frequency_domain"]["printed"][
+        "admittance_hermitian_min_eig"
+    ]
+    summary["max_relative_closure"] = max(
+        (abs(r["relative_closure"]) for r in summary["runs"].values()), default=None
+    )
+    summary["corrected_passive"] = bool(
+        all(not r["port_active"] for r in corrected_runs) and summary["admittance_hermitian_min_eig"] >= 0
+    )
+    summary["printed_flagged"] = bool(
+        all(r["port_active"] for r in printed_runs) and summary["printed_admittance_hermitian_min_eig"] < 0
+    )
+    _plot_observer(logs, output_dir / "observer_energy.png")
+    _plot_hermitian(frequencies, eigen_curves, output_dir / "admittance_hermitian_min_eig.png")
+    (output_dir / "passivity.json").write_text(json.dumps(summary, indent=2))
+    say(
+        f"observer min E (corrected) {summary['observer_min_energy_J']:+.3g} J, printed "
+        f"{summary['printed_observer_min_energy_J']:+.3g} J; admittance Hermitian min eig corrected "
+        f"{summary['admittance_hermitian_min_eig']:+.3g}, printed {summary['printed_admittance_hermitian_min_eig']:+.3g}"
+    )
+    say(f"wrote {output_dir / 'passivity.json'}")
+    return summary
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _plot_observer(logs: dict, filename: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for label, run in logs.items():
+        style = "-" if "corrected" in label else ("--" if "controller" not in label else ":")
+        ax.plot(run["time_s"], run["observed_energy_J"], style, label=label)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("observed energy E (J)")
+    ax.set_title("Passivity observer on the operator port (E < 0: the port is active)", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(filename, dpi=110)
+    plt.close(fig)
+
+
+def _plot_hermitian(frequencies: np.ndarray, curves: dict, filename: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for sign, (held, sampled) in curves.items():
+        ax.semilogx(frequencies, held, label=f"{sign} damping sign, held pairing (F_k with v_k+1)")
+        ax.semilogx(frequencies, sampled, ":", label=f"{sign}, sampled pairing (F_k with v_k)")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_yscale("symlog", linthresh=1e-4)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("min eig of (Y + Y^H) / 2 (m/s per N)")
+    ax.set_title("Frequency-domain passivity of the admittance (>= 0: positive real)", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(filename, dpi=110)
+    plt.close(fig)
