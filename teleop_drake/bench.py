@@ -184,8 +184,36 @@ def real_time_factor(diagram, plant, duration_s: float):
     return duration_s / wall, float(plant.GetPositions(plant_context)[6]), simulator.get_context()
 
 
-def run_benchmarks(duration_s: float = 5.0) -> dict[str, float]:
-    """Prints and returns the real-time factors of the loops, measured in this one run."""
+def analysis_costs(full_loop_rtf: float | None = None) -> dict[str, float]:
+    """Wall time of one linearisation of the full loop and of one sine-sweep point (admittance, 8 Hz,
+    2 s settle + 1 s fit), printed with ratios measured in this run."""
+    from teleop_drake.frequency import DEFAULT_SWEEP_AXIS, PATHS, linearize_loop, standing_point, sweep_point
+
+    loop = standing_point()
+    model, linearize_s = linearize_loop(loop)
+    point = sweep_point(loop, model, PATHS["admittance"], DEFAULT_SWEEP_AXIS["admittance"], 8.0)
+    print(f"analysis of the full loop ({model.A.shape[0]} discrete states, {model.B.shape[1]} inputs):")
+    line = f"  one linearisation (central differences, {2 * (model.A.shape[0] + model.B.shape[1])} steps)"
+    print(f"{line:58s} {linearize_s:6.2f} s wall")
+    print(
+        f"  {'one sine-sweep point (' + f'{point.simulated_s:g} s simulated)':56s} {point.wall_s:6.2f} s wall, "
+        f"{point.simulated_s / point.wall_s:.2f}x real time"
+    )
+    if full_loop_rtf:
+        print(
+            f"  one linearisation costs as much as {linearize_s * full_loop_rtf:.2f} s of simulating the loop "
+            "(measured in this run)"
+        )
+    return {
+        "linearization_wall_s": linearize_s,
+        "sweep_point_wall_s": point.wall_s,
+        "sweep_point_simulated_s": point.simulated_s,
+    }
+
+
+def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, float]:
+    """Prints and returns the real-time factors of the loops, measured in this one run; with
+    ``analysis`` also the cost of a linearisation and of a sine-sweep point (analysis_costs)."""
     loops = {
         "plant alone (C++ joint PD)": _build_plant_alone,
         "plant + stand-in controller (Python)": _build_stand_in,
@@ -229,4 +257,6 @@ def run_benchmarks(duration_s: float = 5.0) -> dict[str, float]:
     print("foot-wrench QP on 2000 random demands around standing, per solver (same problems):")
     for solver, (median, p99) in qp_solve_times().items():
         print(f"  {solver:10s} median {median:7.1f} us   99th percentile {p99:7.1f} us")
+    if analysis:
+        results.update(analysis_costs(results.get("full teleoperation loop (experiment3)")))
     return results

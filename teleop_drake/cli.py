@@ -92,7 +92,131 @@ def make_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)"
     )
+    bench.add_argument("--no-analysis", action="store_true", help="skip the linearisation and sweep timings")
+
+    analyze = sub.add_parser("analyze", help="frequency response or passivity of the closed loop")
+    kinds = analyze.add_subparsers(dest="analysis", metavar="ANALYSIS", parser_class=_Parser)
+    kinds.required = True
+    frequency = kinds.add_parser(
+        "frequency", help="linearise the loop, write Bode plots and check them with sine sweeps"
+    )
+    frequency.add_argument("--output", default="output/analysis/frequency", help="folder")
+    frequency.add_argument("--scenario", default="analysis", help="analysis scenario (default analysis)")
+    frequency.add_argument(
+        "--operating-points",
+        type=_names,
+        default=["standing", "reaching"],
+        help="comma list: standing,reaching",
+    )
+    frequency.add_argument(
+        "--frequency-range",
+        type=_floats,
+        default=[0.05, 200.0],
+        help="MIN,MAX Hz of the Bode plots (default 0.05,200)",
+    )
+    frequency.add_argument(
+        "--points", type=int, default=120, help="frequencies in the Bode plots (default 120)"
+    )
+    frequency.add_argument(
+        "--sweep",
+        action="append",
+        default=None,
+        metavar="PATH=F1,F2,...",
+        help="sine-sweep frequencies of a path (admittance, hand_tracking, pelvis_push); repeatable; "
+        "PATH= for none (default: three per path)",
+    )
+    frequency.add_argument("--no-sweep", action="store_true", help="no sine sweeps (linear model only)")
+    frequency.add_argument(
+        "--sweep-settle", type=float, default=2.0, help="simulated s before the fit (default 2)"
+    )
+    frequency.add_argument("--reach", type=float, default=0.12, help="the reaching point's hand travel, m")
+    passivity = kinds.add_parser(
+        "passivity",
+        help="energy audit, passivity observer and controller, positive-real test of the admittance",
+    )
+    passivity.add_argument("--output", default="output/analysis/passivity", help="folder")
+    passivity.add_argument("--scenario", default="analysis", help="analysis scenario (default analysis)")
+    passivity.add_argument("--duration", type=_duration, default=3.0, help="simulated s per run (default 3)")
+    passivity.add_argument(
+        "--inputs", type=_names, default=["scripted", "random"], help="comma list: scripted,random"
+    )
+    passivity.add_argument(
+        "--no-controller", action="store_true", help="skip the runs with the passivity controller"
+    )
+    passivity.add_argument(
+        "--frequency-range", type=_floats, default=[0.05, 400.0], help="MIN,MAX Hz of the positive-real test"
+    )
     return parser
+
+
+def _names(text: str) -> list[str]:
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}") from None
+    return values
+
+
+def _range(values: list[float], name: str) -> tuple[float, float]:
+    if len(values) != 2:
+        raise UserError(f"{name}: give MIN,MAX in Hz, got {values!r}")
+    return values[0], values[1]
+
+
+def _analyze(args) -> int:
+    if args.analysis == "frequency":
+        from teleop_drake.frequency import FrequencyOptions, analyze_frequency
+
+        low, high = _range(args.frequency_range, "--frequency-range")
+        options = FrequencyOptions(
+            output_dir=args.output,
+            scenario=args.scenario,
+            operating_points=args.operating_points,
+            min_frequency_hz=low,
+            max_frequency_hz=high,
+            points=args.points,
+            sweep_settle_s=args.sweep_settle,
+            reach_m=args.reach,
+        )
+        if args.no_sweep:
+            options.sweep_frequencies_hz = {}
+        for item in args.sweep or []:
+            path, _, values = item.partition("=")
+            if not _:
+                raise UserError(f"--sweep: expected PATH=F1,F2,..., got {item!r}")
+            try:
+                options.sweep_frequencies_hz[path.strip()] = _floats(values)
+            except argparse.ArgumentTypeError as e:
+                raise UserError(f"--sweep {path}: {e}") from None
+        summary = analyze_frequency(options)
+        failed = [
+            f"{point}/{path}"
+            for point, record in summary["operating_points"].items()
+            for path, result in record["paths"].items()
+            if result["sweep_within_tolerance"] is False
+        ]
+        if failed:
+            print(f"sweep and linear model disagree beyond 10 % / 10 deg on: {', '.join(failed)}")
+        return 0
+    from teleop_drake.passivity_analysis import PassivityOptions, analyze_passivity
+
+    low, high = _range(args.frequency_range, "--frequency-range")
+    analyze_passivity(
+        PassivityOptions(
+            output_dir=args.output,
+            scenario=args.scenario,
+            duration_s=args.duration,
+            inputs=args.inputs,
+            controller=not args.no_controller,
+            min_frequency_hz=low,
+            max_frequency_hz=high,
+        )
+    )
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -135,8 +259,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             from teleop_drake.bench import run_benchmarks
 
-            run_benchmarks(duration_s=args.duration)
+            run_benchmarks(duration_s=args.duration, analysis=not args.no_analysis)
             return 0
+        if args.command == "analyze":
+            return _analyze(args)
     except UserError as e:
         print(f"teleop-drake: error: {e}", file=sys.stderr)
         return 2

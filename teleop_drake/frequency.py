@@ -618,7 +618,7 @@ class FrequencyOptions:
         default_factory=lambda: {
             "admittance": [0.5, 2.0, 8.0],
             "hand_tracking": [0.5, 2.0, 5.0],
-            "pelvis_push": [0.5, 2.0, 5.0],
+            "pelvis_push": [2.0, 5.0, 10.0],
         }
     )
     sweep_operating_points: list[str] = field(default_factory=lambda: ["standing"])

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Context, Diagram
 
 from teleop_drake.errors import UserError
@@ -75,6 +76,18 @@ def state_blocks(diagram: Diagram, context: Context) -> list[tuple[str, slice]]:
     return blocks
 
 
+def check_discrete_update_covers_state(diagram: Diagram) -> None:
+    """UserError when a MultibodyPlant in ``diagram`` advances its state by an unrestricted update
+    (sampled output ports, Drake's default): EvalUniquePeriodicDiscreteUpdate would leave the robot's
+    state unchanged and the linear model would be wrong without any error."""
+    for system in diagram.GetSystems():
+        if isinstance(system, MultibodyPlant) and system.has_sampled_output_ports():
+            raise UserError(
+                f"{system.get_name()!r} steps by an unrestricted update (sampled output ports): set the "
+                "scenario's plant.use_sampled_output_ports: false to linearise it"
+            )
+
+
 def _ports(diagram: Diagram, names: str | list[str], kind: str) -> list:
     names = [names] if isinstance(names, str) else list(names)
     if not names:
@@ -117,6 +130,7 @@ def linearize_one_step(
     output_ports = _ports(diagram, output_port_names, "output")
     if context.num_continuous_states():
         raise UserError("the diagram has continuous states: linearize_one_step needs every state discrete")
+    check_discrete_update_covers_state(diagram)
     for port in input_ports:
         if not port.HasValue(context):
             raise UserError(

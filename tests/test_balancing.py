@@ -17,7 +17,9 @@ from teleop_drake.wrench_distribution import constraint_violation
 def _run(tmp_path_factory, scenario: Scenario, log_period_s: float = 0.01):
     out = tmp_path_factory.mktemp(scenario.name)
     result = run_scenario(
-        scenario, RunOptions(output_dir=str(out), realtime_rate=0.0, meshcat=False, log_period_s=log_period_s), echo=False
+        scenario,
+        RunOptions(output_dir=str(out), realtime_rate=0.0, meshcat=False, log_period_s=log_period_s),
+        echo=False,
     )
     log = dict(np.load(out / "log.npz"))
     return result.summary, log
@@ -120,7 +122,9 @@ def test_hand_reach_tracked_and_balanced(hand_reach):
 def test_push_recovery(tmp_path_factory, direction):
     """After a 150 N, 0.1 s push at the pelvis the CoM is back within 1 cm within 3 s, and no foot lifts."""
     scenario = Scenario(
-        name="push", duration_s=4.5, pushes=[PushConfig("pelvis", list(direction), start_s=1.0, duration_s=0.1)]
+        name="push",
+        duration_s=4.5,
+        pushes=[PushConfig("pelvis", list(direction), start_s=1.0, duration_s=0.1)],
     )
     summary, log = _run(tmp_path_factory, scenario)
     t = log["time_s"]

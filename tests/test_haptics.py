@@ -410,7 +410,9 @@ def test_cue_direction_in_master_frame():
     for k in range(2):
         linear = v_tilde[6 * k + 3 : 6 * k + 6]
         np.testing.assert_allclose(F_W[6 * k : 6 * k + 3], 0.0, atol=1e-12)
-        np.testing.assert_allclose(F_W[6 * k + 3 : 6 * k + 6], cfg.max_force_N * 0.4 * linear / np.linalg.norm(linear))
+        np.testing.assert_allclose(
+            F_W[6 * k + 3 : 6 * k + 6], cfg.max_force_N * 0.4 * linear / np.linalg.norm(linear)
+        )
 
 
 def test_cue_zero_guidance_and_disabled():

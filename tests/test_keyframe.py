@@ -91,7 +91,9 @@ def test_paper_keyframe_centres_the_com_over_the_paper_polygon():
     p_WCm = plant.CalcCenterOfMassPositionInWorld(context)
     np.testing.assert_allclose(p_WCm[:2], [PAPER_COM_X_M, 0.0], atol=1e-4)
     solved = compute_standing_keyframe(com_x_m=PAPER_COM_X_M)
-    np.testing.assert_allclose(solved.pelvis_position_m, load_keyframe(PAPER_KEYFRAME).pelvis_position_m, atol=1e-6)
+    np.testing.assert_allclose(
+        solved.pelvis_position_m, load_keyframe(PAPER_KEYFRAME).pelvis_position_m, atol=1e-6
+    )
 
 
 def test_missing_keyframe_file(tmp_path):

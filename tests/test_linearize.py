@@ -4,40 +4,63 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
 
 from teleop_drake.errors import UserError
-from teleop_drake.linearize import get_discrete_state, linearize_one_step, set_discrete_state
+from teleop_drake.frequency import ANALYSIS_INPUTS, STATE_EPS, make_analysis_loop, standing_point
+from teleop_drake.linearize import (
+    check_equilibrium,
+    get_discrete_state,
+    linearize_one_step,
+    set_discrete_state,
+    state_blocks,
+)
 from teleop_drake.scenario import load_scenario
 from teleop_drake.teleop import build_teleop_diagram
 
 
 @pytest.fixture(scope="module")
 def loop():
-    scenario = load_scenario("teleop_reach")
-    scenario.teleop.operator = "external"
-    diagram, systems = build_teleop_diagram(scenario)
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    diagram.GetInputPort("operator_force").FixValue(context, np.zeros(12))
-    simulator.AdvanceTo(0.3)  # standing still: the operating point
-    model = linearize_one_step(diagram, context, "operator_force", "master_twist")
-    return diagram, context, model
+    standing = standing_point()
+    model = linearize_one_step(
+        standing.diagram,
+        standing.context,
+        "operator_force",
+        "master_twist",
+        state_eps=STATE_EPS,
+        input_eps=1e-3,
+    )
+    return standing.diagram, standing.context, model
 
 
 def _nonlinear_step(diagram, context, x, u):
     set_discrete_state(context, x)
     diagram.GetInputPort("operator_force").FixValue(context, u)
     update = diagram.EvalUniquePeriodicDiscreteUpdate(context)
-    return np.concatenate([update.get_vector(i).CopyToVector() for i in range(update.num_groups())])
+    out = np.concatenate([update.get_vector(i).CopyToVector() for i in range(update.num_groups())])
+    set_discrete_state(context, x)
+    return out
 
 
 def test_every_state_is_discrete_and_counted(loop):
-    """The loop has no continuous state; the model's size is the sum of the discrete groups."""
+    """The loop has no continuous state; the model's size is the sum of the discrete groups, and the
+    state blocks name each subsystem's share of it, the plant's 32 + 31 first."""
     diagram, context, model = loop
     assert context.num_continuous_states() == 0
     assert model.A.shape == (len(get_discrete_state(context)),) * 2
     assert model.B.shape == (model.A.shape[0], 12) and model.C.shape == (12, model.A.shape[0])
+    blocks = dict(state_blocks(diagram, context))
+    assert blocks["plant"] == slice(0, 63)
+    assert sum(sl.stop - sl.start for sl in blocks.values()) == model.A.shape[0]
+
+
+def test_one_step_moves_the_robot(loop):
+    """The one-step map advances the plant (not only the controllers): the plant's rows of A differ
+    from the identity, and A's q rows carry dt on the velocity columns (q+ = q + dt v for joints)."""
+    diagram, context, model = loop
+    plant_rows = slice(0, 63)
+    assert np.abs(model.A[plant_rows, plant_rows] - np.eye(63)).max() > 1e-3
+    joint_q, joint_v = 7 + 10, 32 + 6 + 10  # a joint's angle and its rate
+    assert model.A[joint_q, joint_v] == pytest.approx(0.001, rel=0.05)
 
 
 def test_linear_model_reproduces_one_step_for_an_input_perturbation(loop):
@@ -50,16 +73,31 @@ def test_linear_model_reproduces_one_step_for_an_input_perturbation(loop):
     change = np.linalg.norm(nonlinear - model.x0_next)
     assert change > 0
     assert np.linalg.norm(nonlinear - linear) < 1e-4 * change
-    set_discrete_state(context, model.x0)
     diagram.GetInputPort("operator_force").FixValue(context, model.u0)
+
+
+def test_linear_model_reproduces_one_step_for_a_master_state_perturbation(loop):
+    """A small perturbation of the master handles' twists (the admittance's own states): the linear
+    model's step matches the nonlinear one to below 1e-4 of the state change."""
+    diagram, context, model = loop
+    blocks = dict(model.state_blocks)
+    master = blocks["hug_master"]
+    dx = np.zeros_like(model.x0)
+    twist_entries = [master.start + 7 + i for i in range(6)] + [master.start + 13 + 7 + i for i in range(6)]
+    dx[twist_entries] = np.random.default_rng(1).normal(size=12) * 1e-3
+    nonlinear = _nonlinear_step(diagram, context, model.x0 + dx, model.u0)
+    linear = model.x0_next + model.A @ dx
+    change = np.linalg.norm(nonlinear - model.x0_next)
+    assert change > 0
+    assert np.linalg.norm(nonlinear - linear) < 1e-4 * change
 
 
 def test_operator_force_moves_the_master_handle(loop):
     """The admittance's direct path: a force on a handle changes that handle's twist in the next step
-    (B has the device's dt / M on the force-to-velocity entries, about 1 ms / 3 kg)."""
+    by dt / (m + dt b) (implicit friction, m = 3 kg, b = 3 N s/m)."""
     diagram, context, model = loop
     next_twist = model.C @ model.B  # the output one step after an input step
-    assert next_twist[3, 3] == pytest.approx(0.001 / (3.0 + 0.001 * 3.0), rel=0.2)
+    assert next_twist[3, 3] == pytest.approx(0.001 / (3.0 + 0.001 * 3.0), rel=1e-3)
 
 
 def test_unknown_port_is_named(loop):
@@ -67,3 +105,28 @@ def test_unknown_port_is_named(loop):
     diagram, context, _ = loop
     with pytest.raises(UserError, match="no_such_port.*operator_force"):
         linearize_one_step(diagram, context, "no_such_port", "master_twist")
+    with pytest.raises(UserError, match="output port 'no_such_output'"):
+        linearize_one_step(diagram, context, "operator_force", "no_such_output")
+
+
+def test_a_plant_with_sampled_outputs_is_refused():
+    """Drake's default plant steps by an unrestricted update, which the one-step map would skip:
+    linearising it is an error that says what to set, not a model with a frozen robot."""
+    scenario = load_scenario("teleop_reach")
+    scenario.teleop.operator = "external"
+    diagram, _ = build_teleop_diagram(scenario)
+    context = diagram.CreateDefaultContext()
+    diagram.GetInputPort("operator_force").FixValue(context, np.zeros(12))
+    with pytest.raises(UserError, match="use_sampled_output_ports: false"):
+        linearize_one_step(diagram, context, "operator_force", "master_twist")
+
+
+def test_a_falling_robot_is_not_an_equilibrium():
+    """An operating point where the robot moves (here: pushed hard at the pelvis for 0.3 s) is refused
+    with an error that says it is not an equilibrium and how fast it moves."""
+    loop = make_analysis_loop()
+    loop.set_inputs(pelvis_force=[400.0, 0.0, 0.0])
+    loop.simulator.AdvanceTo(0.3)
+    with pytest.raises(UserError, match="not an equilibrium: the robot moves at up to"):
+        check_equilibrium(loop.diagram, loop.context, loop.systems.balancing.plant)
+    assert set(ANALYSIS_INPUTS) == {"operator_force", "hand_position_offset", "pelvis_force"}

@@ -88,12 +88,18 @@ def test_integrate_pose_matches_exponential():
     p, q = integrate_pose(np.zeros(3), q0, np.concatenate([w, [1.0, 0.0, 0.0]]), 0.1)
     np.testing.assert_allclose(p, [0.1, 0.0, 0.0])
     R1 = RigidTransform(RollPitchYaw(0, 0, 0.2).ToRotationMatrix(), np.zeros(3)).rotation() @ R0
-    np.testing.assert_allclose(R1.ToQuaternion().wxyz() * np.sign(R1.ToQuaternion().w() * q[0]), q, atol=1e-12)
+    np.testing.assert_allclose(
+        R1.ToQuaternion().wxyz() * np.sign(R1.ToQuaternion().w() * q[0]), q, atol=1e-12
+    )
 
 
 def test_integrator_system_integrates_hand_commands(kin):
     """A constant hand command for N steps moves that desired hand by N dt v; feet-fixed CoM follows eq. (19)."""
-    poses = {"com": kin.X_WC, "right_hand": kin.end_effectors["right_hand"].X_WE, "left_hand": kin.end_effectors["left_hand"].X_WE}
+    poses = {
+        "com": kin.X_WC,
+        "right_hand": kin.end_effectors["right_hand"].X_WE,
+        "left_hand": kin.end_effectors["left_hand"].X_WE,
+    }
     system = NullSpaceIntegrator(NullSpaceConfig(enabled=False), poses)
     context = system.CreateDefaultContext()
     system.robot_kinematics_input.FixValue(context, AbstractValue.Make(kin))
@@ -114,7 +120,11 @@ def test_integrator_system_integrates_hand_commands(kin):
 
 def test_non_finite_commands_hold_the_poses(kin):
     """A NaN hand command leaves every desired pose where it was (dead-man)."""
-    poses = {"com": kin.X_WC, "right_hand": kin.end_effectors["right_hand"].X_WE, "left_hand": kin.end_effectors["left_hand"].X_WE}
+    poses = {
+        "com": kin.X_WC,
+        "right_hand": kin.end_effectors["right_hand"].X_WE,
+        "left_hand": kin.end_effectors["left_hand"].X_WE,
+    }
     system = NullSpaceIntegrator(NullSpaceConfig(), poses)
     context = system.CreateDefaultContext()
     system.robot_kinematics_input.FixValue(context, AbstractValue.Make(kin))

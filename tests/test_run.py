@@ -17,7 +17,9 @@ from teleop_drake.scenario import load_scenario
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    result = run_scenario(load_scenario("stand"), RunOptions(duration_s=0.5, output_dir=str(out), realtime_rate=0.0), echo=False)
+    result = run_scenario(
+        load_scenario("stand"), RunOptions(duration_s=0.5, output_dir=str(out), realtime_rate=0.0), echo=False
+    )
     return out, result
 
 
@@ -59,7 +61,9 @@ def test_run_stops_cleanly_on_a_fall_and_still_writes(tmp_path):
     scenario = load_scenario("fall")
     scenario.stop_on_fall = True
     result = run_scenario(
-        scenario, RunOptions(duration_s=5.0, output_dir=str(tmp_path), realtime_rate=0.0, meshcat=False), echo=False
+        scenario,
+        RunOptions(duration_s=5.0, output_dir=str(tmp_path), realtime_rate=0.0, meshcat=False),
+        echo=False,
     )
     assert result.summary["fell"] is True
     assert result.summary["simulated_s"] < 5.0

@@ -14,7 +14,9 @@ from teleop_drake.teleop import build_teleop_diagram
 
 def _run(tmp_path_factory, scenario: Scenario, name: str):
     out = tmp_path_factory.mktemp(name)
-    result = run_scenario(scenario, RunOptions(output_dir=str(out), realtime_rate=0.0, meshcat=False), echo=False)
+    result = run_scenario(
+        scenario, RunOptions(output_dir=str(out), realtime_rate=0.0, meshcat=False), echo=False
+    )
     return result.summary, dict(np.load(out / "log.npz")), out
 
 
@@ -26,10 +28,19 @@ def _polygon(log, i):
 def test_diagram_reads_like_fig_2():
     """The Diagram holds every block of the paper's Fig. 2 by name and exports the operator force and master twist."""
     diagram, systems = build_teleop_diagram(load_scenario("teleop_reach"))
-    names = {diagram.GetSubsystemByName(n).get_name() for n in (
-        "plant", "robot_kinematics", "compliance_balancer", "support_polygon", "hug_master", "operator",
-        "haptic_feedback", "null_space_integrator",
-    )}
+    names = {
+        diagram.GetSubsystemByName(n).get_name()
+        for n in (
+            "plant",
+            "robot_kinematics",
+            "compliance_balancer",
+            "support_polygon",
+            "hug_master",
+            "operator",
+            "haptic_feedback",
+            "null_space_integrator",
+        )
+    }
     assert len(names) == 8
     assert diagram.HasOutputPort("operator_force") and diagram.HasOutputPort("master_twist")
     assert diagram.get_output_port(diagram.GetOutputPort("master_twist").get_index()).size() == 12
@@ -92,7 +103,9 @@ def test_clutched_arm_leaves_its_hand_still(tmp_path_factory):
     """While the right arm is clutched, its master handle moves but the robot's right-hand target does not."""
     scenario = load_scenario("teleop_reach")
     scenario.duration_s = 1.5
-    scenario.teleop.scripted.right = [ArmScriptSegment(start_s=0.2, goal_velocity_m_s=[0.05, 0.0, 0.0], clutch=True)]
+    scenario.teleop.scripted.right = [
+        ArmScriptSegment(start_s=0.2, goal_velocity_m_s=[0.05, 0.0, 0.0], clutch=True)
+    ]
     _, log, _ = _run(tmp_path_factory, scenario, "clutch")
     master_right = log["master_positions_m"][:, 0]
     desired_right = log["desired_positions_W_m"][:, 3]
