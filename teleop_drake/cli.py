@@ -144,6 +144,9 @@ def make_parser() -> argparse.ArgumentParser:
         "--no-controller", action="store_true", help="skip the runs with the passivity controller"
     )
     passivity.add_argument(
+        "--guidance", action="store_true", help="also run the corrected loop with the guidance cue"
+    )
+    passivity.add_argument(
         "--frequency-range", type=_floats, default=[0.05, 400.0], help="MIN,MAX Hz of the positive-real test"
     )
     return parser
@@ -212,6 +215,7 @@ def _analyze(args) -> int:
             duration_s=args.duration,
             inputs=args.inputs,
             controller=not args.no_controller,
+            guidance=args.guidance,
             min_frequency_hz=low,
             max_frequency_hz=high,
         )

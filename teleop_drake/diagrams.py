@@ -1,6 +1,7 @@
 """``teleop-drake diagram``: the block diagrams, as Graphviz source and SVG, in ``diagrams/``.
 
-The whole teleoperation Diagram (the paper's Fig. 2) and each of its blocks.
+The whole teleoperation Diagram (the paper's Fig. 2) and each of its blocks, and the analysis
+Diagram (operator force, hand command offset and pelvis push as inputs; passivity controller on).
 Graphviz node names carry Drake's run-time system ids; :func:`normalized_graphviz`
 renames them in order of appearance so that the committed files compare equal
 to what the code builds (a test checks this).
@@ -27,8 +28,11 @@ BLOCKS = (
     "robot_kinematics",
     "support_polygon",
     "compliance_balancer",
+    "passivity_observer",
     "plant",
 )
+#: The blocks only the analysis Diagram has (scenario ``analysis`` with the passivity controller on).
+ANALYSIS_BLOCKS = ("passivity_controller", "hand_command_offset", "pelvis_push")
 
 _ID_PATTERN = re.compile(r"(?<![A-Za-z0-9])(_|s|cluster|clusters)(\d+)(?=[a-z]|\b)")
 
@@ -59,6 +63,13 @@ def build_graphviz() -> dict[str, str]:
     diagram, _ = build_teleop_diagram(load_scenario("teleop_reach"))
     out = {"teleop_diagram": normalized_graphviz(diagram.GetGraphvizString(max_depth=1))}
     for name in BLOCKS:
+        system = diagram.GetSubsystemByName(name)
+        out[f"block_{name}"] = normalized_graphviz(system.GetGraphvizString(max_depth=1))
+    analysis = load_scenario("analysis")
+    analysis.teleop.passivity.controller_enabled = True
+    diagram, _ = build_teleop_diagram(analysis, analysis_ports=True)
+    out["analysis_diagram"] = normalized_graphviz(diagram.GetGraphvizString(max_depth=1))
+    for name in ANALYSIS_BLOCKS:
         system = diagram.GetSubsystemByName(name)
         out[f"block_{name}"] = normalized_graphviz(system.GetGraphvizString(max_depth=1))
     return out

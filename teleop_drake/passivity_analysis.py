@@ -41,10 +41,15 @@ from teleop_drake.frequency import (
 )
 from teleop_drake.master import MasterConfig
 from teleop_drake.passivity import energy_audit
+from teleop_drake.run import FALL_PELVIS_HEIGHT_M
 from teleop_drake.scenario import Scenario, load_scenario
 
 #: The relaxed grip's damping, per arm [rotational (N m s/rad) x 3, translational (N s/m) x 3].
 GRIP_DAMPING = np.array(([0.3] * 3 + [15.0] * 3) * 2)
+#: The relaxed grip's stiffness toward where the hand started, translational, N/m: it keeps the
+#: random intent from walking the hands away (the operator's arm, not the device: it does not
+#: change what the port's passivity means).
+GRIP_STIFFNESS_N_PER_M = 100.0
 OPERATOR_INPUTS = ("scripted", "random")
 
 
@@ -54,11 +59,13 @@ def band_limited_force(
     *,
     seed: int = 7,
     bandwidth_hz: float = 2.0,
-    force_rms_N: float = 10.0,
-    torque_rms_N_m: float = 0.3,
+    force_rms_N: float = 3.0,
+    torque_rms_N_m: float = 0.03,
 ) -> np.ndarray:
     """(steps, 12) white noise through two first-order low-passes at bandwidth_hz, scaled to
-    torque_rms_N_m and force_rms_N per axis ([tau; f] per arm)."""
+    torque_rms_N_m and force_rms_N per axis ([tau; f] per arm). Behind the grip the defaults move
+    the handles at about 0.09 m/s and 0.04 rad/s rms. (With 0.1 N m, 0.14 rad/s rms, the robot
+    fell after 2.7 s: the balancer does not hold random hand turns and moves together.)"""
     rng = np.random.default_rng(seed)
     a = dt / (dt + 1.0 / (2 * np.pi * bandwidth_hz))
     white = rng.normal(size=(steps, 12))
@@ -72,9 +79,11 @@ def band_limited_force(
     return out * np.array(([torque_rms_N_m] * 3 + [force_rms_N] * 3) * 2)
 
 
-def scripted_force(steps: int, dt: float, peak_N: float = 4.0, period_s: float = 2.0) -> np.ndarray:
+def scripted_force(steps: int, dt: float, peak_N: float = 1.5, period_s: float = 2.0) -> np.ndarray:
     """(steps, 12) the scripted intent: both hands pushed forward then pulled back (x), and a slower
-    sideways sway (y, half the peak), smooth sinusoids of period_s and 2 period_s."""
+    sideways sway (y, half the peak), smooth sinusoids of period_s and 2 period_s. The defaults move
+    the hands by about 2 cm at up to 7 cm/s: the robot stays up (a 4 N push, 10 cm at 18 cm/s, is
+    faster than the null-space balancer's 3 cm/s and the robot fell)."""
     t = dt * np.arange(steps)
     out = np.zeros((steps, 12))
     for arm in range(2):
@@ -114,6 +123,10 @@ VARIANTS = {
     "corrected": ("corrected", False, False),
     "printed": ("printed", False, False),
     "printed+controller": ("printed", False, True),
+}
+#: With ``PassivityOptions.guidance``: the corrected loop with the guidance cue, without and with the
+#: controller. Under the default (gentle) intents alpha stays 0 and they equal "corrected".
+GUIDANCE_VARIANTS = {
     "corrected+guidance": ("corrected", True, False),
     "corrected+guidance+controller": ("corrected", True, True),
 }
@@ -128,8 +141,8 @@ def _variant(scenario: Scenario, damping_sign: str, guidance: bool, controller: 
 
 
 def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
-    """Drives ``loop`` from its current state with F_h,k = intent[k] - GRIP_DAMPING v_m,k, one 1 ms step
-    at a time, and logs F_h, the force rendered on the handles, v_m and the observer's E (rows k at t_k,
+    """Drives ``loop`` from its current state with F_h,k = intent[k] - GRIP_DAMPING v_m,k
+    - GRIP_STIFFNESS (p_m,k - p_m,0) on the translational entries, one 1 ms step at a time, and logs F_h, the force rendered on the handles, v_m and the observer's E (rows k at t_k,
     before the step's update; one more row at the end)."""
     diagram, context, systems = loop.diagram, loop.context, loop.systems
     master = systems.master
@@ -143,13 +156,23 @@ def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
         name: []
         for name in ("time_s", "operator_force", "rendered_force", "master_twist", "observed_energy_J")
     }
+    plant = systems.balancing.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    pelvis = plant.GetBodyByName("pelvis")
+    min_pelvis_height = math.inf
     t0 = context.get_time()
     if abs(t0 / dt - round(t0 / dt)) > 1e-6:
         raise UserError(f"run_operator_port: start on a step boundary, got t = {t0!r} s")
     stopped = None
+    positions_port = master.GetOutputPort("handle_positions")
+    p0 = np.array(positions_port.Eval(master_context))
+    translational = np.array([3, 4, 5, 9, 10, 11])
     for k in range(steps + 1):
         v = np.array(twist_port.Eval(context))
-        F_h = (intent[min(k, steps - 1)] - GRIP_DAMPING * v) if k < steps else -GRIP_DAMPING * v
+        F_h = -GRIP_DAMPING * v
+        F_h[translational] -= GRIP_STIFFNESS_N_PER_M * (np.array(positions_port.Eval(master_context)) - p0)
+        if k < steps:
+            F_h += intent[k]
         loop.set_inputs(operator_force=F_h)
         rows["time_s"].append(k * dt)
         rows["operator_force"].append(F_h)
@@ -159,12 +182,19 @@ def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
         if not np.all(np.isfinite(v)):
             stopped = f"the master twist became non-finite at t = {rows['time_s'][-1]:.3f} s"
             break
+        if k % 20 == 0:
+            height = float(plant.EvalBodyPoseInWorld(plant_context, pelvis).translation()[2])
+            min_pelvis_height = min(min_pelvis_height, height)
+            if height < FALL_PELVIS_HEIGHT_M:
+                stopped = f"the robot fell (pelvis at {height:.2f} m) at t = {rows['time_s'][-1]:.3f} s"
+                break
         if k < steps:
             # To the middle of the next step: each call then handles exactly one update, whatever
             # the rounding of the event times.
             loop.simulator.AdvanceTo(t0 + (k + 0.5) * dt)
     out = {name: np.array(values) for name, values in rows.items()}
     out["stopped"] = stopped
+    out["min_pelvis_height_m"] = min_pelvis_height
     return out
 
 
@@ -198,6 +228,7 @@ def audit_run(run: dict, config: MasterConfig) -> dict:
         "observer_final_energy_J": float(energy[-1]),
         "port_active": bool(np.min(energy) < -1e-6),
         "stopped": run["stopped"],
+        "min_pelvis_height_m": run["min_pelvis_height_m"],
     }
 
 
@@ -216,6 +247,7 @@ class PassivityOptions:
         settle_s: the standing settle before each run and the linearisation.
         inputs: which operator intents to run: "scripted", "random".
         controller: also run the variants with the passivity controller on (VARIANTS).
+        guidance: also run the corrected loop with the guidance cue (GUIDANCE_VARIANTS).
         min_frequency_hz, max_frequency_hz, points: the frequency-domain test's grid.
         random_seed: the band-limited intent's seed.
     """
@@ -226,6 +258,7 @@ class PassivityOptions:
     settle_s: float = 0.5
     inputs: list[str] = field(default_factory=lambda: list(OPERATOR_INPUTS))
     controller: bool = True
+    guidance: bool = False
     min_frequency_hz: float = 0.05
     max_frequency_hz: float = 400.0
     points: int = 150
@@ -259,7 +292,11 @@ def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
         "scripted": scripted_force(steps, dt),
         "random": band_limited_force(steps, dt, seed=options.random_seed),
     }
-    variants = {label: v for label, v in VARIANTS.items() if options.controller or not v[2]}
+    variants = {
+        label: v
+        for label, v in (VARIANTS | (GUIDANCE_VARIANTS if options.guidance else {})).items()
+        if options.controller or not v[2]
+    }
     summary: dict = {
         "scenario": options.scenario,
         "duration_s": options.duration_s,
@@ -278,6 +315,8 @@ def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
             record["wall_s"] = time.perf_counter() - wall
             summary["runs"][label] = record
             logs[label] = run
+            if record["stopped"]:
+                say(f"{label}: stopped early: {record['stopped']}")
             say(
                 f"{label}: energy in {record['energy_in_J']:+.3f} J, observer min {record['observer_min_energy_J']:+.3f} J, "
                 f"closure {100 * record['relative_closure']:.2g} % ({record['wall_s']:.1f} s wall)"

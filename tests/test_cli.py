@@ -155,3 +155,70 @@ def test_readme_main_command_runs(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ending"] == "finished"
     assert (out / "recording.html").is_file()
+
+
+# ---------------------------------------------------------------------------
+# teleop-drake analyze
+
+
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["frequency", "--frequency-range", "0.1,600"], ["Nyquist", "600"]),
+        (["frequency", "--frequency-range", "5,1"], ["empty range"]),
+        (["frequency", "--operating-points", "sitting"], ["operating_points", "sitting"]),
+        (["frequency", "--sweep", "knee=1,2"], ["unknown path", "knee"]),
+        (["frequency", "--sweep", "admittance=1,900"], ["Nyquist", "admittance"]),
+        (["passivity", "--inputs", "sinus"], ["inputs", "sinus"]),
+        (["passivity", "--duration", "0"], ["--duration", "0"]),
+    ],
+)
+def test_analyze_bad_input_is_one_line(tmp_path, args, needles):
+    """A frequency at or above Nyquist, an empty range, an unknown operating point, path or operator input,
+    and a zero duration: a one-line error naming the field and the value, exit 2."""
+    _assert_one_line_error(_run_cli("analyze", *args, "--output", str(tmp_path / "out")), *needles)
+
+
+def test_analyze_frequency_writes_bode_plots_sweeps_and_summary(tmp_path):
+    """`analyze frequency` at both operating points writes the Bode plots of the three paths, the MIMO
+    singular values, the sweep figure, and frequency.json whose sweep agrees with the linear model; the
+    reaching point has the hands further forward than standing."""
+    out = tmp_path / "frequency"
+    result = _run_cli(
+        "analyze", "frequency", "--output", str(out), "--points", "30",
+        "--sweep", "admittance=8", "--sweep", "hand_tracking=", "--sweep", "pelvis_push=", "--sweep-settle", "0.5",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "frequency.json").read_text())
+    points = summary["operating_points"]
+    assert set(points) == {"standing", "reaching"}
+    assert points["reaching"]["hand_positions_W_m"][0] > points["standing"]["hand_positions_W_m"][0] + 0.08
+    for name in ("standing", "reaching"):
+        for path in ("admittance", "hand_tracking", "pelvis_push"):
+            assert (out / f"bode_{name}_{path}.png").stat().st_size > 10000
+        assert (out / f"singular_values_{name}_admittance.png").is_file()
+    sweep = points["standing"]["paths"]["admittance"]["sweep"]
+    assert len(sweep) == 1 and sweep[0]["within_tolerance"]
+    assert (out / "sweep_standing_admittance_8Hz.png").is_file()
+
+
+def test_analyze_passivity_writes_summary(tmp_path):
+    """`analyze passivity` writes passivity.json with observer_min_energy_J and admittance_hermitian_min_eig
+    (positive real for the corrected sign) and its two figures."""
+    out = tmp_path / "passivity"
+    result = _run_cli(
+        "analyze",
+        "passivity",
+        "--output",
+        str(out),
+        "--duration",
+        "0.3",
+        "--inputs",
+        "random",
+        "--no-controller",
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "passivity.json").read_text())
+    assert summary["observer_min_energy_J"] >= -1e-6
+    assert summary["admittance_hermitian_min_eig"] >= 0
+    assert (out / "observer_energy.png").is_file() and (out / "admittance_hermitian_min_eig.png").is_file()

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
-from teleop_drake.diagrams import BLOCKS, DIAGRAM_DIR, build_graphviz, normalized_graphviz
+from teleop_drake.diagrams import ANALYSIS_BLOCKS, BLOCKS, DIAGRAM_DIR, build_graphviz, normalized_graphviz
 
 
 def test_committed_diagrams_match_the_code():
     """Every diagram the code builds is committed as .dot with the same (normalized) text, and as .svg;
     run `teleop-drake diagram` after changing a block's ports or wiring."""
     built = build_graphviz()
-    assert set(built) == {"teleop_diagram", *(f"block_{b}" for b in BLOCKS)}
+    assert set(built) == {
+        "teleop_diagram",
+        "analysis_diagram",
+        *(f"block_{b}" for b in BLOCKS + ANALYSIS_BLOCKS),
+    }
     for stem, text in built.items():
         committed = DIAGRAM_DIR / f"{stem}.dot"
         assert committed.is_file(), f"{committed} missing: run teleop-drake diagram"

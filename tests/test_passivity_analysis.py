@@ -81,20 +81,24 @@ def test_energy_balance_at_the_operator_port_closes(analysis):
         assert abs(run["relative_closure"]) < 0.01, label
 
 
-def test_passivity_controller_removes_most_of_the_deficit(analysis):
-    """Switched on, the passivity controller keeps the printed variant's and the guidance cue's
-    energy deficit smaller than without it, on both inputs."""
+def test_passivity_controller_shrinks_the_deficit(analysis):
+    """Switched on, the passivity controller keeps the printed variant's energy deficit (-min E) at
+    less than half of what it is without it, on both inputs."""
     _, summary = analysis
     for input_name in ("scripted", "random"):
         runs = summary["runs"]
-        assert (
-            runs[f"{input_name}/printed+controller"]["observer_min_energy_J"]
-            > runs[f"{input_name}/printed"]["observer_min_energy_J"]
-        )
-        assert (
-            runs[f"{input_name}/corrected+guidance+controller"]["observer_min_energy_J"]
-            >= runs[f"{input_name}/corrected+guidance"]["observer_min_energy_J"]
-        )
+        with_controller = runs[f"{input_name}/printed+controller"]["observer_min_energy_J"]
+        without = runs[f"{input_name}/printed"]["observer_min_energy_J"]
+        assert without < 0
+        assert with_controller > 0.5 * without
+
+
+def test_the_corrected_loop_keeps_the_robot_up(analysis):
+    """Under both operator inputs the corrected loop runs to the end with the robot standing."""
+    _, summary = analysis
+    for input_name in ("scripted", "random"):
+        run = summary["runs"][f"{input_name}/corrected"]
+        assert run["stopped"] is None and run["min_pelvis_height_m"] > 0.9
 
 
 def test_admittance_is_positive_real_with_the_corrected_sign_only(analysis):
