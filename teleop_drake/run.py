@@ -275,6 +275,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     force_monitor = builder.AddNamedSystem("contact_force_monitor", ContactForceMonitor(plant))
     builder.Connect(plant.get_contact_results_output_port(), force_monitor.contact_results_input)
     period = options.log_period_s
+    operator_loggers: dict = {}
     loggers = {
         "state": LogVectorOutput(plant.get_state_output_port(), builder, period),
         "joint_torques_Nm": LogVectorOutput(plant.get_net_actuation_output_port(), builder, period),
@@ -312,7 +313,16 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             loggers["passivity_damping_force"] = LogVectorOutput(
                 teleop.passivity_controller.damping_force_output, builder, period
             )
+
         if teleop.operator is not None:
+            # operator_log.npz at every step, whatever log_period_s: replaying it is then exact.
+            step = scenario.plant.time_step_s
+            operator_loggers = {
+                "operator_force": LogVectorOutput(
+                    teleop.operator.GetOutputPort("operator_force"), builder, step
+                ),
+                "clutch": LogVectorOutput(teleop.operator.GetOutputPort("clutch"), builder, step),
+            }
             loggers["operator_force"] = LogVectorOutput(
                 teleop.operator.GetOutputPort("operator_force"), builder, period
             )
@@ -438,12 +448,13 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         velocity_names=np.array(plant.GetVelocityNames(add_model_instance_prefix=False)),
         **arrays,
     )
-    if "operator_force" in arrays:
+    if operator_loggers:
+        force_log = operator_loggers["operator_force"].FindLog(root)
         np.savez_compressed(
             output_dir / "operator_log.npz",
-            time_s=arrays["time_s"],
-            operator_force=arrays["operator_force"],
-            clutch=arrays["clutch"],
+            time_s=force_log.sample_times(),
+            operator_force=force_log.data().T,
+            clutch=operator_loggers["clutch"].FindLog(root).data().T,
         )
     summary = summarize(scenario, systems, arrays, ending, wall, t_end)
     if teleop is not None and len(arrays["time_s"]) > 1:

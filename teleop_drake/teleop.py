@@ -31,7 +31,12 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, ConstantVectorSource
 
 from teleop_drake.analysis_ports import HandCommandOffset, PelvisPush
-from teleop_drake.balancing import BalancingSystems, add_balancing_systems, initial_desired_poses
+from teleop_drake.balancing import (
+    BalancingSystems,
+    add_balancing_systems,
+    initial_desired_poses,
+    resolve_repo_path,
+)
 from teleop_drake.errors import UserError
 from teleop_drake.haptics import HapticFeedback
 from teleop_drake.master import HugMasterDevice
@@ -174,7 +179,8 @@ def add_teleop_systems(
                 meshcat = Meshcat()
             operator = MeshcatOperator(meshcat, handles0, config.interactive)
         else:
-            operator = ReplayOperator(config.replay_file)
+            # As given if it exists, else relative to the repository (like the model and keyframe).
+            operator = ReplayOperator(resolve_repo_path(config.replay_file))
         builder.AddNamedSystem("operator", operator)
         for name in ("handle_positions", "handle_quaternions", "handle_twists"):
             if operator.HasInputPort(name):

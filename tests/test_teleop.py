@@ -155,3 +155,22 @@ def test_operator_timeout_holds_the_hands(tmp_path_factory, tmp_path):
     late = log["time_s"] > 0.5 + 0.2 + 0.05
     assert np.all(log["operator_fault"][late, 0] == 3)
     assert np.ptp(log["desired_positions_W_m"][late, 3:9], axis=0).max() < 1e-9
+
+
+def test_replaying_a_runs_operator_log_reproduces_the_run(tmp_path_factory):
+    """operator_log.npz holds the operator's force at every 1 ms step (whatever the log period), so
+    replaying it through the same loop reproduces the run's hands and CoM exactly."""
+    scenario = load_scenario("teleop_reach")
+    scenario.duration_s = 1.2
+    _, original, out = _run(tmp_path_factory, scenario, "to_replay")
+    operator_log = np.load(out / "operator_log.npz")
+    assert np.allclose(np.diff(operator_log["time_s"]), 0.001)
+    _, replayed, _ = _run(tmp_path_factory, _replay_scenario(out / "operator_log.npz", 1.2), "replayed")
+    moved = np.abs(
+        original["end_effector_positions_W_m"][-1] - original["end_effector_positions_W_m"][0]
+    ).max()
+    assert moved > 0.005
+    np.testing.assert_allclose(
+        replayed["end_effector_positions_W_m"], original["end_effector_positions_W_m"], atol=1e-12
+    )
+    np.testing.assert_allclose(replayed["com_position_W_m"], original["com_position_W_m"], atol=1e-12)
