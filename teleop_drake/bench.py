@@ -125,6 +125,7 @@ def _teleop_classes():
     from teleop_drake.master import HugMasterDevice
     from teleop_drake.nullspace import NullSpaceIntegrator
     from teleop_drake.operator import ScriptedOperator
+    from teleop_drake.passivity import PassivityObserver
     from teleop_drake.support_polygon_system import SupportPolygonSystem
 
     return [
@@ -135,6 +136,7 @@ def _teleop_classes():
         NullSpaceIntegrator,
         HugMasterDevice,
         ScriptedOperator,
+        PassivityObserver,
     ]
 
 

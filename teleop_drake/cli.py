@@ -127,6 +127,12 @@ def make_parser() -> argparse.ArgumentParser:
     )
     frequency.add_argument("--no-sweep", action="store_true", help="no sine sweeps (linear model only)")
     frequency.add_argument(
+        "--sweep-at",
+        type=_names,
+        default=["standing"],
+        help="operating points to sweep at (default standing)",
+    )
+    frequency.add_argument(
         "--sweep-settle", type=float, default=2.0, help="simulated s before the fit (default 2)"
     )
     frequency.add_argument("--reach", type=float, default=0.12, help="the reaching point's hand travel, m")
@@ -183,6 +189,7 @@ def _analyze(args) -> int:
             max_frequency_hz=high,
             points=args.points,
             sweep_settle_s=args.sweep_settle,
+            sweep_operating_points=args.sweep_at,
             reach_m=args.reach,
         )
         if args.no_sweep:

@@ -632,6 +632,11 @@ def check_frequency_options(options: FrequencyOptions, time_step_s: float = 0.00
         for point in getattr(options, name):
             if point not in ("standing", "reaching"):
                 raise UserError(f"{name}: unknown operating point {point!r} (known: standing, reaching)")
+    missing = [p for p in options.sweep_operating_points if p not in options.operating_points]
+    if missing and any(options.sweep_frequencies_hz.values()):
+        raise UserError(
+            f"sweep_operating_points: {missing} not among operating_points {options.operating_points}"
+        )
     frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, time_step_s)
     for path, frequencies in options.sweep_frequencies_hz.items():
         if path not in PATHS:

@@ -385,17 +385,34 @@ def _plt():
 
 
 def _plot_observer(logs: dict, filename: Path) -> None:
+    """One panel per operator input, one curve per loop variant."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for label, run in logs.items():
-        style = "-" if "corrected" in label else ("--" if "controller" not in label else ":")
-        ax.plot(run["time_s"], run["observed_energy_J"], style, label=label)
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("observed energy E (J)")
-    ax.set_title("Passivity observer on the operator port (E < 0: the port is active)", fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    inputs = list(dict.fromkeys(label.split("/")[0] for label in logs))
+    fig, axes = plt.subplots(len(inputs), 1, figsize=(8, 3.2 * len(inputs)), sharex=True, squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    variants = list(dict.fromkeys(label.split("/")[1] for label in logs))
+    for ax, input_name in zip(axes[:, 0], inputs, strict=True):
+        for label, run in logs.items():
+            name, variant = label.split("/")
+            if name != input_name:
+                continue
+            k = variants.index(variant)
+            style = ("-", "--", ":", "-.")[k % 4]
+            ending = " (robot fell)" if run["stopped"] else ""
+            ax.plot(
+                run["time_s"],
+                run["observed_energy_J"],
+                style,
+                color=colors[k % len(colors)],
+                label=variant + ending,
+            )
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_ylabel("observed energy E (J)")
+        ax.set_title(f"{input_name} operator intent", fontsize=10)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle("Passivity observer on the operator port (E < 0: the port is active)", fontsize=10)
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
     plt.close(fig)
