@@ -305,85 +305,25 @@ class _BalancerLaw:
         # A = [A_r, A_l], A_k = [[R, [r]x R], [0, R]] with r = p_WS - p_WCm (foot_wrench_map).
         M_r = ees["right_foot"].X_WE.GetAsMatrix4().tolist()
         M_l = ees["left_foot"].X_WE.GetAsMatrix4().tolist()
+        # fmt: off
         top = ([], [], [])
         for M in (M_r, M_l):
             R0, R1, R2 = M[0], M[1], M[2]
             rx, ry, rz = R0[3] - c0, R1[3] - c1, R2[3] - c2
-            top[0].extend(
-                (
-                    R0[0],
-                    R0[1],
-                    R0[2],
-                    ry * R2[0] - rz * R1[0],
-                    ry * R2[1] - rz * R1[1],
-                    ry * R2[2] - rz * R1[2],
-                )
-            )
-            top[1].extend(
-                (
-                    R1[0],
-                    R1[1],
-                    R1[2],
-                    rz * R0[0] - rx * R2[0],
-                    rz * R0[1] - rx * R2[1],
-                    rz * R0[2] - rx * R2[2],
-                )
-            )
-            top[2].extend(
-                (
-                    R2[0],
-                    R2[1],
-                    R2[2],
-                    rx * R1[0] - ry * R0[0],
-                    rx * R1[1] - ry * R0[1],
-                    rx * R1[2] - ry * R0[2],
-                )
-            )
+            top[0].extend((R0[0], R0[1], R0[2], ry * R2[0] - rz * R1[0], ry * R2[1] - rz * R1[1], ry * R2[2] - rz * R1[2]))
+            top[1].extend((R1[0], R1[1], R1[2], rz * R0[0] - rx * R2[0], rz * R0[1] - rx * R2[1], rz * R0[2] - rx * R2[2]))
+            top[2].extend((R2[0], R2[1], R2[2], rx * R1[0] - ry * R0[0], rx * R1[1] - ry * R0[1], rx * R1[2] - ry * R0[2]))
         A = np.fromiter(
             (
-                *top[0],
-                *top[1],
-                *top[2],
-                0.0,
-                0.0,
-                0.0,
-                M_r[0][0],
-                M_r[0][1],
-                M_r[0][2],
-                0.0,
-                0.0,
-                0.0,
-                M_l[0][0],
-                M_l[0][1],
-                M_l[0][2],
-                0.0,
-                0.0,
-                0.0,
-                M_r[1][0],
-                M_r[1][1],
-                M_r[1][2],
-                0.0,
-                0.0,
-                0.0,
-                M_l[1][0],
-                M_l[1][1],
-                M_l[1][2],
-                0.0,
-                0.0,
-                0.0,
-                M_r[2][0],
-                M_r[2][1],
-                M_r[2][2],
-                0.0,
-                0.0,
-                0.0,
-                M_l[2][0],
-                M_l[2][1],
-                M_l[2][2],
+                *top[0], *top[1], *top[2],
+                0.0, 0.0, 0.0, M_r[0][0], M_r[0][1], M_r[0][2], 0.0, 0.0, 0.0, M_l[0][0], M_l[0][1], M_l[0][2],
+                0.0, 0.0, 0.0, M_r[1][0], M_r[1][1], M_r[1][2], 0.0, 0.0, 0.0, M_l[1][0], M_l[1][1], M_l[1][2],
+                0.0, 0.0, 0.0, M_r[2][0], M_r[2][1], M_r[2][2], 0.0, 0.0, 0.0, M_l[2][0], M_l[2][1], M_l[2][2],
             ),
             float,
             72,
         ).reshape(6, 12)
+        # fmt: on
 
         key = self._qp_key
         if key is None or key[0] is not qp or key[1] is not qp.Q or key[2] != mass_kg:

@@ -7,6 +7,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from teleop_drake import passivity_analysis
 from teleop_drake.errors import UserError
 from teleop_drake.haptics import HapticConfig, cue_forces
 from teleop_drake.master import (
@@ -41,19 +42,9 @@ HAND_DAMPING = np.array(([HAND_ROTATIONAL_DAMPING_N_M_S_PER_RAD] * 3 + [HAND_DAM
 
 
 def band_limited_force(steps: int, dt: float, seed: int = 7) -> np.ndarray:
-    """(steps, 12) white noise through two first-order low-passes at 2 Hz, about 10 N and
-    0.3 N m rms per axis."""
-    rng = np.random.default_rng(seed)
-    a = dt / (dt + 1.0 / (2 * np.pi * 2.0))
-    white = rng.normal(size=(steps, 12))
-    out = np.zeros((steps, 12))
-    y1 = y2 = np.zeros(12)
-    for k in range(steps):
-        y1 = y1 + a * (white[k] - y1)
-        y2 = y2 + a * (y1 - y2)
-        out[k] = y2
-    out /= out.std(axis=0)
-    return out * np.array(([0.3] * 3 + [10.0] * 3) * 2)
+    """(steps, 12) white noise low-passed at 2 Hz, 10 N and 0.3 N m rms per axis (a firmer hand than
+    the analysis command's default)."""
+    return passivity_analysis.band_limited_force(steps, dt, seed=seed, force_rms_N=10.0, torque_rms_N_m=0.3)
 
 
 def kinetic_energy(state: np.ndarray, config: MasterConfig) -> float:
