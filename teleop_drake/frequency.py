@@ -215,29 +215,77 @@ def compare_gain(measured: complex, predicted: complex) -> tuple[float, float]:
     return float(magnitude_error), float(phase_error)
 
 
+def state_labels(model: DiscreteLinearModel, plant=None) -> list[str]:
+    """A name per state of the model: the plant's position and velocity names (with ``plant``), else
+    ``<subsystem>[i]``."""
+    labels = []
+    for name, sl in model.state_blocks:
+        size = sl.stop - sl.start
+        if (
+            plant is not None
+            and name == plant.get_name()
+            and size == plant.num_positions() + plant.num_velocities()
+        ):
+            labels += [f"q {n}" for n in plant.GetPositionNames(add_model_instance_prefix=False)]
+            labels += [f"v {n}" for n in plant.GetVelocityNames(add_model_instance_prefix=False)]
+        else:
+            labels += [f"{name}[{i}]" for i in range(size)]
+    return labels
+
+
 def least_damped_modes(
-    model: DiscreteLinearModel, count: int = 5, min_frequency_hz: float = 0.05
+    model: DiscreteLinearModel,
+    count: int = 5,
+    min_frequency_hz: float = 0.05,
+    labels: list[str] | None = None,
+    shape_entries: int = 4,
 ) -> list[dict]:
     """The ``count`` oscillatory modes of A (frequency above min_frequency_hz) with the smallest
-    damping ratio: each {frequency_hz, damping_ratio, magnitude} from lambda = exp(s dt)."""
-    eigenvalues = np.linalg.eigvals(model.A)
+    damping ratio: each {frequency_hz, damping_ratio, magnitude} from lambda = exp(s dt), and with
+    ``labels`` the mode shape's largest entries {label: |entry| / max} (which states move)."""
+    eigenvalues, vectors = np.linalg.eig(model.A)
     modes = []
-    for lam in eigenvalues:
+    for k, lam in enumerate(eigenvalues):
         if abs(lam) < 1e-12 or lam.imag <= 0:
             continue
         s = np.log(lam) / model.time_step_s
         frequency = abs(s) / (2 * math.pi)
         if frequency < min_frequency_hz:
             continue
-        modes.append(
-            {
-                "frequency_hz": float(frequency),
-                "damping_ratio": float(-s.real / abs(s)),
-                "magnitude": float(abs(lam)),
-            }
-        )
+        mode = {
+            "frequency_hz": float(frequency),
+            "damping_ratio": float(-s.real / abs(s)),
+            "magnitude": float(abs(lam)),
+        }
+        if labels is not None:
+            shape = np.abs(vectors[:, k])
+            shape /= shape.max()
+            top = np.argsort(-shape)[:shape_entries]
+            mode["shape"] = {labels[i]: round(float(shape[i]), 3) for i in top}
+        modes.append(mode)
     modes.sort(key=lambda mode: mode["damping_ratio"])
     return modes[:count]
+
+
+def unstable_modes(
+    model: DiscreteLinearModel, labels: list[str], tolerance: float = 1e-6, shape_entries: int = 4
+) -> list[dict]:
+    """The eigenvalues of A outside the unit circle by more than ``tolerance``: each {magnitude,
+    growth_rate_per_s, shape} (the largest entries of its eigenvector)."""
+    eigenvalues, vectors = np.linalg.eig(model.A)
+    out = []
+    for k in np.nonzero(np.abs(eigenvalues) > 1 + tolerance)[0]:
+        shape = np.abs(vectors[:, k])
+        shape /= shape.max()
+        top = np.argsort(-shape)[:shape_entries]
+        out.append(
+            {
+                "magnitude": float(abs(eigenvalues[k])),
+                "growth_rate_per_s": float(math.log(abs(eigenvalues[k])) / model.time_step_s),
+                "shape": {labels[i]: round(float(shape[i]), 3) for i in top},
+            }
+        )
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -668,6 +716,7 @@ def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
         setup_wall = time.perf_counter() - wall
         model, linearize_wall = linearize_loop(loop)
         eigenvalues = np.linalg.eigvals(model.A)
+        labels = state_labels(model, loop.systems.balancing.plant)
         record = {
             "time_s": loop.context.get_time(),
             "setup_wall_s": setup_wall,
@@ -676,7 +725,8 @@ def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
             "equilibrium": asdict(loop.equilibrium),
             "spectral_radius": float(np.abs(eigenvalues).max()),
             "eigenvalues_outside_unit_circle": int(np.sum(np.abs(eigenvalues) > 1 + 1e-6)),
-            "least_damped_modes": least_damped_modes(model),
+            "least_damped_modes": least_damped_modes(model, labels=labels),
+            "unstable_modes": unstable_modes(model, labels),
             "hand_positions_W_m": np.asarray(
                 loop.diagram.GetOutputPort("end_effector_positions_W").Eval(loop.context)
             )[6:].tolist(),
