@@ -12,7 +12,13 @@ exit code 2 and no traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+# The loops are single-threaded and the linear algebra is small (150 x 150 at most): OpenBLAS's
+# threads only contend with the simulation (a frequency response took 17 s with them under load,
+# 0.24 s without). Set before numpy is imported; an explicit setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from teleop_drake.errors import UserError
 
@@ -155,6 +161,13 @@ def make_parser() -> argparse.ArgumentParser:
     passivity.add_argument(
         "--frequency-range", type=_floats, default=[0.05, 400.0], help="MIN,MAX Hz of the positive-real test"
     )
+    passivity.add_argument(
+        "--points", type=int, default=150, help="frequencies of the positive-real test (default 150)"
+    )
+    passivity.add_argument("--seed", type=int, default=7, help="seed of the random intent (default 7)")
+    passivity.add_argument(
+        "--settle", type=float, default=0.5, help="simulated s of standing before each run"
+    )
     return parser
 
 
@@ -225,6 +238,9 @@ def _analyze(args) -> int:
             guidance=args.guidance,
             min_frequency_hz=low,
             max_frequency_hz=high,
+            points=args.points,
+            random_seed=args.seed,
+            settle_s=args.settle,
         )
     )
     return 0

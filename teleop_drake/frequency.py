@@ -77,8 +77,8 @@ PATHS = {
         "master_twist",
         tuple(range(12)),
         tuple(f"{arm} {axis}" for arm in ("right", "left") for axis in _ARM_AXES),
-        "N, N m",
-        "m/s, rad/s",
+        "N m, N",
+        "rad/s, m/s",
         0.5,
     ),
     "hand_tracking": TransferPath(
@@ -183,7 +183,8 @@ def hermitian_min_eigenvalues(G: np.ndarray) -> np.ndarray:
 
 def bandwidth_hz(frequencies_hz: np.ndarray, magnitude: np.ndarray) -> float | None:
     """The first frequency where ``magnitude`` falls below 1/sqrt(2) of its value at the lowest
-    frequency (the -3 dB bandwidth), linearly interpolated in log frequency; None when it never does."""
+    frequency (the -3 dB bandwidth), linearly interpolated in log frequency; None when it never does.
+    For a resonant response (pelvis_push) this is past the peak: read it with the Bode plot."""
     f = np.asarray(frequencies_hz, float)
     m = np.asarray(magnitude, float)
     level = m[0] / math.sqrt(2.0)
@@ -539,13 +540,18 @@ def sweep_point(
 # Figures.
 
 
-def _plt():
+def _figure(**kwargs):
+    """A matplotlib Figure not attached to pyplot: drawing files this way changes no backend (a
+    notebook's inline plots keep working)."""
+    from matplotlib.figure import Figure
+
+    return Figure(**kwargs)
+
+
+def _colors() -> list[str]:
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
 def plot_bode(
@@ -557,9 +563,9 @@ def plot_bode(
     sweep: list[SweepPoint] | None = None,
 ) -> None:
     """Magnitude and phase of each axis's diagonal entry G[i, i]; sweep points as markers."""
-    plt = _plt()
-    fig, (ax_mag, ax_phase) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig = _figure(figsize=(8, 6.5))
+    (ax_mag, ax_phase) = fig.subplots(2, 1, sharex=True)
+    colors = _colors()
     for i, label in enumerate(path.axis_labels):
         g = G[:, i, i]
         style = "-" if i < 6 or len(path.axis_labels) <= 6 else "--"
@@ -583,14 +589,13 @@ def plot_bode(
         ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
-    plt.close(fig)
 
 
 def plot_singular_values(frequencies_hz: np.ndarray, G: np.ndarray, title: str, filename: Path) -> None:
     """The largest and smallest singular values of the MIMO map over frequency."""
-    plt = _plt()
     sigma = np.array([np.linalg.svd(g, compute_uv=False) for g in G])
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = _figure(figsize=(8, 4))
+    ax = fig.subplots()
     ax.loglog(frequencies_hz, sigma[:, 0], label="largest singular value")
     ax.loglog(frequencies_hz, sigma[:, -1], label="smallest singular value")
     ax.set_xlabel("frequency (Hz)")
@@ -600,13 +605,11 @@ def plot_singular_values(frequencies_hz: np.ndarray, G: np.ndarray, title: str, 
     ax.legend()
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
-    plt.close(fig)
 
 
 def plot_sweep_point(point: SweepPoint, path: TransferPath, filename: Path) -> None:
     """The sweep's logged input and output over the fit window, with the linear model's steady-state
     prediction of the output (fitted offset and drift removed from the measurement)."""
-    plt = _plt()
     t = np.asarray(point.time_s)
     u, y = np.asarray(point.input), np.asarray(point.output)
     w = 2 * math.pi * point.frequency_hz
@@ -616,7 +619,8 @@ def plot_sweep_point(point: SweepPoint, path: TransferPath, filename: Path) -> N
     u_phasor = fit_sinusoid(t, u, point.frequency_hz)
     predicted = point.predicted_magnitude * np.exp(1j * math.radians(point.predicted_phase_deg)) * u_phasor
     y_pred = np.real(predicted * np.exp(1j * w * t))
-    fig, (ax_u, ax_y) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig = _figure(figsize=(8, 5))
+    (ax_u, ax_y) = fig.subplots(2, 1, sharex=True)
     ax_u.plot(t, u)
     ax_u.set_ylabel(f"input ({path.input_unit})")
     ax_y.plot(t, y - drift, label="nonlinear simulation (offset and drift removed)")
@@ -631,7 +635,6 @@ def plot_sweep_point(point: SweepPoint, path: TransferPath, filename: Path) -> N
     )
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------------------------

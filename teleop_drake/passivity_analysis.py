@@ -270,6 +270,12 @@ def check_passivity_options(options: PassivityOptions) -> None:
         raise UserError(f"duration_s must be positive, got {options.duration_s!r}")
     if not (math.isfinite(options.settle_s) and options.settle_s >= 0):
         raise UserError(f"settle_s must be >= 0, got {options.settle_s!r}")
+    if (
+        isinstance(options.random_seed, bool)
+        or not isinstance(options.random_seed, int)
+        or options.random_seed < 0
+    ):
+        raise UserError(f"random_seed must be a non-negative integer, got {options.random_seed!r}")
     for name in options.inputs:
         if name not in OPERATOR_INPUTS:
             raise UserError(f"inputs: unknown operator input {name!r} (known: {', '.join(OPERATOR_INPUTS)})")
@@ -375,21 +381,26 @@ def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
     return summary
 
 
-def _plt():
+def _figure(**kwargs):
+    """A matplotlib Figure not attached to pyplot: drawing files this way changes no backend (a
+    notebook's inline plots keep working)."""
+    from matplotlib.figure import Figure
+
+    return Figure(**kwargs)
+
+
+def _colors() -> list[str]:
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
 def _plot_observer(logs: dict, filename: Path) -> None:
     """One panel per operator input, one curve per loop variant."""
-    plt = _plt()
     inputs = list(dict.fromkeys(label.split("/")[0] for label in logs))
-    fig, axes = plt.subplots(len(inputs), 1, figsize=(8, 3.2 * len(inputs)), sharex=True, squeeze=False)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig = _figure(figsize=(8, 3.2 * len(inputs)))
+    axes = fig.subplots(len(inputs), 1, sharex=True, squeeze=False)
+    colors = _colors()
     variants = list(dict.fromkeys(label.split("/")[1] for label in logs))
     for ax, input_name in zip(axes[:, 0], inputs, strict=True):
         for label, run in logs.items():
@@ -415,12 +426,11 @@ def _plot_observer(logs: dict, filename: Path) -> None:
     fig.suptitle("Passivity observer on the operator port (E < 0: the port is active)", fontsize=10)
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
-    plt.close(fig)
 
 
 def _plot_hermitian(frequencies: np.ndarray, curves: dict, filename: Path) -> None:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig = _figure(figsize=(8, 4.5))
+    ax = fig.subplots()
     for sign, (held, sampled) in curves.items():
         ax.semilogx(frequencies, held, label=f"{sign} damping sign, held pairing (F_k with v_k+1)")
         ax.semilogx(frequencies, sampled, ":", label=f"{sign}, sampled pairing (F_k with v_k)")
@@ -433,4 +443,3 @@ def _plot_hermitian(frequencies: np.ndarray, curves: dict, filename: Path) -> No
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
-    plt.close(fig)

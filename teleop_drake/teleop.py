@@ -136,9 +136,10 @@ def add_teleop_systems(
         builder.Connect(observer.observed_energy_output, controller.observed_energy_input)
         builder.Connect(haptics.GetOutputPort("feedback_force"), rendered.get_input_port(0))
         builder.Connect(controller.damping_force_output, rendered.get_input_port(1))
-        builder.Connect(rendered.get_output_port(), master.GetInputPort("haptic_force"))
+        rendered_force_port = rendered.get_output_port()
     else:
-        builder.Connect(haptics.GetOutputPort("feedback_force"), master.GetInputPort("haptic_force"))
+        rendered_force_port = haptics.GetOutputPort("feedback_force")
+    builder.Connect(rendered_force_port, master.GetInputPort("haptic_force"))
     builder.Connect(kinematics_out, integrator.robot_kinematics_input)
     builder.Connect(haptics.GetOutputPort("hand_velocity_command"), integrator.hand_velocity_command_input)
     builder.Connect(haptics.GetOutputPort("desired_state_velocity"), integrator.desired_state_velocity_input)
@@ -186,7 +187,9 @@ def add_teleop_systems(
             if operator.HasInputPort(name):
                 builder.Connect(master.GetOutputPort(name), operator.GetInputPort(name))
         if operator.HasInputPort("haptic_force"):
-            builder.Connect(haptics.GetOutputPort("feedback_force"), operator.GetInputPort("haptic_force"))
+            # The human feels what the master renders: the cue force, plus the passivity
+            # controller's damping when it is on.
+            builder.Connect(rendered_force_port, operator.GetInputPort("haptic_force"))
         for name in ("operator_force", "clutch", "operator_sample_time"):
             builder.Connect(operator.GetOutputPort(name), master.GetInputPort(name))
         builder.Connect(operator.GetOutputPort("operator_force"), observer.port_force_input)

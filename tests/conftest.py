@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
+# As the command line does (teleop_drake/cli.py): no OpenBLAS threads contending with the loops.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
