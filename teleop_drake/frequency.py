@@ -242,7 +242,8 @@ def least_damped_modes(
     shape_entries: int = 4,
 ) -> list[dict]:
     """The ``count`` oscillatory modes of A (frequency above min_frequency_hz) with the smallest
-    damping ratio: each {frequency_hz, damping_ratio, magnitude} from lambda = exp(s dt), and with
+    damping ratio: each {frequency_hz (the undamped natural frequency |s| / 2 pi), damping_ratio,
+    magnitude} from lambda = exp(s dt), and with
     ``labels`` the mode shape's largest entries {label: |entry| / max} (which states move)."""
     eigenvalues, vectors = np.linalg.eig(model.A)
     modes = []
@@ -286,6 +287,45 @@ def unstable_modes(
                 "shape": {labels[i]: round(float(shape[i]), 3) for i in top},
             }
         )
+    return out
+
+
+def loop_spectral_radius(
+    model: DiscreteLinearModel, exclude: tuple[str, ...] = ("passivity_observer",)
+) -> float:
+    """The spectral radius of A without the states of the ``exclude``d blocks (watchers that feed
+    nothing back: their integrator and min() kink would show as spurious modes at 1)."""
+    keep = np.ones(model.A.shape[0], bool)
+    for name, sl in model.state_blocks:
+        if name in exclude:
+            keep[sl] = False
+    return float(np.abs(np.linalg.eigvals(model.A[np.ix_(keep, keep)])).max())
+
+
+def admittance_unstable_modes(
+    model: DiscreteLinearModel,
+    path: TransferPath | None = None,
+    tolerance: float = 1e-6,
+    visible: float = 1e-6,
+) -> list[dict]:
+    """The modes of A outside the unit circle (|lambda| > 1 + tolerance) that the path's input drives
+    AND its output sees (relative |w^H B| and |C v| above ``visible``): the ones that make the path's
+    map unstable. A positive-real test of a map with such a mode says nothing about passivity."""
+    path = PATHS["admittance"] if path is None else path
+    u0, y0 = model.input_slices[path.input_port].start, model.output_slices[path.output_port].start
+    B = model.B[:, [u0 + i for i in path.input_entries]]
+    C = model.C[[y0 + i for i in path.output_rows]]
+    eigenvalues, right = np.linalg.eig(model.A)
+    left = np.linalg.inv(right)  # rows: left eigenvectors, scaled so that left @ right = I
+    out = []
+    for k in np.nonzero(np.abs(eigenvalues) > 1 + tolerance)[0]:
+        v, w = right[:, k], left[k]
+        seen = np.linalg.norm(C @ v) / (np.linalg.norm(v) * max(np.linalg.norm(C), 1e-300))
+        driven = np.linalg.norm(w @ B) / (np.linalg.norm(w) * max(np.linalg.norm(B), 1e-300))
+        if seen > visible and driven > visible:
+            out.append(
+                {"magnitude": float(abs(eigenvalues[k])), "seen": float(seen), "driven": float(driven)}
+            )
     return out
 
 
@@ -340,8 +380,16 @@ def standing_point(scenario: Scenario | str = "analysis", settle_s: float = 0.5)
     """The loop standing at its keyframe after ``settle_s`` of settling, checked to be an equilibrium."""
     loop = make_analysis_loop(scenario, "standing")
     loop.simulator.AdvanceTo(settle_s)
-    loop.equilibrium = check_equilibrium(loop.diagram, loop.context, loop.systems.balancing.plant)
+    loop.equilibrium = check_equilibrium(
+        loop.diagram, loop.context, loop.systems.balancing.plant, time_step_s=loop.scenario.plant.time_step_s
+    )
     return loop
+
+
+def check_reach(reach_m: float) -> None:
+    """UserError unless reach_m is in (0, 0.4] m."""
+    if not (isinstance(reach_m, int | float) and math.isfinite(reach_m) and 0 < reach_m <= 0.4):
+        raise UserError(f"reach_m must be in (0, 0.4] m, got {reach_m!r}")
 
 
 def reaching_point(
@@ -355,8 +403,7 @@ def reaching_point(
     """Both hands moved forward by ``reach_m`` through the master: an operator's spring-damper pulls
     each handle along a smooth-step path for move_s, lets go, and the loop settles for settle_s.
     Checked to be an equilibrium."""
-    if not (math.isfinite(reach_m) and 0 < reach_m <= 0.4):
-        raise UserError(f"reach_m must be in (0, 0.4] m, got {reach_m!r}")
+    check_reach(reach_m)
     loop = make_analysis_loop(scenario, "reaching")
     master = loop.systems.master
     positions_port, twists_port = (
@@ -366,10 +413,12 @@ def reaching_point(
     master_context = master.GetMyContextFromRoot(loop.context)
     loop.simulator.AdvanceTo(0.3)
     start = np.array(positions_port.Eval(master_context))
+    dt = loop.scenario.plant.time_step_s
     t0 = loop.context.get_time()
-    chunk_s = 0.005
-    while loop.context.get_time() < t0 + move_s + 0.5 - 1e-9:
-        s = min((loop.context.get_time() - t0) / move_s, 1.0)
+    chunk_steps = 5
+    chunks = int(math.ceil((move_s + 0.5) / (chunk_steps * dt)))
+    for i in range(chunks):
+        s = min(i * chunk_steps * dt / move_s, 1.0)
         goal = start + reach_m * s * s * (3 - 2 * s) * np.array([1.0, 0, 0, 1.0, 0, 0])
         p = np.array(positions_port.Eval(master_context))
         v = np.array(twists_port.Eval(master_context)).reshape(2, 6)[:, 3:].ravel()
@@ -377,10 +426,13 @@ def reaching_point(
         force = np.zeros(12)
         force[3:6], force[9:12] = f[:3], f[3:]
         loop.set_inputs(operator_force=force)
-        loop.simulator.AdvanceTo(loop.context.get_time() + chunk_s)
+        loop.simulator.AdvanceTo(t0 + (i + 1) * chunk_steps * dt)  # step boundaries, no drift
+    t_release = t0 + chunks * chunk_steps * dt
     loop.set_inputs(operator_force=np.zeros(12))
-    loop.simulator.AdvanceTo(loop.context.get_time() + settle_s)
-    loop.equilibrium = check_equilibrium(loop.diagram, loop.context, loop.systems.balancing.plant)
+    loop.simulator.AdvanceTo(t_release + round(settle_s / dt) * dt)
+    loop.equilibrium = check_equilibrium(
+        loop.diagram, loop.context, loop.systems.balancing.plant, time_step_s=dt
+    )
     return loop
 
 
@@ -481,6 +533,8 @@ def sweep_point(
         raise UserError(f"path {path.name!r}: axis must be in [0, {len(path.input_entries)}), got {axis!r}")
     check_frequencies([frequency_hz], model.time_step_s, "sweep frequency")
     amplitude = path.sweep_amplitude if amplitude is None else float(amplitude)
+    if not (math.isfinite(amplitude) and amplitude > 0):
+        raise UserError(f"sweep amplitude must be positive, got {amplitude!r}")
     dt = model.time_step_s
     fit_s = max(min_fit_s, min_fit_cycles / frequency_hz)
     steps = int(round((settle_s + fit_s) / dt))
@@ -678,7 +732,10 @@ class FrequencyOptions:
 
 
 def check_frequency_options(options: FrequencyOptions, time_step_s: float = 0.001) -> None:
-    """UserError naming the field for a bad option."""
+    """UserError naming the field for a bad option (frequencies against the Nyquist frequency of
+    ``time_step_s``, the loop's period)."""
+    if "reaching" in options.operating_points:
+        check_reach(options.reach_m)
     for name in ("operating_points", "sweep_operating_points"):
         for point in getattr(options, name):
             if point not in ("standing", "reaching"):
@@ -701,7 +758,9 @@ def check_frequency_options(options: FrequencyOptions, time_step_s: float = 0.00
 def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
     """Linearises the loop at each operating point, writes Bode plots of the three paths, the
     admittance's singular values, the sine sweeps and their figures, and frequency.json."""
-    check_frequency_options(options)
+    scenario = load_scenario(options.scenario)
+    dt = scenario.plant.time_step_s
+    check_frequency_options(options, dt)
     output_dir = Path(options.output_dir)
     try:
         output_dir.mkdir(parents=True, exist_ok=True)
@@ -709,7 +768,7 @@ def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
         raise UserError(f"output_dir {str(output_dir)!r}: cannot create it ({e.strerror})") from None
     say = print if echo else (lambda *a, **k: None)
     summary: dict = {"scenario": options.scenario, "operating_points": {}}
-    frequencies = frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, 0.001)
+    frequencies = frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, dt)
     for point_name in options.operating_points:
         wall = time.perf_counter()
         if point_name == "standing":
@@ -718,7 +777,6 @@ def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
             loop = reaching_point(options.scenario, reach_m=options.reach_m)
         setup_wall = time.perf_counter() - wall
         model, linearize_wall = linearize_loop(loop)
-        eigenvalues = np.linalg.eigvals(model.A)
         labels = state_labels(model, loop.systems.balancing.plant)
         record = {
             "time_s": loop.context.get_time(),
@@ -726,8 +784,11 @@ def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
             "linearization_wall_s": linearize_wall,
             "states": int(model.A.shape[0]),
             "equilibrium": asdict(loop.equilibrium),
-            "spectral_radius": float(np.abs(eigenvalues).max()),
-            "eigenvalues_outside_unit_circle": int(np.sum(np.abs(eigenvalues) > 1 + 1e-6)),
+            "spectral_radius": loop_spectral_radius(model),
+            "eigenvalues_outside_unit_circle": len(
+                unstable_modes(model, labels, exclude=("passivity_observer",))
+            ),
+            "admittance_unstable_modes": admittance_unstable_modes(model),
             "least_damped_modes": least_damped_modes(model, labels=labels),
             "unstable_modes": unstable_modes(model, labels),
             "hand_positions_W_m": np.asarray(

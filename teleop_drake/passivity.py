@@ -8,7 +8,7 @@ and the handle twists v_m, [w; v] per arm, world frame). Its power F . v (W) is 
 second flowing INTO the network the force acts on. For the operator port that network is the
 master device plus the controller that renders F_m on it, and the observed energy
 
-    E_k = sum_{i <= k} dt F_h,i . v_m,i                     (the passivity observer, PO)
+    E_k = sum_{i < k} dt F_h,i . v_m,i+1                    (the passivity observer, PO)
 
 is what the operator has put in. A network that starts at rest is passive when E_k >= 0 at
 all times: it never gives back more than it received. E_k < 0 means the port is active, the
@@ -25,9 +25,12 @@ the device is seen through the dynamics it changes (the operator's next forces a
 Discretisation. In the 1 ms loop the force F_k sampled at t_k is held over [t_k, t_k+1) (zero
 order hold) and the master (teleop_drake.master.master_step) moves its handle by dt v_k+1 in that
 step (position from the new velocity). The work the held force does is therefore exactly
-dt F_k . v_k+1: energy_audit's rectangle rule. The PO's sum of dt F_k . v_k (what a discrete
-system sees, both samples at t_k) and the trapezoid rule of F . v differ from it by O(dt) of the
-energy exchanged.
+dt F_k . v_k+1: energy_audit's rectangle rule, and what PassivityObserver sums (the "held
+pairing": at t_k+1 it adds dt F_k . v_k+1 from the force it stored at t_k). Hannaford and Ryu's
+sum of dt F_k . v_k (both samples at t_k) and the trapezoid rule of F . v differ from it by O(dt)
+of the energy exchanged; the sampled sum is not even sign-safe: on the corrected master alone, a
+1 N sine at 20 Hz drove it to -1.6e-4 J while the held work was +3.4e-4 J (a one-step delay is
+not passive above a few Hz).
 """
 
 import math
@@ -117,8 +120,9 @@ def energy_audit(
             energy_in_rectangle_J: sum_k dt_k F_k . v_k+1, the work of the zero-order-held force
                 over each step's displacement: exact for the discrete master (master_step
                 moves the handle by dt v_k+1), the number to balance against.
-            energy_in_observer_J: sum_k dt_k F_k . v_k, the passivity observer's count (both
-                samples at t_k, as a discrete system in the 1 ms loop sees them).
+            energy_in_sampled_J: sum_k dt_k F_k . v_k, Hannaford and Ryu's original count (both
+                samples at t_k); off by O(dt) and not a lower bound (PassivityObserver uses the
+                held pairing, F_k-1 . v_k, instead).
             energy_in_trapezoid_J: the trapezoid rule of the sampled power F_k . v_k; exact
                 for neither (it treats F as piecewise linear, not held).
             energy_exchanged_J: sum_k dt_k |F_k . v_k+1|, the energy that crossed the port in
@@ -145,7 +149,7 @@ def energy_audit(
     power_held = np.einsum("ij,ij->i", F[:-1], v[1:])
     result = {
         "energy_in_rectangle_J": float(dt @ power_held),
-        "energy_in_observer_J": float(dt @ power_sampled[:-1]),
+        "energy_in_sampled_J": float(dt @ power_sampled[:-1]),
         "energy_in_trapezoid_J": float(dt @ (0.5 * (power_sampled[:-1] + power_sampled[1:]))),
         "energy_exchanged_J": float(dt @ np.abs(power_held)),
         "stored_energy_change_J": None,
@@ -235,8 +239,12 @@ class PassivityObserver(LeafSystem):
     port of a loop without making an algebraic loop.
 
     State (discrete, period time_step_s, the first update at t = 0): [E], [min E], both 0 at
-    the start. The update at t_k adds dt F(t_k) . v(t_k) (passivity_observer_step) and lowers
-    the minimum; a step whose power is not finite adds nothing.
+    the start, and the previous force F_k-1 (n, zero at the start). The update at t_k adds
+    dt F_k-1 . v_k (passivity_observer_step with the held pairing: the work the zero-order-held
+    force did over the last step, exact for a device that moves by dt v_k+1 in step k, as the
+    master does), lowers the minimum and stores F_k (zeros when not finite, as the master
+    applies). Hannaford and Ryu's sampled sum dt F_k . v_k reads a passive 1 ms device as
+    active above a few Hz (a one-step delay; teleop_drake.frequency.frequency_response).
     """
 
     def __init__(self, size: int = 12, time_step_s: float = 0.001, tolerance_J: float = 1e-6):
@@ -251,6 +259,7 @@ class PassivityObserver(LeafSystem):
         self.port_velocity_input = self.DeclareVectorInputPort("port_velocity", size)
         self.energy_state_index = self.DeclareDiscreteState(1)
         self.min_energy_state_index = self.DeclareDiscreteState(1)
+        self.previous_force_state_index = self.DeclareDiscreteState(size)
         self.DeclarePeriodicDiscreteUpdateEvent(self._time_step_s, 0.0, self._update)
         self.observed_energy_output = self.DeclareStateOutputPort("observed_energy", self.energy_state_index)
         self.min_observed_energy_output = self.DeclareStateOutputPort(
@@ -280,12 +289,19 @@ class PassivityObserver(LeafSystem):
         return float(context.get_discrete_state(self.min_energy_state_index).get_value()[0])
 
     def _update(self, context, discrete_state):
+        # The held pairing: the force sampled at t_k-1 acted over [t_k-1, t_k), during which the
+        # port moved with the velocity sampled at t_k (the master's position update uses the new
+        # velocity), so its work is dt F_k-1 . v_k.
         E = passivity_observer_step(
             self.observed_energy(context),
-            self.port_force_input.Eval(context),
+            context.get_discrete_state(self.previous_force_state_index).get_value(),
             self.port_velocity_input.Eval(context),
             self._time_step_s,
         )
+        force = np.asarray(self.port_force_input.Eval(context), float)
+        if not np.all(np.isfinite(force)):
+            force = np.zeros(self._size)  # what the master applies for a non-finite operator force
+        discrete_state.get_mutable_vector(self.previous_force_state_index).SetFromVector(force)
         discrete_state.get_mutable_vector(self.energy_state_index).SetFromVector([E])
         discrete_state.get_mutable_vector(self.min_energy_state_index).SetFromVector(
             [min(E, self.min_observed_energy(context))]

@@ -32,9 +32,11 @@ from teleop_drake.errors import UserError
 from teleop_drake.frequency import (
     PATHS,
     AnalysisLoop,
+    admittance_unstable_modes,
     frequency_grid,
     hermitian_min_eigenvalues,
     linearize_loop,
+    loop_spectral_radius,
     make_analysis_loop,
     path_response,
     standing_point,
@@ -51,6 +53,8 @@ GRIP_DAMPING = np.array(([0.3] * 3 + [15.0] * 3) * 2)
 #: change what the port's passivity means).
 GRIP_STIFFNESS_N_PER_M = 100.0
 OPERATOR_INPUTS = ("scripted", "random")
+#: The shortest time-domain run (s): shorter ones hold too few steps to audit.
+MIN_DURATION_S = 0.1
 
 
 def band_limited_force(
@@ -75,7 +79,10 @@ def band_limited_force(
         y1 = y1 + a * (white[k] - y1)
         y2 = y2 + a * (y1 - y2)
         out[k] = y2
-    out /= out.std(axis=0)
+    spread = out.std(axis=0)
+    if steps < 2 or not np.all(spread > 0):
+        raise UserError(f"band_limited_force: need at least 2 steps, got {steps}")
+    out /= spread
     return out * np.array(([torque_rms_N_m] * 3 + [force_rms_N] * 3) * 2)
 
 
@@ -191,16 +198,23 @@ def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
         if k < steps:
             # To the middle of the next step: each call then handles exactly one update, whatever
             # the rounding of the event times.
-            loop.simulator.AdvanceTo(t0 + (k + 0.5) * dt)
+            try:
+                loop.simulator.AdvanceTo(t0 + (k + 0.5) * dt)
+            except RuntimeError as e:  # e.g. a non-finite state or a failed contact solve
+                stopped = (
+                    f"the simulation stopped at t = {rows['time_s'][-1]:.3f} s: {str(e).splitlines()[0]}"
+                )
+                break
     out = {name: np.array(values) for name, values in rows.items()}
     out["stopped"] = stopped
     out["min_pelvis_height_m"] = min_pelvis_height
     return out
 
 
-def audit_run(run: dict, config: MasterConfig) -> dict:
+def audit_run(run: dict, config: MasterConfig, tolerance_J: float = 1e-6) -> dict:
     """energy_audit of a run_operator_port log, with the master's energy terms as the dissipation
-    model; also the observer's least E. Relative closures with and without the integration term."""
+    model; also the observer's least E (the port is active below -tolerance_J). Relative closures with
+    and without the integration term."""
     terms = master_energy_terms(run["operator_force"], run["rendered_force"], run["master_twist"], config)
     physical = terms["friction_J"] + terms["rendered_force_J"]
     audit = energy_audit(
@@ -216,7 +230,7 @@ def audit_run(run: dict, config: MasterConfig) -> dict:
     energy = run["observed_energy_J"]
     return {
         "energy_in_J": audit["energy_in_rectangle_J"],
-        "energy_in_observer_J": audit["energy_in_observer_J"],
+        "energy_in_sampled_J": audit["energy_in_sampled_J"],
         "energy_exchanged_J": audit["energy_exchanged_J"],
         "kinetic_energy_change_J": audit["stored_energy_change_J"],
         "friction_loss_J": terms["friction_J"],
@@ -226,7 +240,7 @@ def audit_run(run: dict, config: MasterConfig) -> dict:
         "relative_closure_without_integration_loss": without["relative_closure"],
         "observer_min_energy_J": float(np.min(energy)),
         "observer_final_energy_J": float(energy[-1]),
-        "port_active": bool(np.min(energy) < -1e-6),
+        "port_active": bool(np.min(energy) < -tolerance_J),
         "stopped": run["stopped"],
         "min_pelvis_height_m": run["min_pelvis_height_m"],
     }
@@ -265,9 +279,17 @@ class PassivityOptions:
     random_seed: int = 7
 
 
-def check_passivity_options(options: PassivityOptions) -> None:
+def check_passivity_options(options: PassivityOptions, time_step_s: float = 0.001) -> None:
+    """UserError naming the field for a bad option (frequencies against the Nyquist frequency of
+    ``time_step_s``)."""
     if not (math.isfinite(options.duration_s) and options.duration_s > 0):
         raise UserError(f"duration_s must be positive, got {options.duration_s!r}")
+    if options.duration_s < MIN_DURATION_S:
+        raise UserError(
+            f"duration_s must be at least {MIN_DURATION_S:g} s for an energy audit, got {options.duration_s!r}"
+        )
+    if not options.inputs:
+        raise UserError(f"inputs: name at least one of {', '.join(OPERATOR_INPUTS)}")
     if not (math.isfinite(options.settle_s) and options.settle_s >= 0):
         raise UserError(f"settle_s must be >= 0, got {options.settle_s!r}")
     if (
@@ -279,21 +301,22 @@ def check_passivity_options(options: PassivityOptions) -> None:
     for name in options.inputs:
         if name not in OPERATOR_INPUTS:
             raise UserError(f"inputs: unknown operator input {name!r} (known: {', '.join(OPERATOR_INPUTS)})")
-    frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, 0.001)
+    frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, time_step_s)
 
 
 def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
     """Runs the three checks of the module docstring and writes passivity.json and the figures."""
-    check_passivity_options(options)
+    base = load_scenario(options.scenario)
+    check_passivity_options(options, base.plant.time_step_s)
     say = print if echo else (lambda *a, **k: None)
     output_dir = Path(options.output_dir)
     try:
         output_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"output_dir {str(output_dir)!r}: cannot create it ({e.strerror})") from None
-    base = load_scenario(options.scenario)
     dt = base.teleop.master.time_step_s
     steps = int(round(options.duration_s / dt))
+    settle_s = round(options.settle_s / dt) * dt  # on a step boundary
     intents = {
         "scripted": scripted_force(steps, dt),
         "random": band_limited_force(steps, dt, seed=options.random_seed),
@@ -315,9 +338,9 @@ def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
             label = f"{input_name}/{variant_name}"
             wall = time.perf_counter()
             loop = make_analysis_loop(_variant(base, sign, guidance, controller), label)
-            loop.simulator.AdvanceTo(options.settle_s)
+            loop.simulator.AdvanceTo(settle_s)
             run = run_operator_port(loop, intents[input_name])
-            record = audit_run(run, base.teleop.master)
+            record = audit_run(run, base.teleop.master, base.teleop.passivity.observer_tolerance_J)
             record["wall_s"] = time.perf_counter() - wall
             summary["runs"][label] = record
             logs[label] = run
@@ -330,44 +353,52 @@ def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
     frequencies = frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, dt)
     eigen_curves = {}
     for sign in ("corrected", "printed"):
-        # Both variants stand still until the operator moves: the same settle gives their operating point.
-        loop = standing_point(
-            _variant(base, sign, base.teleop.haptics.guidance_enabled, False), settle_s=options.settle_s
-        )
+        # The damping-only loop, as in the time-domain runs of the same label. Both variants stand
+        # still until the operator moves: the same settle gives their operating point.
+        loop = standing_point(_variant(base, sign, False, False), settle_s=settle_s)
         model, wall = linearize_loop(loop)
         Y = path_response(model, PATHS["admittance"], frequencies, pairing="held")
         Y_sampled = path_response(model, PATHS["admittance"], frequencies, pairing="sampled")
         curve = hermitian_min_eigenvalues(Y)
         eigen_curves[sign] = (curve, hermitian_min_eigenvalues(Y_sampled))
-        eigenvalues = np.linalg.eigvals(model.A)
         i_min = int(np.argmin(curve))
+        unstable = admittance_unstable_modes(model)
         summary["frequency_domain"][sign] = {
             "admittance_hermitian_min_eig": float(curve[i_min]),
             "at_frequency_hz": float(frequencies[i_min]),
             "sampled_pairing_min_eig": float(eigen_curves[sign][1].min()),
-            "spectral_radius": float(np.abs(eigenvalues).max()),
+            "loop_spectral_radius": loop_spectral_radius(model),
+            "admittance_unstable_modes": unstable,
             "linearization_wall_s": wall,
         }
-    corrected_runs = [r for label, r in summary["runs"].items() if label.endswith("/corrected")]
-    printed_runs = [r for label, r in summary["runs"].items() if label.endswith("/printed")]
-    summary["observer_min_energy_J"] = min((r["observer_min_energy_J"] for r in corrected_runs), default=None)
-    summary["printed_observer_min_energy_J"] = min(
-        (r["observer_min_energy_J"] for r in printed_runs), default=None
+
+    def runs_of(variant_name: str) -> list[dict]:
+        return [r for label, r in summary["runs"].items() if label.split("/")[1] == variant_name]
+
+    corrected_runs, printed_runs = runs_of("corrected"), runs_of("printed")
+    summary["observer_min_energy_J"] = min(r["observer_min_energy_J"] for r in corrected_runs)
+    summary["printed_observer_min_energy_J"] = min(r["observer_min_energy_J"] for r in printed_runs)
+    for variant_name in variants:
+        summary[f"observer_min_energy_J/{variant_name}"] = min(
+            r["observer_min_energy_J"] for r in runs_of(variant_name)
+        )
+    corrected_fd, printed_fd = (
+        summary["frequency_domain"]["corrected"],
+        summary["frequency_domain"]["printed"],
     )
-    summary["admittance_hermitian_min_eig"] = summary["frequency_domain"]["corrected"][
-        "admittance_hermitian_min_eig"
-    ]
-    summary["printed_admittance_hermitian_min_eig"] = summary["frequency_domain"]["printed"][
-        "admittance_hermitian_min_eig"
-    ]
-    summary["max_relative_closure"] = max(
-        (abs(r["relative_closure"]) for r in summary["runs"].values()), default=None
-    )
+    summary["admittance_hermitian_min_eig"] = corrected_fd["admittance_hermitian_min_eig"]
+    summary["printed_admittance_hermitian_min_eig"] = printed_fd["admittance_hermitian_min_eig"]
+    summary["max_relative_closure"] = max(abs(r["relative_closure"]) for r in summary["runs"].values())
+    # Passive: every corrected run ran to the end with E >= -tolerance, and the admittance is stable
+    # (no mode it sees or drives outside the unit circle) and positive real.
     summary["corrected_passive"] = bool(
-        all(not r["port_active"] for r in corrected_runs) and summary["admittance_hermitian_min_eig"] >= 0
+        all(not r["port_active"] and r["stopped"] is None for r in corrected_runs)
+        and not corrected_fd["admittance_unstable_modes"]
+        and corrected_fd["admittance_hermitian_min_eig"] >= 0
     )
     summary["printed_flagged"] = bool(
-        all(r["port_active"] for r in printed_runs) and summary["printed_admittance_hermitian_min_eig"] < 0
+        all(r["port_active"] for r in printed_runs)
+        and (printed_fd["admittance_hermitian_min_eig"] < 0 or printed_fd["admittance_unstable_modes"])
     )
     _plot_observer(logs, output_dir / "observer_energy.png")
     _plot_hermitian(frequencies, eigen_curves, output_dir / "admittance_hermitian_min_eig.png")

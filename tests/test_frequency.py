@@ -168,6 +168,10 @@ def test_sweep_leaves_the_operating_point_as_it_was(standing):
     """A sweep point restores the loop's time, state and inputs."""
     loop, model = standing
     before = loop.context.Clone()
+    force_before = np.array(loop.diagram.GetInputPort("operator_force").Eval(loop.context))
     sweep_point(loop, model, PATHS["admittance"], 3, 20.0, settle_s=0.1, min_fit_s=0.1)
     assert loop.context.get_time() == before.get_time()
+    np.testing.assert_array_equal(
+        loop.diagram.GetInputPort("operator_force").Eval(loop.context), force_before
+    )
     np.testing.assert_array_equal(get_discrete_state(loop.context), get_discrete_state(before))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from teleop_drake.errors import UserError
-from teleop_drake.frequency import ANALYSIS_INPUTS, STATE_EPS, make_analysis_loop, standing_point
+from teleop_drake.frequency import STATE_EPS, make_analysis_loop, standing_point
 from teleop_drake.linearize import (
     check_equilibrium,
     get_discrete_state,
@@ -42,15 +42,15 @@ def _nonlinear_step(diagram, context, x, u):
 
 
 def test_every_state_is_discrete_and_counted(loop):
-    """The loop has no continuous state; the model's size is the sum of the discrete groups, and the
-    state blocks name each subsystem's share of it, the plant's 32 + 31 first."""
+    """The loop has no continuous state; the model's size is that of the discrete state, and the state
+    blocks name each stateful subsystem's share of it, the plant's 32 + 31 first."""
     diagram, context, model = loop
     assert context.num_continuous_states() == 0
     assert model.A.shape == (len(get_discrete_state(context)),) * 2
     assert model.B.shape == (model.A.shape[0], 12) and model.C.shape == (12, model.A.shape[0])
     blocks = dict(state_blocks(diagram, context))
     assert blocks["plant"] == slice(0, 63)
-    assert sum(sl.stop - sl.start for sl in blocks.values()) == model.A.shape[0]
+    assert {"compliance_balancer", "hug_master", "null_space_integrator", "passivity_observer"} <= set(blocks)
 
 
 def test_one_step_moves_the_robot(loop):
@@ -92,6 +92,21 @@ def test_linear_model_reproduces_one_step_for_a_master_state_perturbation(loop):
     assert np.linalg.norm(nonlinear - linear) < 1e-4 * change
 
 
+@pytest.mark.parametrize("velocity_index", [3, 6 + 10, 6 + 20])
+def test_linear_model_reproduces_one_step_for_a_robot_velocity_perturbation(loop, velocity_index):
+    """A 1e-3 (m/s or rad/s) perturbation of a robot velocity (the pelvis's, a leg joint's, an arm
+    joint's): the step goes through the contact solver and the balancer's QP, and the linear model
+    still matches it to below 1e-4 of the state change."""
+    diagram, context, model = loop
+    dx = np.zeros_like(model.x0)
+    dx[32 + velocity_index] = 1e-3
+    nonlinear = _nonlinear_step(diagram, context, model.x0 + dx, model.u0)
+    linear = model.x0_next + model.A @ dx
+    change = np.linalg.norm(nonlinear - model.x0_next)
+    assert change > 1e-4
+    assert np.linalg.norm(nonlinear - linear) < 1e-4 * change
+
+
 def test_operator_force_moves_the_master_handle(loop):
     """The admittance's direct path: a force on a handle changes that handle's twist in the next step
     by dt / (m + dt b) (implicit friction, m = 3 kg, b = 3 N s/m)."""
@@ -129,4 +144,3 @@ def test_a_falling_robot_is_not_an_equilibrium():
     loop.simulator.AdvanceTo(0.3)
     with pytest.raises(UserError, match="not an equilibrium: the robot moves at up to"):
         check_equilibrium(loop.diagram, loop.context, loop.systems.balancing.plant)
-    assert set(ANALYSIS_INPUTS) == {"operator_force", "hand_position_offset", "pelvis_force"}

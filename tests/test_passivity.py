@@ -163,7 +163,7 @@ def test_energy_audit_rectangle_rule_is_exact_for_a_held_force_on_a_mass():
     )
     assert abs(audit["relative_closure"]) < 1e-12
     assert audit["energy_exchanged_J"] >= abs(audit["energy_in_rectangle_J"]) > 0.1
-    for key in ("energy_in_observer_J", "energy_in_trapezoid_J"):
+    for key in ("energy_in_sampled_J", "energy_in_trapezoid_J"):
         error = abs(audit[key] - audit["energy_in_rectangle_J"])
         assert 1e-6 < error < 0.05 * audit["energy_exchanged_J"]
     bare = energy_audit(t, F, v)
@@ -205,13 +205,13 @@ def test_energy_balance_on_the_operator_port(runs):
         )
         assert audit["energy_exchanged_J"] > 1.0, sign
         assert abs(audit["relative_closure"]) <= 0.01, sign
-        for key in ("energy_in_observer_J", "energy_in_trapezoid_J"):
+        for key in ("energy_in_sampled_J", "energy_in_trapezoid_J"):
             assert abs(audit[key] - audit["energy_in_rectangle_J"]) <= 0.03 * audit["energy_exchanged_J"], (
                 sign
             )
         # The observer's final value is its sum over the same samples.
         assert run["observed_energy_J"][-1] == pytest.approx(
-            audit["energy_in_observer_J"], rel=1e-9, abs=1e-12
+            audit["energy_in_sampled_J"], rel=1e-9, abs=1e-12
         )
         if sign == "corrected":
             assert run["damping_J"] > 0.0 and audit["dissipated_J"] > 0.0
@@ -224,22 +224,24 @@ def test_energy_balance_on_the_operator_port(runs):
 
 
 def test_observer_system_matches_the_step_function():
-    """Over a sequence of fixed inputs, the PassivityObserver's state follows passivity_observer_step,
-    its minimum is the least E so far, and port_active is 1 exactly when E < -tolerance."""
+    """Over a sequence of fixed inputs, the PassivityObserver's state follows passivity_observer_step
+    with the held pairing (the previous step's force against this step's velocity), its minimum is
+    the least E so far, and port_active is 1 exactly when E < -tolerance."""
     rng = np.random.default_rng(3)
     n, dt = 4, 0.001
     system = PassivityObserver(size=n, time_step_s=dt, tolerance_J=1e-6)
     context = system.CreateDefaultContext()
     assert system.observed_energy_output.Eval(context)[0] == 0.0
-    E, E_min = 0.0, 0.0
+    E, E_min, F_previous = 0.0, 0.0, np.zeros(n)
     saw_active = saw_passive = False
     for k in range(60):
-        F = rng.normal(size=n) * 50.0
-        v = rng.normal(size=n) + (0.6 if k < 20 else -0.6)  # in first, then out
+        F = 50.0 + 5.0 * rng.normal(size=n)  # a force that keeps its direction
+        v = 0.2 * rng.normal(size=n) + (0.6 if k < 20 else -0.6)  # along it first (in), then against it (out)
         system.port_force_input.FixValue(context, F)
         system.port_velocity_input.FixValue(context, v)
         context.get_mutable_discrete_state().SetFrom(system.EvalUniquePeriodicDiscreteUpdate(context))
-        E = passivity_observer_step(E, F, v, dt)
+        E = passivity_observer_step(E, F_previous, v, dt)  # the held pairing: last step's force
+        F_previous = F
         E_min = min(E_min, E)
         assert system.observed_energy_output.Eval(context)[0] == pytest.approx(E, abs=1e-14)
         assert system.min_observed_energy_output.Eval(context)[0] == pytest.approx(E_min, abs=1e-14)
@@ -290,8 +292,8 @@ def test_controller_removes_the_energy_deficit_in_one_step():
 
 def test_observer_in_a_diagram_sees_the_loop_samples():
     """Wired to a HugMasterDevice in a Diagram (operator force F_h in, handle twists out), the observer
-    reports sum dt F_h . v_k over the device's own steps (both sampled at t_k): the same number as
-    the plain loop over master_step, with the 1 ms periods of both systems aligned."""
+    reports sum dt F_h,k-1 . v_k over the device's own steps (the held force's work): the same
+    number as the plain loop over master_step, with the 1 ms periods of both systems aligned."""
     master_config = MasterConfig()
     F_h = np.array([0.1, 0.0, -0.05, 6.0, -3.0, 2.0, 0.0, 0.08, 0.0, -4.0, 1.0, 5.0])
     builder = DiagramBuilder()
@@ -316,14 +318,39 @@ def test_observer_in_a_diagram_sees_the_loop_samples():
     context = simulator.get_context()
     device_state = device.device_state(device.GetMyContextFromRoot(context))
 
-    state, E = initial_master_state(POSES), 0.0
+    state, E, F_previous = initial_master_state(POSES), 0.0, np.zeros(12)
     for _ in range(200):
         if np.allclose(state, device_state, rtol=0.0, atol=1e-12):
             break
-        E = passivity_observer_step(E, F_h, handle_twists(state), master_config.time_step_s)
+        E = passivity_observer_step(E, F_previous, handle_twists(state), master_config.time_step_s)
+        F_previous = F_h
         state = master_step(state, F_h, master_config)
     np.testing.assert_allclose(state, device_state, rtol=0.0, atol=1e-12)
     assert E > 0.01
     assert observer.observed_energy_output.Eval(observer.GetMyContextFromRoot(context))[0] == pytest.approx(
         E, rel=1e-12
     )
+
+
+def test_observer_passes_a_passive_device_at_high_frequency():
+    """On the corrected master alone (mass 3 kg on friction plus cue damping, 7 N s/m) driven by a
+    1 N sine at 20 Hz, the observer's held pairing never goes below zero (it is the device's exact
+    work), while the sampled sum dt F_k . v_k does: a one-step delay reads a passive device as active."""
+    dt, m, b = 0.001, 3.0, 7.0
+    t = dt * np.arange(2000)
+    F = np.sin(2 * np.pi * 20.0 * t)
+    v = np.zeros_like(t)
+    for k in range(len(t) - 1):
+        v[k + 1] = (m / dt * v[k] + F[k]) / (m / dt + b)
+    held = np.cumsum(dt * F[:-1] * v[1:])
+    sampled = np.cumsum(dt * F * v)
+    assert held.min() >= -1e-15
+    assert sampled.min() < -1e-5
+    system = PassivityObserver(size=1, time_step_s=dt)
+    context = system.CreateDefaultContext()
+    for k in range(len(t)):
+        system.port_force_input.FixValue(context, [F[k]])
+        system.port_velocity_input.FixValue(context, [v[k]])
+        context.get_mutable_discrete_state().SetFrom(system.EvalUniquePeriodicDiscreteUpdate(context))
+    assert system.min_observed_energy_output.Eval(context)[0] >= -1e-15
+    assert system.observed_energy_output.Eval(context)[0] == pytest.approx(held[-1], rel=1e-9)

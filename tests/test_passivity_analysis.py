@@ -73,12 +73,13 @@ def test_observer_flags_the_printed_sign_and_passes_the_corrected_on_the_same_in
 
 def test_energy_balance_at_the_operator_port_closes(analysis):
     """In every run the operator's energy in equals the handles' kinetic energy change plus what the
-    friction, the rendered force and the implicit integration took out, to within 1 % of the energy
-    exchanged."""
+    friction, the rendered force and the implicit integration took out, to 1e-9 of the energy
+    exchanged (it is the master's energy identity: a log whose forces or velocities were one step
+    off, or missed a force the device applied, would miss it by 0.2 % or more)."""
     _, summary = analysis
     for label, run in summary["runs"].items():
         assert run["energy_exchanged_J"] > 0.01, label
-        assert abs(run["relative_closure"]) < 0.01, label
+        assert abs(run["relative_closure"]) < 1e-9, label
 
 
 def test_passivity_controller_shrinks_the_deficit(analysis):
@@ -121,10 +122,15 @@ def test_outputs_are_written(analysis):
 
 
 def test_bad_options_are_named():
-    """Unknown operator inputs, a non-positive duration and a range above Nyquist: errors naming them."""
+    """Unknown or no operator inputs, a non-positive or too short duration and a range above Nyquist:
+    errors naming them."""
     with pytest.raises(UserError, match="inputs: unknown operator input 'sinus'"):
         check_passivity_options(PassivityOptions(inputs=["sinus"]))
     with pytest.raises(UserError, match="duration_s must be positive"):
         check_passivity_options(PassivityOptions(duration_s=0.0))
     with pytest.raises(UserError, match="Nyquist"):
         check_passivity_options(PassivityOptions(max_frequency_hz=700.0))
+    with pytest.raises(UserError, match="inputs: name at least one"):
+        check_passivity_options(PassivityOptions(inputs=[]))
+    with pytest.raises(UserError, match="duration_s must be at least"):
+        check_passivity_options(PassivityOptions(duration_s=0.0004))
