@@ -270,14 +270,25 @@ def least_damped_modes(
 
 
 def unstable_modes(
-    model: DiscreteLinearModel, labels: list[str], tolerance: float = 1e-6, shape_entries: int = 4
+    model: DiscreteLinearModel,
+    labels: list[str],
+    tolerance: float = 1e-6,
+    shape_entries: int = 4,
+    exclude: tuple[str, ...] = ("passivity_observer",),
 ) -> list[dict]:
     """The eigenvalues of A outside the unit circle by more than ``tolerance``: each {magnitude,
-    growth_rate_per_s, shape} (the largest entries of its eigenvector)."""
+    growth_rate_per_s, shape} (the largest entries of its eigenvector); modes that live only in the
+    ``exclude``d blocks' states (watchers that feed nothing back) are left out."""
     eigenvalues, vectors = np.linalg.eig(model.A)
+    watcher = np.zeros(model.A.shape[0], bool)
+    for name, sl in model.state_blocks:
+        if name in exclude:
+            watcher[sl] = True
     out = []
     for k in np.nonzero(np.abs(eigenvalues) > 1 + tolerance)[0]:
         shape = np.abs(vectors[:, k])
+        if shape[~watcher].max() < 1e-9 * shape.max():
+            continue
         shape /= shape.max()
         top = np.argsort(-shape)[:shape_entries]
         out.append(
@@ -396,7 +407,7 @@ def reaching_point(
     scenario: Scenario | str = "analysis",
     reach_m: float = 0.12,
     move_s: float = 3.0,
-    settle_s: float = 5.0,
+    settle_s: float = 7.0,
     arm_stiffness_N_per_m: float = 300.0,
     arm_damping_N_s_per_m: float = 40.0,
 ) -> AnalysisLoop:
