@@ -25,10 +25,13 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram
 
@@ -113,7 +116,9 @@ DEFAULT_SWEEP_AXIS = {"admittance": 3, "hand_tracking": 0, "pelvis_push": 0}
 # Pure functions.
 
 
-def check_frequencies(frequencies_hz, time_step_s: float, field_name: str = "frequencies_hz") -> np.ndarray:
+def check_frequencies(
+    frequencies_hz: ArrayLike, time_step_s: float, field_name: str = "frequencies_hz"
+) -> np.ndarray:
     """The frequencies as an array; UserError naming ``field_name`` when the range is empty, not
     finite, not positive or not below the Nyquist frequency 1 / (2 time_step_s)."""
     f = np.atleast_1d(np.asarray(frequencies_hz, float)).ravel()
@@ -143,9 +148,9 @@ def frequency_grid(min_hz: float, max_hz: float, points: int, time_step_s: float
 
 def frequency_response(
     model: DiscreteLinearModel,
-    frequencies_hz,
-    input_indices=None,
-    output_indices=None,
+    frequencies_hz: ArrayLike,
+    input_indices: Sequence[int] | None = None,
+    output_indices: Sequence[int] | None = None,
     *,
     pairing: str = "sampled",
 ) -> np.ndarray:
@@ -216,7 +221,7 @@ def compare_gain(measured: complex, predicted: complex) -> tuple[float, float]:
     return float(magnitude_error), float(phase_error)
 
 
-def state_labels(model: DiscreteLinearModel, plant=None) -> list[str]:
+def state_labels(model: DiscreteLinearModel, plant: MultibodyPlant | None = None) -> list[str]:
     """A name per state of the model: the plant's position and velocity names (with ``plant``), else
     ``<subsystem>[i]``."""
     labels = []
@@ -359,7 +364,7 @@ class AnalysisLoop:
     def context(self) -> Context:
         return self.simulator.get_mutable_context()
 
-    def set_inputs(self, **values) -> None:
+    def set_inputs(self, **values: ArrayLike) -> None:
         """Fixes the named inputs (the others keep their values)."""
         for name, value in values.items():
             if name not in ANALYSIS_INPUTS:
@@ -463,7 +468,9 @@ def linearize_loop(loop: AnalysisLoop) -> tuple[DiscreteLinearModel, float]:
     return model, time.perf_counter() - start
 
 
-def path_response(model: DiscreteLinearModel, path: TransferPath, frequencies_hz, **kwargs) -> np.ndarray:
+def path_response(
+    model: DiscreteLinearModel, path: TransferPath, frequencies_hz: ArrayLike, *, pairing: str = "sampled"
+) -> np.ndarray:
     """G of one path, (F, len(output_rows), len(input_entries))."""
     if path.input_port not in model.input_slices or path.output_port not in model.output_slices:
         raise UserError(
@@ -476,7 +483,7 @@ def path_response(model: DiscreteLinearModel, path: TransferPath, frequencies_hz
         frequencies_hz,
         [u0 + i for i in path.input_entries],
         [y0 + i for i in path.output_rows],
-        **kwargs,
+        pairing=pairing,
     )
 
 
@@ -489,9 +496,10 @@ class SweepPoint:
     """One sine-sweep point: the nonlinear loop driven by a sinusoid on one input axis.
 
     Fields: path, axis (index into the path's axes), frequency_hz, amplitude (input units),
-    measured / predicted gain (magnitude and phase in degrees), their errors, wall_s (the sweep
-    point's wall time), simulated_s, and the logged samples of the fit window (time_s, input,
-    output) for the figures.
+    measured / predicted gain (magnitude in output units per input unit, phase in degrees), their
+    errors, wall_s (the sweep point's wall time), simulated_s, and the logged samples of the fit
+    window for the figures: time_s (s since the sweep began), input and output (the excited entry
+    and the measured row, in the path's input_unit and output_unit).
     """
 
     path: str

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import Context, Diagram
+from pydrake.systems.framework import Context, Diagram, InputPort, OutputPort
 
 from teleop_drake.errors import UserError
 
@@ -76,6 +76,16 @@ def state_blocks(diagram: Diagram, context: Context) -> list[tuple[str, slice]]:
     return blocks
 
 
+def unique_period(diagram: Diagram) -> float:
+    """The period (s) of the Diagram's periodic discrete updates; UserError when they do not share one."""
+    attribute = diagram.GetUniquePeriodicDiscreteUpdateAttribute()
+    if attribute is None:
+        raise UserError(
+            "the diagram's periodic discrete updates do not share one period and offset: one step is not defined"
+        )
+    return float(attribute.period_sec())
+
+
 def check_discrete_update_covers_state(diagram: Diagram) -> None:
     """UserError when a MultibodyPlant in ``diagram`` advances its state by an unrestricted update
     (sampled output ports, Drake's default): EvalUniquePeriodicDiscreteUpdate would leave the robot's
@@ -88,7 +98,7 @@ def check_discrete_update_covers_state(diagram: Diagram) -> None:
             )
 
 
-def _ports(diagram: Diagram, names: str | list[str], kind: str) -> list:
+def _ports(diagram: Diagram, names: str | list[str], kind: str) -> list[InputPort | OutputPort]:
     names = [names] if isinstance(names, str) else list(names)
     if not names:
         raise UserError(f"linearize: no {kind} port named")
@@ -111,7 +121,7 @@ def linearize_one_step(
     *,
     state_eps: float = 1e-7,
     input_eps: float | dict[str, float] = 1e-4,
-    time_step_s: float = 0.001,
+    time_step_s: float | None = None,
 ) -> DiscreteLinearModel:
     """A, B, C, D of one step of ``diagram`` at ``context`` (which is left as it was).
 
@@ -121,6 +131,7 @@ def linearize_one_step(
     Quaternion entries are perturbed like any other; the resulting model is valid for
     small perturbations of the operating point.
 
+    ``time_step_s`` defaults to the Diagram's update period (unique_period).
     ``input_eps`` is one step for every input or a {port name: step} dict (in the port's
     units). The steps trade truncation error against the noise of the plant's iterative
     contact solver: a step that moves the robot by less than about 1e-8 gives derivatives of
@@ -131,6 +142,8 @@ def linearize_one_step(
     if context.num_continuous_states():
         raise UserError("the diagram has continuous states: linearize_one_step needs every state discrete")
     check_discrete_update_covers_state(diagram)
+    if time_step_s is None:
+        time_step_s = unique_period(diagram)
     for port in input_ports:
         if not port.HasValue(context):
             raise UserError(
@@ -256,7 +269,7 @@ def equilibrium_report(
 def check_equilibrium(
     diagram: Diagram,
     context: Context,
-    plant=None,
+    plant: MultibodyPlant | None = None,
     *,
     max_rate: float = 0.05,
     max_robot_speed: float = 0.02,

@@ -54,8 +54,10 @@ class PassivityConfig:
         controller_enabled: add the passivity controller's variable damping to the haptic force
             the master renders (off by default: the loop with the corrected damping sign is
             passive without it).
-        controller_max_damping_N_s_per_m: the controller's damping saturates here (N s/m; the
-            same number in N m s/rad on the angular entries).
+        controller_max_damping_N_s_per_m: the controller's damping saturates here (N s/m, and
+            N m s/rad on the angular entries), and each entry also at M / dt of the master (the
+            explicit damper's stability limit is 2 M / dt): on the handle rotation, 0.05 kg m^2 at
+            1 ms, that is 50 N m s/rad.
 
     The observer is always in the loop (it only watches); its energy is logged as
     ``observed_energy_J``.
