@@ -195,7 +195,7 @@ def analysis_costs(full_loop_rtf: float | None = None) -> dict[str, float]:
     model, linearize_s = linearize_loop(loop)
     point = sweep_point(loop, model, PATHS["admittance"], DEFAULT_SWEEP_AXIS["admittance"], 8.0)
     print(f"analysis of the full loop ({model.A.shape[0]} discrete states, {model.B.shape[1]} inputs):")
-    line = f"  one linearisation (central differences, {2 * (model.A.shape[0] + model.B.shape[1])} steps)"
+    line = f"  one linearisation (central differences, {2 * (model.A.shape[0] + model.B.shape[1]) + 1} steps)"
     print(f"{line:58s} {linearize_s:6.2f} s wall")
     print(
         f"  {'one sine-sweep point (' + f'{point.simulated_s:g} s simulated)':56s} {point.wall_s:6.2f} s wall, "
