@@ -31,9 +31,29 @@ def screenshot_html(
     width: int = 1024,
     height: int = 768,
     wait_ms: int = 8000,
-    timeout_s: float = 120.0,
+    timeout_s: float = 60.0,
+    attempts: int = 3,
 ) -> Path:
-    """Loads ``html`` from disk in headless Chromium with no network and writes a PNG."""
+    """Loads ``html`` from disk in headless Chromium with no network and writes a PNG.
+
+    Headless Chromium sometimes never finishes a page it rendered fine a moment before (seen
+    with the same files on one try and not the next): an attempt that runs past ``timeout_s``
+    is killed with its process group and retried with a fresh profile, up to ``attempts``
+    times; the last timeout is raised."""
+    for attempt in range(attempts):
+        try:
+            return _screenshot_once(
+                html, png, width=width, height=height, wait_ms=wait_ms, timeout_s=timeout_s
+            )
+        except subprocess.TimeoutExpired:
+            if attempt == attempts - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
+def _screenshot_once(
+    html: Path | str, png: Path | str, *, width: int, height: int, wait_ms: int, timeout_s: float
+) -> Path:
     chromium = find_chromium()
     if chromium is None:
         raise FileNotFoundError("no Chromium found (Debian: apt-get install chromium)")
