@@ -156,7 +156,8 @@ def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
     master_context = master.GetMyContextFromRoot(context)
     twist_port = diagram.GetOutputPort("master_twist")
     energy_port = diagram.GetOutputPort("observed_energy")
-    haptic_port = master.GetInputPort("haptic_force")
+    rendered_port = systems.rendered_force
+    rendered_context = rendered_port.get_system().GetMyContextFromRoot(context)
     dt = loop.scenario.teleop.master.time_step_s
     steps = intent.shape[0]
     rows = {
@@ -183,7 +184,7 @@ def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
         loop.set_inputs(operator_force=F_h)
         rows["time_s"].append(k * dt)
         rows["operator_force"].append(F_h)
-        rows["rendered_force"].append(np.array(haptic_port.Eval(master_context)))
+        rows["rendered_force"].append(np.array(rendered_port.Eval(rendered_context)))
         rows["master_twist"].append(v)
         rows["observed_energy_J"].append(float(energy_port.Eval(context)[0]))
         if not np.all(np.isfinite(v)):

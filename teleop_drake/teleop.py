@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry import Meshcat
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, OutputPort
 from pydrake.systems.primitives import Adder, ConstantVectorSource
 
 from teleop_drake.analysis_ports import HandCommandOffset, PelvisPush
@@ -71,6 +71,9 @@ class TeleopSystems:
     integrator: NullSpaceIntegrator
     visualizer: TeleopVisualizer | None
     passivity_observer: PassivityObserver
+    #: F_m as the master renders it (12, [tau; f] per arm, N m and N): the cue force, plus the
+    #: passivity controller's damping when it is on.
+    rendered_force: OutputPort
     passivity_controller: PassivityController | None = None
     hand_command_offset: HandCommandOffset | None = None
     pelvis_push: PelvisPush | None = None
@@ -218,6 +221,7 @@ def add_teleop_systems(
         integrator,
         visualizer,
         observer,
+        rendered_force_port,
         controller,
         hand_command_offset,
         pelvis_push,
