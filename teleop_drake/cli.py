@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from typing import TYPE_CHECKING
 
 # The loops are single-threaded and the linear algebra is small (150 x 150 at most): OpenBLAS's
 # threads only contend with the simulation (a frequency response took 17 s with them under load,
@@ -21,6 +22,9 @@ import sys
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from teleop_drake.errors import UserError
+
+if TYPE_CHECKING:
+    from teleop_drake.frequency import FrequencyOptions
 
 
 def _duration(text: str) -> float:
@@ -135,8 +139,8 @@ def make_parser() -> argparse.ArgumentParser:
     frequency.add_argument(
         "--sweep-at",
         type=_names,
-        default=["standing"],
-        help="operating points to sweep at (default standing)",
+        default=None,
+        help="operating points to sweep at (default: standing, when it is analysed)",
     )
     frequency.add_argument(
         "--sweep-settle", type=float, default=2.0, help="simulated s before the fit (default 2)"
@@ -189,33 +193,44 @@ def _range(values: list[float], name: str) -> tuple[float, float]:
     return values[0], values[1]
 
 
+def frequency_options(args: argparse.Namespace) -> FrequencyOptions:
+    """The FrequencyOptions of parsed ``analyze frequency`` arguments (UserError for a bad --sweep)."""
+    from teleop_drake.frequency import FrequencyOptions
+
+    low, high = _range(args.frequency_range, "--frequency-range")
+    options = FrequencyOptions(
+        output_dir=args.output,
+        scenario=args.scenario,
+        operating_points=args.operating_points,
+        min_frequency_hz=low,
+        max_frequency_hz=high,
+        points=args.points,
+        sweep_settle_s=args.sweep_settle,
+        sweep_operating_points=(
+            args.sweep_at
+            if args.sweep_at is not None
+            else [p for p in ("standing",) if p in args.operating_points]
+        ),
+        reach_m=args.reach,
+    )
+    if args.no_sweep:
+        options.sweep_frequencies_hz = {}
+    for item in args.sweep or []:
+        path, separator, values = item.partition("=")
+        if not separator:
+            raise UserError(f"--sweep: expected PATH=F1,F2,..., got {item!r}")
+        try:
+            options.sweep_frequencies_hz[path.strip()] = _floats(values)
+        except argparse.ArgumentTypeError as e:
+            raise UserError(f"--sweep {path}: {e}") from None
+    return options
+
+
 def _analyze(args) -> int:
     if args.analysis == "frequency":
-        from teleop_drake.frequency import FrequencyOptions, analyze_frequency
+        from teleop_drake.frequency import analyze_frequency
 
-        low, high = _range(args.frequency_range, "--frequency-range")
-        options = FrequencyOptions(
-            output_dir=args.output,
-            scenario=args.scenario,
-            operating_points=args.operating_points,
-            min_frequency_hz=low,
-            max_frequency_hz=high,
-            points=args.points,
-            sweep_settle_s=args.sweep_settle,
-            sweep_operating_points=args.sweep_at,
-            reach_m=args.reach,
-        )
-        if args.no_sweep:
-            options.sweep_frequencies_hz = {}
-        for item in args.sweep or []:
-            path, _, values = item.partition("=")
-            if not _:
-                raise UserError(f"--sweep: expected PATH=F1,F2,..., got {item!r}")
-            try:
-                options.sweep_frequencies_hz[path.strip()] = _floats(values)
-            except argparse.ArgumentTypeError as e:
-                raise UserError(f"--sweep {path}: {e}") from None
-        summary = analyze_frequency(options)
+        summary = analyze_frequency(frequency_options(args))
         failed = [
             f"{point}/{path}"
             for point, record in summary["operating_points"].items()

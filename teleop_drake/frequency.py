@@ -22,6 +22,7 @@ equilibrium (the robot moving or falling) is refused (linearize.check_equilibriu
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -239,6 +240,12 @@ def state_labels(model: DiscreteLinearModel, plant: MultibodyPlant | None = None
     return labels
 
 
+def mode_shape(vector: np.ndarray, labels: list[str], entries: int = 4) -> dict[str, float]:
+    """The ``entries`` largest entries of an eigenvector, {label: |entry| / max |entry|}."""
+    shape = np.abs(vector) / np.abs(vector).max()
+    return {labels[i]: round(float(shape[i]), 3) for i in np.argsort(-shape)[:entries]}
+
+
 def least_damped_modes(
     model: DiscreteLinearModel,
     count: int = 5,
@@ -265,10 +272,7 @@ def least_damped_modes(
             "magnitude": float(abs(lam)),
         }
         if labels is not None:
-            shape = np.abs(vectors[:, k])
-            shape /= shape.max()
-            top = np.argsort(-shape)[:shape_entries]
-            mode["shape"] = {labels[i]: round(float(shape[i]), 3) for i in top}
+            mode["shape"] = mode_shape(vectors[:, k], labels, shape_entries)
         modes.append(mode)
     modes.sort(key=lambda mode: mode["damping_ratio"])
     return modes[:count]
@@ -291,16 +295,13 @@ def unstable_modes(
             watcher[sl] = True
     out = []
     for k in np.nonzero(np.abs(eigenvalues) > 1 + tolerance)[0]:
-        shape = np.abs(vectors[:, k])
-        if shape[~watcher].max() < 1e-9 * shape.max():
+        if np.abs(vectors[~watcher, k]).max() < 1e-9 * np.abs(vectors[:, k]).max():
             continue
-        shape /= shape.max()
-        top = np.argsort(-shape)[:shape_entries]
         out.append(
             {
                 "magnitude": float(abs(eigenvalues[k])),
                 "growth_rate_per_s": float(math.log(abs(eigenvalues[k])) / model.time_step_s),
-                "shape": {labels[i]: round(float(shape[i]), 3) for i in top},
+                "shape": mode_shape(vectors[:, k], labels, shape_entries),
             }
         )
     return out
@@ -791,9 +792,9 @@ def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
     for point_name in options.operating_points:
         wall = time.perf_counter()
         if point_name == "standing":
-            loop = standing_point(options.scenario)
+            loop = standing_point(copy.deepcopy(scenario))
         else:
-            loop = reaching_point(options.scenario, reach_m=options.reach_m)
+            loop = reaching_point(copy.deepcopy(scenario), reach_m=options.reach_m)
         setup_wall = time.perf_counter() - wall
         model, linearize_wall = linearize_loop(loop)
         labels = state_labels(model, loop.systems.balancing.plant)

@@ -222,3 +222,16 @@ def test_analyze_passivity_writes_summary(tmp_path):
     assert summary["observer_min_energy_J"] >= -1e-6
     assert summary["admittance_hermitian_min_eig"] >= 0
     assert (out / "observer_energy.png").is_file() and (out / "admittance_hermitian_min_eig.png").is_file()
+
+
+def test_analyze_frequency_sweeps_at_standing_only_when_it_is_analysed():
+    """By default the sweep runs at standing; asked for the reaching point alone, the options sweep
+    nowhere (no error), and an explicit --sweep-at is kept."""
+    from teleop_drake.cli import frequency_options, make_parser
+
+    def options(*args):
+        return frequency_options(make_parser().parse_args(["analyze", "frequency", *args]))
+
+    assert options().sweep_operating_points == ["standing"]
+    assert options("--operating-points", "reaching").sweep_operating_points == []
+    assert options("--sweep-at", "standing,reaching").sweep_operating_points == ["standing", "reaching"]
