@@ -284,7 +284,10 @@ def main(argv: list[str] | None = None) -> int:
             )
             result = run_scenario(scenario, options)
             return (
-                0 if result.summary["ending"] in ("finished", "fell", "lost_balance", "operator_fault") else 1
+                0
+                if result.summary["ending"]
+                in ("finished", "fell", "lost_balance", "contact_lost", "operator_fault")
+                else 1
             )
         if args.command == "experiments":
             from teleop_drake.experiments import run_experiments

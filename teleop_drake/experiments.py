@@ -164,6 +164,16 @@ def _cm(x) -> str:
     return "—" if x is None else f"{100 * x:.1f} cm"
 
 
+def balance_loss(summary: dict) -> tuple[bool, str, float | None]:
+    """(balance lost, how: the first of "CoM left the polygon", "contact lost", "fell", when (s))."""
+    words = {"lost_balance": "CoM left the polygon", "contact_lost": "contact lost", "fell": "fell"}
+    seen = [(summary[f"{name}_time_s"], words[name]) for name in words if summary.get(name)]
+    if not seen:
+        return False, "", None
+    when, how = min(seen)
+    return True, how, when
+
+
 def results_table(results: dict[str, dict]) -> str:
     """A Markdown table of this project's figures beside the paper's."""
     lines = [
@@ -175,14 +185,13 @@ def results_table(results: dict[str, dict]) -> str:
         if name not in results:
             continue
         paper, here = PAPER_RESULTS[name], results[name]
-        lost = here.get("lost_balance")
-        when = here.get("lost_balance_time_s")
+        lost, how, when = balance_loss(here)
         lines.append(
             f"| {name[-1]} | {paper['guidance']} | {paper['null_space']} "
             f"| {_cm(paper['reach_right_m'])} / {_cm(here['max_reach_right_m'])} "
             f"| {_cm(paper['reach_left_m'])} / {_cm(here['max_reach_left_m'])} "
             f"| {'yes' if paper['lost_balance'] else 'no'} / {'yes' if lost else 'no'}"
-            f"{f' (t = {when:.1f} s)' if lost and when is not None else ''} "
+            f"{f' ({how}, t = {when:.1f} s)' if lost else ''} "
             f"| {_cm(here['min_edge_distance_m'])} | {here['peak_cue_force_N']:.1f} N | {paper['com']} |"
         )
     return "\n".join(lines) + "\n"
@@ -228,8 +237,13 @@ def run_experiments(
                     for m in (
                         "max_reach_right_m",
                         "max_reach_left_m",
+                        "balanced",
                         "lost_balance",
                         "lost_balance_time_s",
+                        "contact_lost",
+                        "contact_lost_time_s",
+                        "fell",
+                        "fell_time_s",
                         "min_edge_distance_m",
                         "peak_cue_force_N",
                     )

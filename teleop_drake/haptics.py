@@ -5,7 +5,8 @@ eq. (14), (21) and (23) corrected as argued in the reference notes
 (``paper-notes.md``):
 
 - balance potential, eq. (10)-(11): H_b(p_c) = sum_i mu tan(pi/2 (1 - d_i / d_l_i))^2
-  over the support polygon's edges i (d_i < d_l_i, else 0), with d_i the signed
+  over the support polygon's true edges i (repeated and collinear vertices merged;
+  d_i < d_l_i, else 0), with d_i the signed
   horizontal distance of the CoM to edge i (positive inside) and d_l_i the
   distance of the polygon's centroid to it;
 - workspace potential, eq. (13)-(14) corrected: per hand h = rho tan(pi/2 (d - d_s) /
@@ -42,6 +43,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from teleop_drake.errors import UserError
 from teleop_drake.kinematics import FEET, HANDS, RobotKinematics
+from teleop_drake.support_polygon import simplify_convex_polygon
 
 DAMPING_SIGNS = ("corrected", "printed")
 # An edge direction (x, y) reversed to (y, x), times this, is the edge turned by -90 degrees.
@@ -158,6 +160,9 @@ def _tan2_barrier(s: np.ndarray, gain: float, clamp: float) -> tuple[np.ndarray,
 def _polygon_geometry(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(outward unit normals (N, 2), offsets (N,), centroid-to-edge distances d_l (N,)).
 
+    Of the polygon's true edges (teleop_drake.support_polygon.simplify_convex_polygon): a
+    vertex that is no corner (a duplicate, a collinear or nearly collinear point) adds no
+    edge, so H_b, a sum over the edges, does not depend on how the polygon is tessellated.
     The same half-planes as teleop_drake.support_polygon.polygon_edges (inside:
     normals @ p <= offsets) and the centroid of polygon_centroid, in fewer numpy
     calls (this runs every control step).
@@ -167,6 +172,7 @@ def _polygon_geometry(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
         raise ValueError(
             f"the support polygon needs an (N, 2) array of N >= 3 vertices (got shape {V.shape})"
         )
+    V = simplify_convex_polygon(V)
     Vn = np.concatenate((V[1:], V[:1]))
     e = Vn - V
     length = np.hypot(e[:, 0], e[:, 1])

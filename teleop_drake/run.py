@@ -31,10 +31,86 @@ from teleop_drake.scenario import Scenario, validate_scenario
 from teleop_drake.support_polygon import signed_distance_to_edges
 from teleop_drake.wrench_distribution import constraint_violation
 
-#: The pelvis below this height (m) means the robot fell.
+#: The pelvis below this height (m) means the robot fell (a fixed floor, for runs that do not
+#: know their keyframe: the passivity analysis).
 FALL_PELVIS_HEIGHT_M = 0.55
-#: A foot whose ground force drops below this (N) has lost contact.
+#: The pelvis this far (m) below its initial (keyframe) height means the robot fell: a knee
+#: bent to its limit drops it by about 0.2 m (knee 0.7 -> 1.3 rad on 0.45 m shanks and thighs),
+#: so 0.3 m is past anything a standing robot does.
+FALL_PELVIS_DROP_M = 0.3
+#: A foot that should carry load whose ground force stays below this (N) ...
 LOST_CONTACT_FORCE_N = 5.0
+#: ... for longer than this (s) has lost contact (a 50 ms flicker of a corner is not a step).
+LOST_CONTACT_DURATION_S = 0.05
+#: Contact forces build up over the first steps: contact is judged from this time on (s).
+CONTACT_SETTLING_S = 0.05
+
+
+class BalanceEvents:
+    """The three ways a standing run loses its balance, each with the first time it happened.
+
+    - lost_balance: the CoM's ground projection left the support polygon;
+    - contact_lost: a foot (both should carry load in a double stance) carried less than
+      LOST_CONTACT_FORCE_N for more than LOST_CONTACT_DURATION_S;
+    - fell: the pelvis dropped more than FALL_PELVIS_DROP_M below its initial height.
+
+    :meth:`observe` is called every step and returns the events that happen for the first time.
+    """
+
+    NAMES = ("lost_balance", "contact_lost", "fell")
+
+    def __init__(self, initial_pelvis_height_m: float):
+        self.fall_height_m = initial_pelvis_height_m - FALL_PELVIS_DROP_M
+        self.first_time_s: dict[str, float | None] = dict.fromkeys(self.NAMES)
+        self._low_since_s = [None, None]  # per foot, when its force went below the threshold
+
+    def observe(
+        self,
+        t: float,
+        *,
+        pelvis_height_m: float,
+        foot_normal_forces_N: np.ndarray,
+        com_xy_m: np.ndarray,
+        polygon_W: np.ndarray,
+    ) -> list[tuple[str, str]]:
+        """(name, message) of each event first seen at time t (s)."""
+        new = []
+        first = self.first_time_s
+        if first["fell"] is None and pelvis_height_m < self.fall_height_m:
+            new.append(
+                ("fell", f"the pelvis is at {pelvis_height_m:.3f} m, below {self.fall_height_m:.3f} m")
+            )
+        if t >= CONTACT_SETTLING_S and first["contact_lost"] is None:
+            for k, side in enumerate(("right", "left")):
+                force = float(foot_normal_forces_N[k])
+                if force >= LOST_CONTACT_FORCE_N:
+                    self._low_since_s[k] = None
+                    continue
+                if self._low_since_s[k] is None:
+                    self._low_since_s[k] = t
+                if t - self._low_since_s[k] > LOST_CONTACT_DURATION_S:
+                    new.append(
+                        (
+                            "contact_lost",
+                            f"the {side} foot carried under {LOST_CONTACT_FORCE_N:.0f} N for "
+                            f"{1000 * (t - self._low_since_s[k]):.0f} ms (now {force:.1f} N)",
+                        )
+                    )
+                    break
+        if first["lost_balance"] is None and len(polygon_W) >= 3:
+            margin = float(signed_distance_to_edges(polygon_W, com_xy_m).min())
+            if margin < 0.0:
+                new.append(
+                    (
+                        "lost_balance",
+                        f"the CoM's ground projection left the support polygon by {-1000 * margin:.1f} mm "
+                        f"at x = {com_xy_m[0]:.3f} m",
+                    )
+                )
+        for name, _ in new:
+            first[name] = t
+        return new
+
 
 #: What log.npz holds (each sampled every log_period_s; time first).
 LOG_FIELDS = {
@@ -179,14 +255,26 @@ class _Events:
             print(line, file=sys.stderr)
 
 
-def summarize(scenario: Scenario, systems, arrays: dict, ending: dict, wall_s: float, t_end: float) -> dict:
+def summarize(
+    scenario: Scenario,
+    systems,
+    arrays: dict,
+    ending: dict,
+    wall_s: float,
+    t_end: float,
+    balance: BalanceEvents | None = None,
+) -> dict:
     """The run's figures.
 
     com_error_max_m: the largest distance between the CoM and its desired position
     (balancer runs). normal_force_sum_error_rel: |sum of normal forces - m g| / m g
     at the end. qp_constraint_violation_max: the largest violation of the QP's
     inequalities by a logged solution, relative to m g. qp_solve_us_median.
-    fell: the pelvis dropped below FALL_PELVIS_HEIGHT_M.
+    ending: why the run ended: "finished" (it ran its duration), or the event that stopped
+    it ("lost_balance", "contact_lost", "fell", "non_finite_state", "simulation_error",
+    "operator_fault"). lost_balance, contact_lost, fell (with their *_time_s, the first
+    time, s): see :class:`BalanceEvents`; each is told whether or not it stopped the run.
+    balanced: none of the three happened.
     """
     weight = systems.weight_N
     force = arrays["contact_force_on_robot_W_N"]
@@ -197,15 +285,17 @@ def summarize(scenario: Scenario, systems, arrays: dict, ending: dict, wall_s: f
         "duration_s": scenario.duration_s,
         "simulated_s": t_end,
         "ending": ending["reason"],
-        "fell": ending["reason"] == "fell",
-        "lost_balance": ending["reason"] in ("lost_balance", "fell"),
-        "lost_balance_time_s": ending["time_s"] if ending["reason"] in ("lost_balance", "fell") else None,
         "stopped_time_s": ending["time_s"],
         "weight_N": weight,
         "normal_force_sum_N": fz_end if math.isfinite(fz_end) else None,
         "normal_force_sum_error_rel": abs(fz_end - weight) / weight if math.isfinite(fz_end) else None,
         "real_time_factor": t_end / wall_s if wall_s > 0 else None,
     }
+    times = balance.first_time_s if balance is not None else dict.fromkeys(BalanceEvents.NAMES)
+    for name in BalanceEvents.NAMES:
+        summary[name] = times[name] is not None
+        summary[f"{name}_time_s"] = times[name]
+    summary["balanced"] = not any(summary[name] for name in BalanceEvents.NAMES)
     if "desired_positions_W_m" in arrays and len(arrays["time_s"]):
         com = arrays["com_position_W_m"]
         desired = arrays["desired_positions_W_m"][:, :3]
@@ -356,18 +446,8 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     feet_port = force_monitor.foot_normal_forces_output
     force_context = force_monitor.GetMyContextFromRoot(root)
 
-    def lost_balance(t: float) -> str | None:
-        if t < 0.05:  # contact forces build up over the first steps
-            return None
-        feet = feet_port.Eval(force_context)
-        if feet.min() < LOST_CONTACT_FORCE_N:
-            side = "right" if feet[0] < feet[1] else "left"
-            return f"the {side} foot lost contact ({feet.min():.1f} N)"
-        vertices = polygon_port.Eval(polygon_context)
-        p = com_port.Eval(kinematics_context)[:2]
-        if len(vertices) >= 3 and signed_distance_to_edges(vertices, p).min() < 0.0:
-            return f"the CoM's ground projection left the support polygon at x = {p[0]:.3f} m"
-        return None
+    pelvis_height0 = float(plant.GetPositions(plant_context)[6])
+    balance = BalanceEvents(pelvis_height0)
 
     def monitor(context):
         t = context.get_time()
@@ -376,14 +456,19 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         if not np.all(np.isfinite(x)):
             ending.update(reason="non_finite_state", time_s=t)
             return EventStatus.ReachedTermination(diagram, "the robot's state is not finite")
-        if scenario.stop_on_fall and x[6] < FALL_PELVIS_HEIGHT_M:
-            ending.update(reason="fell", time_s=t)
-            return EventStatus.ReachedTermination(diagram, "the robot fell")
-        if scenario.stop_on_lost_balance:
-            why = lost_balance(t)
-            if why is not None:
-                ending.update(reason="lost_balance", time_s=t, message=why)
-                return EventStatus.ReachedTermination(diagram, why)
+        for name, message in balance.observe(
+            t,
+            pelvis_height_m=float(x[6]),
+            foot_normal_forces_N=feet_port.Eval(force_context),
+            com_xy_m=com_port.Eval(kinematics_context)[:2],
+            polygon_W=polygon_port.Eval(polygon_context),
+        ):
+            events(t, f"{name.replace('_', ' ')}: {message}")
+            if (name == "fell" and scenario.stop_on_fall) or (
+                name in ("lost_balance", "contact_lost") and scenario.stop_on_lost_balance
+            ):
+                ending.update(reason=name, time_s=t, message=message)
+                return EventStatus.ReachedTermination(diagram, message)
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
@@ -456,7 +541,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             operator_force=force_log.data().T,
             clutch=operator_loggers["clutch"].FindLog(root).data().T,
         )
-    summary = summarize(scenario, systems, arrays, ending, wall, t_end)
+    summary = summarize(scenario, systems, arrays, ending, wall, t_end, balance)
     if teleop is not None and len(arrays["time_s"]) > 1:
         from teleop_drake.experiments import experiment_metrics, write_figures
 

@@ -36,6 +36,12 @@ from teleop_drake.errors import UserError
 # in the convex hull counts as collinear, and below which two points coincide.
 _HULL_RELATIVE_TOLERANCE = 1e-12
 
+#: A polygon's vertex closer than this (m) to the line through its two neighbours, or to
+#: the vertex before it, is not a corner (:func:`simplify_convex_polygon`). 0.1 mm: far
+#: below what the contact model resolves (a foot yawed by 1e-4 rad moves its sole's
+#: corners by 1e-5 m), far above round-off.
+POLYGON_VERTEX_TOLERANCE_M = 1e-4
+
 
 @dataclass
 class FootContact:
@@ -152,7 +158,38 @@ def support_polygon(feet: Sequence[FootContact], f_min_N: float, weight_N: float
             summed = points[:, np.newaxis, :] + w[k] * corners_W[k][np.newaxis, :, :]
             points = convex_hull_2d(summed.reshape(-1, 2))
         candidate_points.append(points)
-    return convex_hull_2d(np.vstack(candidate_points))
+    return simplify_convex_polygon(convex_hull_2d(np.vstack(candidate_points)))
+
+
+def simplify_convex_polygon(
+    vertices: np.ndarray, tolerance_m: float = POLYGON_VERTEX_TOLERANCE_M
+) -> np.ndarray:
+    """The convex CCW polygon's true corners (M, 2): its edges, whatever its tessellation.
+
+    Drops every vertex within ``tolerance_m`` of the vertex before it (duplicates) or of
+    the line through its two neighbours (collinear and near-collinear points, as a foot
+    yawed by a fraction of a milliradian leaves), repeatedly, so that the polygon has one
+    vertex per corner and one edge per side. The tolerance is a distance, so the result does
+    not depend on how far the polygon is from the origin or how large it is. Never drops
+    below 3 vertices. The first remaining vertex keeps its place in the order.
+    """
+    V = [np.asarray(v, dtype=float) for v in np.asarray(vertices, dtype=float).reshape(-1, 2)]
+    changed = True
+    while changed and len(V) > 3:
+        changed = False
+        for i in range(len(V)):
+            prev, here, nxt = V[i - 1], V[i], V[(i + 1) % len(V)]
+            chord = nxt - prev
+            length = math.hypot(chord[0], chord[1])
+            gap = math.hypot(here[0] - prev[0], here[1] - prev[1])
+            # Distance from `here` to the chord's line (a turn to the right, as in a
+            # non-convex dent, counts as collinear too: a convex hull has none beyond round-off).
+            off_line = _cross(prev, here, nxt) / length if length > 0.0 else gap
+            if gap <= tolerance_m or off_line <= tolerance_m:
+                del V[i]
+                changed = True
+                break
+    return np.array(V)
 
 
 def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:

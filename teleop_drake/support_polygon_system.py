@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -40,6 +41,14 @@ def foot_contacts_from_kinematics(kin: RobotKinematics, cops: list[CopRectangle]
     return feet
 
 
+@dataclass(frozen=True)
+class _PolygonMemo:
+    """The support polygon (N, 2) and the feet's planar poses (x, y, yaw per foot) it is for."""
+
+    key: tuple
+    polygon: np.ndarray
+
+
 class SupportPolygonSystem(LeafSystem):
     """Outputs the static support polygon from the contact model.
 
@@ -67,7 +76,6 @@ class SupportPolygonSystem(LeafSystem):
         self._cops = list(cops)
         self._f_min_N = f_min_N
         self._weight_N = weight_N
-        self._memo = None  # (the feet's x, y, yaw, the polygon)
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(RobotKinematics.__new__(RobotKinematics))
         )
@@ -75,7 +83,7 @@ class SupportPolygonSystem(LeafSystem):
         self._polygon_cache = self.DeclareCacheEntry(
             description="support polygon",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make(np.zeros((0, 2))).Clone, calc=self._calc_polygon
+                allocate=AbstractValue.Make(_PolygonMemo((), np.zeros((0, 2)))).Clone, calc=self._calc_polygon
             ),
             prerequisites_of_calc=ticket,
         )
@@ -83,7 +91,7 @@ class SupportPolygonSystem(LeafSystem):
         self.support_polygon_output = self.DeclareAbstractOutputPort(
             "support_polygon_W",
             alloc=lambda: AbstractValue.Make(np.zeros((0, 2))),
-            calc=lambda context, output: output.set_value(self._polygon_cache.Eval(context)),
+            calc=lambda context, output: output.set_value(self._polygon_cache.Eval(context).polygon),
             prerequisites_of_calc=after,
         )
         self.support_polygon_vertices_output = self.DeclareVectorOutputPort(
@@ -94,21 +102,25 @@ class SupportPolygonSystem(LeafSystem):
         )
 
     def _calc_polygon(self, context, value):
+        """The polygon, memoised in the cache entry's own value (in the Context, so every
+        context has its own): the feet rarely move, and the polygon is reused while their
+        planar poses are within _MEMO_TOLERANCE (m, rad) of those it was computed for."""
         kin = self.robot_kinematics_input.Eval(context)
-        # The feet rarely move: the polygon is kept for feet within _MEMO_TOLERANCE (m, rad) of
-        # the planar poses it was computed for (each output gets its own copy).
         key = []
         for name in FEET:
             M = kin.end_effectors[name].X_WE.GetAsMatrix4().tolist()
             key += (M[0][3], M[1][3], math.atan2(M[1][0], M[0][0]))
-        memo = self._memo
-        if memo is None or any(not abs(a - b) <= _MEMO_TOLERANCE for a, b in zip(key, memo[0], strict=True)):
+        memo = value.get_value()
+        if len(memo.key) != len(key) or any(
+            not abs(a - b) <= _MEMO_TOLERANCE for a, b in zip(key, memo.key, strict=True)
+        ):
             feet = foot_contacts_from_kinematics(kin, self._cops)
-            self._memo = memo = (key, support_polygon(feet, self._f_min_N, self._weight_N))
-        value.set_value(memo[1].copy())
+            polygon = support_polygon(feet, self._f_min_N, self._weight_N)
+            polygon.flags.writeable = False  # shared by the outputs: read-only
+            value.set_value(_PolygonMemo(tuple(key), polygon))
 
     def _calc_padded(self, context, output):
-        vertices = self._polygon_cache.Eval(context)[:MAX_POLYGON_VERTICES]
+        vertices = self._polygon_cache.Eval(context).polygon[:MAX_POLYGON_VERTICES]
         padded = np.full(2 * MAX_POLYGON_VERTICES, np.nan)
         padded[: 2 * len(vertices)] = vertices.ravel()
         output.SetFromVector(padded)

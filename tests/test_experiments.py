@@ -31,7 +31,7 @@ def test_experiment1_loses_balance_over_the_front_edge(experiments):
     """In I the CoM crosses the polygon's front edge (or a foot lifts) and the run stops with lost_balance."""
     out, results, logs = experiments
     summary = results["experiment1"]
-    assert summary["lost_balance"] is True and summary["lost_balance_time_s"] < 40.0
+    assert summary["balanced"] is False and summary["ending"] in ("lost_balance", "contact_lost")
     assert summary["min_edge_distance_m"] < 0.002
     log = logs["experiment1"]
     assert log["com_position_W_m"][-1, 0] > 0.06  # at the front edge (x = +7 cm)
@@ -42,7 +42,7 @@ def test_experiment1_loses_balance_over_the_front_edge(experiments):
 def test_guidance_keeps_the_com_inside_with_margin(experiments, name):
     """In II and III the CoM stays inside the polygon with margin, and balance is never lost."""
     _, results, _ = experiments
-    assert results[name]["lost_balance"] is False
+    assert results[name]["balanced"] is True
     assert results[name]["min_edge_distance_m"] > 0.003
 
 

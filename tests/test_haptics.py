@@ -583,3 +583,38 @@ def test_validate_rejects_bad_fields(changes, field):
         validate_haptic_config(cfg, "teleop")
     with pytest.raises(UserError, match=field):
         HapticFeedback(cfg)
+
+
+def _with_collinear_points(vertices: np.ndarray, copies: int) -> np.ndarray:
+    """The same polygon with points inserted along each edge and every vertex repeated."""
+    out = []
+    for i, v in enumerate(vertices):
+        nxt = vertices[(i + 1) % len(vertices)]
+        out.append(v)
+        out.append(v.copy())  # a duplicate
+        out.extend(v + (nxt - v) * (k / (copies + 1)) for k in range(1, copies + 1))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("p", [[0.04, 0.0], [0.065, 0.05], [-0.02, -0.1], [0.02, 0.0]])
+def test_balance_potential_ignores_collinear_and_repeated_vertices(paper_polygon, skewed_polygon, p):
+    """H_b sums one barrier per true edge: inserting collinear points and repeating vertices
+    (one tessellation against another of the same polygon) changes H_b and its gradient by < 1 %."""
+    for polygon in (paper_polygon, skewed_polygon):
+        H0, g0 = balance_potential(np.array(p), polygon, 1.0, CLAMP)
+        for copies in (1, 3):
+            H, g = balance_potential(np.array(p), _with_collinear_points(polygon, copies), 1.0, CLAMP)
+            assert H == pytest.approx(H0, rel=0.01, abs=1e-12)
+            assert np.linalg.norm(g - g0) <= 0.01 * np.linalg.norm(g0) + 1e-12
+
+
+@pytest.mark.parametrize("yaw", [1e-4, -1e-4])
+def test_balance_potential_unchanged_by_a_tiny_foot_yaw(paper_polygon, yaw):
+    """A foot yawed by 1e-4 rad (a contact's compliance) leaves H_b and its gradient within 1 %
+    at x = 4 cm and near the front corner, although the hull then has extra near-collinear vertices."""
+    yawed = support_polygon(_stance([(0.0, -0.1, yaw), (0.0, 0.1, 0.0)]), 50.0, WEIGHT_N)
+    for p in ([0.04, 0.0], [0.06, 0.1]):
+        H0, g0 = balance_potential(np.array(p), paper_polygon, 1.0, CLAMP)
+        H, g = balance_potential(np.array(p), yawed, 1.0, CLAMP)
+        assert H == pytest.approx(H0, rel=0.01)
+        assert np.linalg.norm(g - g0) <= 0.01 * np.linalg.norm(g0)

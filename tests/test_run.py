@@ -69,3 +69,31 @@ def test_run_stops_cleanly_on_a_fall_and_still_writes(tmp_path):
     assert result.summary["simulated_s"] < 5.0
     assert (tmp_path / "log.npz").is_file() and (tmp_path / "summary.json").is_file()
     assert "fell" in (tmp_path / "run.log").read_text()
+
+
+def test_balance_events_tell_each_ending_with_its_time():
+    """BalanceEvents reports the CoM leaving the polygon, a foot unloaded for more than 50 ms
+    (not a shorter flicker), and the pelvis dropping 0.3 m, each once, at the first time."""
+    from teleop_drake.run import BalanceEvents
+
+    square = np.array([[-0.03, -0.15], [0.07, -0.15], [0.07, 0.15], [-0.03, 0.15]])
+    events = BalanceEvents(initial_pelvis_height_m=0.9)
+    seen = {}
+    for k in range(400):
+        t = 0.001 * k
+        left = 0.0 if 0.1 <= t < 0.14 or t >= 0.2 else 300.0  # a 40 ms flicker, then off
+        com_x = 0.02 if t < 0.3 else 0.08
+        pelvis = 0.9 if t < 0.35 else 0.55
+        for name, message in events.observe(
+            t,
+            pelvis_height_m=pelvis,
+            foot_normal_forces_N=np.array([400.0, left]),
+            com_xy_m=np.array([com_x, 0.0]),
+            polygon_W=square,
+        ):
+            assert name not in seen and message
+            seen[name] = t
+    assert seen["contact_lost"] == pytest.approx(0.251, abs=1.5e-3)
+    assert seen["lost_balance"] == pytest.approx(0.3, abs=1e-9)
+    assert seen["fell"] == pytest.approx(0.35, abs=1e-9)
+    assert events.first_time_s == seen
