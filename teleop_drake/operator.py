@@ -575,6 +575,91 @@ def load_operator_log(path) -> OperatorLog:
     return _check_log(source, **arrays)
 
 
+@dataclass
+class ForcePulse:
+    """A wrench on the handles, held from ``start_s`` for ``duration_s`` (s).
+
+    wrench: 12, [tau; f] per arm, right then left, world (N m, N). Non-finite entries
+    (YAML ``.nan``, ``.inf``) stand for a faulty force sensor.
+    """
+
+    start_s: float = 1.0
+    duration_s: float = 0.1
+    wrench: list[float] = field(default_factory=lambda: [0.0] * 12)
+
+
+@dataclass
+class OperatorDisturbanceConfig:
+    """A disturbance in place of a human (``teleop.operator: disturbance``): forces straight on
+    the handles, with no grip model, for testing what the loop withstands.
+
+    Fields:
+        random_force_rms_N, random_torque_rms_N_m: band-limited random forces and torques,
+            rms per axis, on both handles (0: none).
+        random_bandwidth_hz: the random signal is white noise through two first-order
+            low-passes at this frequency (Hz).
+        random_start_s: when the random signal starts (s).
+        seed: of the random signal.
+        pulses: wrenches held for a while (constant pushes, spikes, non-finite readings),
+            added to the random signal.
+    """
+
+    random_force_rms_N: float = 0.0
+    random_torque_rms_N_m: float = 0.0
+    random_bandwidth_hz: float = 3.0
+    random_start_s: float = 0.5
+    seed: int = 0
+    pulses: list[ForcePulse] = field(default_factory=list)
+
+
+def validate_operator_disturbance_config(
+    config: OperatorDisturbanceConfig, prefix: str = "disturbance"
+) -> None:
+    """Raises UserError naming ``{prefix}.{field}`` and its value when a field is out of range."""
+    for name in ("random_force_rms_N", "random_torque_rms_N_m", "random_start_s"):
+        value = getattr(config, name)
+        if not (_is_number(value) and math.isfinite(value) and value >= 0):
+            raise UserError(f"{prefix}.{name} must be a finite number >= 0, got {value!r}")
+    if not (_is_number(config.random_bandwidth_hz) and 0 < config.random_bandwidth_hz < math.inf):
+        raise UserError(
+            f"{prefix}.random_bandwidth_hz must be a positive number, got {config.random_bandwidth_hz!r}"
+        )
+    for i, pulse in enumerate(config.pulses):
+        if len(pulse.wrench) != 12:
+            raise UserError(f"{prefix}.pulses[{i}].wrench must have 12 entries, got {len(pulse.wrench)}")
+        for name in ("start_s", "duration_s"):
+            value = getattr(pulse, name)
+            if not (_is_number(value) and math.isfinite(value) and value >= 0):
+                raise UserError(f"{prefix}.pulses[{i}].{name} must be a finite number >= 0, got {value!r}")
+
+
+def operator_disturbance_log(config: OperatorDisturbanceConfig, duration_s: float, dt: float) -> OperatorLog:
+    """The disturbance as an operator log (one sample per step of dt over duration_s, no clutch),
+    replayed by :class:`ReplayOperator`."""
+    from teleop_drake.passivity_analysis import band_limited_force
+
+    steps = int(math.ceil(duration_s / dt)) + 1
+    time_s = dt * np.arange(steps)
+    force = np.zeros((steps, 12))
+    if config.random_force_rms_N > 0 or config.random_torque_rms_N_m > 0:
+        start = int(round(config.random_start_s / dt))
+        if steps - start >= 2:
+            force[start:] = band_limited_force(
+                steps - start,
+                dt,
+                seed=config.seed,
+                bandwidth_hz=config.random_bandwidth_hz,
+                force_rms_N=config.random_force_rms_N,
+                torque_rms_N_m=config.random_torque_rms_N_m,
+            )
+    for pulse in config.pulses:
+        on = (time_s >= pulse.start_s - TIME_EPSILON_S) & (
+            time_s < pulse.start_s + pulse.duration_s - TIME_EPSILON_S
+        )
+        force[on] += np.asarray(pulse.wrench, float)
+    return OperatorLog(time_s, force, np.zeros((steps, 2)))
+
+
 class ReplayOperator(LeafSystem):
     """Replays an operator log by zero-order hold.
 
@@ -593,9 +678,10 @@ class ReplayOperator(LeafSystem):
     outputs depend on time only (no state).
     """
 
-    def __init__(self, path):
+    def __init__(self, log):
+        """log: an OperatorLog, or the path of an operator log file."""
         super().__init__()
-        self._log = load_operator_log(path)
+        self._log = log if isinstance(log, OperatorLog) else load_operator_log(log)
         self.operator_force_output = self.DeclareVectorOutputPort(
             "operator_force",
             12,

@@ -515,7 +515,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         t_end,
         "finished"
         if ending["reason"] == "finished"
-        else f"stopped: {ending['reason']} {ending.get('message', '')}".rstrip(),
+        else f"stopped: {ending['reason']}: {ending.get('message', '')}".rstrip(": "),
     )
 
     # Write everything, whatever the ending.

@@ -23,8 +23,10 @@ from teleop_drake.model import REPO_ROOT
 from teleop_drake.nullspace import NullSpaceConfig, validate_nullspace_config
 from teleop_drake.operator import (
     MeshcatOperatorConfig,
+    OperatorDisturbanceConfig,
     ScriptedOperatorConfig,
     validate_meshcat_operator_config,
+    validate_operator_disturbance_config,
     validate_scripted_operator_config,
 )
 from teleop_drake.passivity import PassivityConfig, validate_passivity_config
@@ -95,8 +97,10 @@ class TeleopConfig:
         enabled: run the loop (False: the balancer's targets follow target_moves).
         operator: "scripted" (a compliant human arm following a script), "interactive"
             (Meshcat sliders and gamepad), "replay" (an operator log of an earlier run)
-            or "external" (the diagram exports an operator_force input port).
-        scripted: the scripted human. interactive: the browser controls.
+            "external" (the diagram exports an operator_force input port) or "disturbance"
+            (forces straight on the handles, no human: random, constant, spikes, NaN).
+        scripted: the scripted human. interactive: the browser controls. disturbance: the
+            forces of operator "disturbance".
         replay_file: the operator log (operator_log.npz of an earlier run) for "replay".
         master: the HUG master device. haptics: cues and command scaling (eq. 20-23).
         nullspace: the null-space CoM law (eq. 19).
@@ -108,6 +112,7 @@ class TeleopConfig:
     operator: str = "scripted"
     scripted: ScriptedOperatorConfig = field(default_factory=ScriptedOperatorConfig)
     interactive: MeshcatOperatorConfig = field(default_factory=MeshcatOperatorConfig)
+    disturbance: OperatorDisturbanceConfig = field(default_factory=OperatorDisturbanceConfig)
     replay_file: str = ""
     master: MasterConfig = field(default_factory=MasterConfig)
     haptics: HapticConfig = field(default_factory=HapticConfig)
@@ -267,9 +272,10 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
         if move.duration_s < 0 or move.start_s < 0:
             raise UserError(f"{source}: target_moves[{i}] start_s and duration_s must be >= 0")
     teleop = scenario.teleop
-    if teleop.operator not in ("scripted", "interactive", "replay", "external"):
+    if teleop.operator not in ("scripted", "interactive", "replay", "external", "disturbance"):
         raise UserError(
-            f"{source}: teleop.operator must be scripted, interactive, replay or external, got {teleop.operator!r}"
+            f"{source}: teleop.operator must be scripted, interactive, replay, external or disturbance, "
+            f"got {teleop.operator!r}"
         )
     if teleop.enabled:
         if scenario.controller != "balancer":
@@ -280,6 +286,7 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
             raise UserError(f"{source}: teleop.replay_file must name an operator log for operator: replay")
         validate_scripted_operator_config(teleop.scripted, prefix=f"{source}: teleop.scripted")
         validate_meshcat_operator_config(teleop.interactive, prefix=f"{source}: teleop.interactive")
+        validate_operator_disturbance_config(teleop.disturbance, prefix=f"{source}: teleop.disturbance")
         validate_master_config(teleop.master, prefix=f"{source}: teleop.master")
         validate_haptic_config(teleop.haptics, prefix=f"{source}: teleop.haptics")
         validate_nullspace_config(teleop.nullspace, prefix=f"{source}: teleop.nullspace")

@@ -41,7 +41,12 @@ from teleop_drake.errors import UserError
 from teleop_drake.haptics import HapticFeedback
 from teleop_drake.master import HugMasterDevice
 from teleop_drake.nullspace import NullSpaceIntegrator
-from teleop_drake.operator import MeshcatOperator, ReplayOperator, ScriptedOperator
+from teleop_drake.operator import (
+    MeshcatOperator,
+    ReplayOperator,
+    ScriptedOperator,
+    operator_disturbance_log,
+)
 from teleop_drake.passivity import PassivityController, PassivityObserver
 from teleop_drake.scenario import Scenario, validate_scenario
 from teleop_drake.teleop_visualizer import TeleopVisualizer
@@ -182,6 +187,10 @@ def add_teleop_systems(
             if meshcat is None:
                 meshcat = Meshcat()
             operator = MeshcatOperator(meshcat, handles0, config.interactive)
+        elif config.operator == "disturbance":
+            operator = ReplayOperator(
+                operator_disturbance_log(config.disturbance, scenario.duration_s, config.master.time_step_s)
+            )
         else:
             # As given if it exists, else relative to the repository (like the model and keyframe).
             operator = ReplayOperator(resolve_repo_path(config.replay_file))

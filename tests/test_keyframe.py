@@ -42,13 +42,13 @@ def test_sole_corners_on_the_ground(plant_at_keyframe):
 
 
 def test_com_projection_inside_feet(plant_at_keyframe):
-    """The CoM's ground projection is inside the convex hull of the feet, near its middle."""
+    """The CoM's ground projection is inside the convex hull of the feet, midway between them."""
     plant, context = plant_at_keyframe
     corners = _sole_corners_W(plant, context)
     hull = convex_hull_2d(corners[:, :2])
     p_WCm = plant.CalcCenterOfMassPositionInWorld(context)
     assert is_inside(hull, p_WCm[:2], margin=0.04)
-    np.testing.assert_allclose(p_WCm[:2], corners[:, :2].mean(axis=0), atol=1e-3)
+    assert p_WCm[1] == pytest.approx(corners[:, 1].mean(), abs=1e-3)
 
 
 def test_keyframe_pose_is_knees_bent_arms_forward(plant_at_keyframe):
@@ -128,3 +128,21 @@ def test_joint_outside_limits_in_keyframe(plant_at_keyframe, tmp_path):
     path.write_text("joint_positions_rad:\n  r_knee: -1.0\n")
     with pytest.raises(UserError, match=r"r_knee = -1\.0"):
         set_keyframe(plant, plant.CreateDefaultContext(), load_keyframe(path))
+
+
+def test_standing_keyframe_puts_the_com_over_the_default_polygon_centroid(plant_at_keyframe):
+    """The default keyframe's CoM projects onto the centroid of the default stance's support polygon
+    (the same margin to the front and back edges), within 1 mm."""
+    from teleop_drake.balancer import GRAVITY_M_S2
+    from teleop_drake.scenario import StanceConfig
+    from teleop_drake.support_polygon import FootContact, polygon_centroid, support_polygon
+
+    plant, context = plant_at_keyframe
+    stance = StanceConfig()
+    feet = [
+        FootContact(f.x_m, f.y_m, f.yaw_rad, f.cop_x_min_m, f.cop_x_max_m, f.cop_y_min_m, f.cop_y_max_m)
+        for f in (stance.right_foot, stance.left_foot)
+    ]
+    weight = plant.CalcTotalMass(context) * GRAVITY_M_S2
+    centroid = polygon_centroid(support_polygon(feet, 50.0, weight))
+    np.testing.assert_allclose(plant.CalcCenterOfMassPositionInWorld(context)[:2], centroid, atol=1e-3)
