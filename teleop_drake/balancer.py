@@ -31,6 +31,12 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex, ValueProducer
 
+from teleop_drake.command_limits import (
+    CommandLimitsConfig,
+    initial_pose_references,
+    limit_desired_poses,
+    validate_command_limits_config,
+)
 from teleop_drake.errors import UserError
 from teleop_drake.kinematics import FEET, HANDS, RobotKinematics
 from teleop_drake.model import actuated_joint_indices
@@ -56,12 +62,19 @@ class BalancerConfig:
             hand_rotational_damping_N_m_s_per_rad: each hand's spring-damper.
         posture_stiffness_N_m_per_rad, posture_damping_N_m_s_per_rad: the joint posture
             term, projected into the tasks' null space.
+        arm_joint_damping_N_m_s_per_rad: viscous damping on every arm joint, not projected:
+            it damps the arms where the hand tasks do not reach (near a stretched elbow the
+            shoulder and wrist yaw axes align and the hand spring cannot hold them). Small
+            next to the hand task's own damping seen at a joint (60 N s/m at a 0.5 m lever is
+            15 N m s/rad).
         f_min_N: minimum normal force per foot (50 N on TORO).
         friction_coefficient: mu of the friction pyramid.
         torsional_friction_m: |tau_z| <= this * f_z per foot.
         qp_solver: "daqp", "osqp" or "clarabel".
         qp_regularization_torque, qp_regularization_force: the QP's Q diagonal relative to
             the equality weight 1 (1/(N m)^2, 1/N^2).
+        limits: the bounds on the desired poses (teleop_drake.command_limits): demands the
+            robot cannot meet are limited, not obeyed.
     """
 
     com_stiffness_N_per_m: list[float] = field(default_factory=lambda: [3000.0, 3000.0, 3000.0])
@@ -74,12 +87,14 @@ class BalancerConfig:
     hand_rotational_damping_N_m_s_per_rad: list[float] = field(default_factory=lambda: [1.5, 1.5, 1.5])
     posture_stiffness_N_m_per_rad: float = 60.0
     posture_damping_N_m_s_per_rad: float = 6.0
+    arm_joint_damping_N_m_s_per_rad: float = 1.0
     f_min_N: float = 50.0
     friction_coefficient: float = 1.0
     torsional_friction_m: float = 0.02
     qp_solver: str = "daqp"
     qp_regularization_torque: float = 1e-4
     qp_regularization_force: float = 1e-5
+    limits: CommandLimitsConfig = field(default_factory=CommandLimitsConfig)
 
 
 def validate_balancer_config(
@@ -105,6 +120,12 @@ def validate_balancer_config(
         value = getattr(config, name)
         if not (math.isfinite(value) and value > 0):
             raise UserError(f"{prefix}.{name} must be positive, got {value!r}")
+    if not (
+        math.isfinite(config.arm_joint_damping_N_m_s_per_rad) and config.arm_joint_damping_N_m_s_per_rad >= 0
+    ):
+        raise UserError(
+            f"{prefix}.arm_joint_damping_N_m_s_per_rad must be >= 0, got {config.arm_joint_damping_N_m_s_per_rad!r}"
+        )
     if not (math.isfinite(config.f_min_N) and config.f_min_N >= 0):
         raise UserError(f"{prefix}.f_min_N must be >= 0, got {config.f_min_N!r}")
     if weight_N is not None and config.f_min_N > weight_N / 2:
@@ -116,6 +137,7 @@ def validate_balancer_config(
         raise UserError(f"{prefix}.torsional_friction_m must be >= 0, got {config.torsional_friction_m!r}")
     if config.qp_solver not in ("daqp", "osqp", "clarabel"):
         raise UserError(f"{prefix}.qp_solver must be daqp, osqp or clarabel, got {config.qp_solver!r}")
+    validate_command_limits_config(config.limits, prefix=f"{prefix}.limits")
 
 
 def make_wrench_qp(config: BalancerConfig, cops: list[CopRectangle]) -> WrenchDistributionQP:
@@ -183,7 +205,8 @@ class BalancerCommand:
 
     joint_torques: (25,) actuator order, N m, after the torque limits; joint_torques_unclipped.
     saturated: number of joints at their limit. F_c: CoM compliance wrench; W_hands: (12,)
-    right and left hand compliance wrenches; F_feet_S: (12,) QP foot wrenches in the sole
+    right and left hand compliance wrenches as applied (the springs' times hand_wrench_scale,
+    the share the feet carry, in [0, 1]: balance before the hands); F_feet_S: (12,) QP foot wrenches in the sole
     frames; F_feet_W: the same in the world; residual: (6,) the unmet part of eq. (5);
     qp_status, qp_iterations, qp_solve_us.
     """
@@ -199,6 +222,7 @@ class BalancerCommand:
     qp_status: int
     qp_iterations: int
     qp_solve_us: float
+    hand_wrench_scale: float = 1.0
 
 
 def compute_balancer_command(
@@ -210,10 +234,14 @@ def compute_balancer_command(
     q_posture: np.ndarray,
     torque_limits: np.ndarray,
     actuator_v_indices: np.ndarray,
+    arm_joints: np.ndarray | None = None,
 ) -> BalancerCommand:
-    """The balancer's law, eq. (5)-(7), for one instant. Pure apart from updating the QP in place."""
+    """The balancer's law, eq. (5)-(7), for one instant. Pure apart from updating the QP in place.
+
+    arm_joints: (25,) bool, actuator order: the joints that get arm_joint_damping_N_m_s_per_rad
+    (None: none)."""
     desired = (X_WCd, X_WHd["right_hand"], X_WHd["left_hand"])
-    return _BalancerLaw(config, torque_limits, actuator_v_indices).command(
+    return _BalancerLaw(config, torque_limits, actuator_v_indices, arm_joints).command(
         kin, desired, [X.GetAsMatrix4().tolist() for X in desired], qp, np.asarray(q_posture, float)
     )
 
@@ -237,7 +265,13 @@ class _BalancerLaw:
     numpy on whole stacks: per step, each numpy or pydrake call costs more than its flops.
     """
 
-    def __init__(self, config: BalancerConfig, torque_limits: np.ndarray, actuator_v_indices: np.ndarray):
+    def __init__(
+        self,
+        config: BalancerConfig,
+        torque_limits: np.ndarray,
+        actuator_v_indices: np.ndarray,
+        arm_joints: np.ndarray | None = None,
+    ):
         def floats(name):
             return [float(x) for x in getattr(config, name)]
 
@@ -254,7 +288,8 @@ class _BalancerLaw:
         self.kd = config.posture_damping_N_m_s_per_rad
         self.limit_list = [float(x) for x in torque_limits]
         self.joint_index = np.asarray(actuator_v_indices) - 6
-        self._qp_key = None  # (qp, its Q, mass) for which F_def and Q F_def hold
+        mask = np.zeros(len(self.joint_index), bool) if arm_joints is None else np.asarray(arm_joints, bool)
+        self.joint_damping = config.arm_joint_damping_N_m_s_per_rad * mask
 
     def command(self, kin: RobotKinematics, desired, desired_M, qp: WrenchDistributionQP, q_posture):
         """desired: X_WCd, X_WRd, X_WLd; desired_M: the same as nested lists (GetAsMatrix4().tolist())."""
@@ -281,26 +316,22 @@ class _BalancerLaw:
             e += (M_D[0][3] - M_B[0][3], M_D[1][3] - M_B[1][3], M_D[2][3] - M_B[2][3])
         W = [k * x - d * v for k, x, d, v in zip(self.stiffness, e, self.damping, V, strict=True)]
 
-        # b = g_c + F_c + Ad_hands^T W_hands, Ad^T [tau; f] = [tau + r x f; f] with r = p_WH - p_WCm.
+        # b_0 = g_c + F_c, what the balance needs, and h = Ad_hands^T W_hands, the hands'
+        # reactions at the CoM: Ad^T [tau; f] = [tau + r x f; f] with r = p_WH - p_WCm.
         mass_kg = kin.mass_kg
         weight_N = mass_kg * GRAVITY_M_S2
-        b0, b1, b2, b3, b4, b5 = W[0], W[1], W[2], W[3], W[4], weight_N + W[5]
+        b = np.array((W[0], W[1], W[2], W[3], W[4], weight_N + W[5]))
+        h0 = h1 = h2 = h3 = h4 = h5 = 0.0
         for M, k in ((M_R, 6), (M_L, 12)):
             rx, ry, rz = M[0][3] - c0, M[1][3] - c1, M[2][3] - c2
             tx, ty, tz, fx, fy, fz = W[k : k + 6]
-            b0 += tx + (ry * fz - rz * fy)
-            b1 += ty + (rz * fx - rx * fz)
-            b2 += tz + (rx * fy - ry * fx)
-            b3 += fx
-            b4 += fy
-            b5 += fz
-        # b and -2 b (the QP's linear term is -2 (Q F_def + A^T b)).
-        b_both = np.fromiter(
-            (b0, b1, b2, b3, b4, b5, -2.0 * b0, -2.0 * b1, -2.0 * b2, -2.0 * b3, -2.0 * b4, -2.0 * b5),
-            float,
-            12,
-        )
-        b = b_both[:6]
+            h0 += tx + (ry * fz - rz * fy)
+            h1 += ty + (rz * fx - rx * fz)
+            h2 += tz + (rx * fy - ry * fx)
+            h3 += fx
+            h4 += fy
+            h5 += fz
+        h = np.array((h0, h1, h2, h3, h4, h5))
 
         # A = [A_r, A_l], A_k = [[R, [r]x R], [0, R]] with r = p_WS - p_WCm (foot_wrench_map).
         M_r = ees["right_foot"].X_WE.GetAsMatrix4().tolist()
@@ -325,15 +356,10 @@ class _BalancerLaw:
         ).reshape(6, 12)
         # fmt: on
 
-        key = self._qp_key
-        if key is None or key[0] is not qp or key[1] is not qp.Q or key[2] != mass_kg:
-            F_def = qp.default_wrenches(weight_N)
-            self._qp_key = key = (qp, qp.Q, mass_kg, F_def, -2.0 * (qp.Q @ F_def))
-        g = A.T @ b_both[6:]
-        g += key[4]
-        solution = qp._solve(A, b, key[3], g)
+        solution = qp.solve(A, b, qp.default_wrenches(weight_N), h)
 
-        # The foot wrenches in the world; w = [-F_r,W; -F_l,W; W_right; W_left] for Jbar^T w.
+        # The foot wrenches in the world; w = [-F_r,W; -F_l,W; s W_right; s W_left] for Jbar^T w:
+        # the hands apply the share s of their wrenches that the feet carry.
         F = solution.F_S.tolist()
         F_W = []
         for k, M in enumerate((M_r, M_l)):
@@ -346,7 +372,8 @@ class _BalancerLaw:
                     R2[0] * x + R2[1] * y + R2[2] * z,
                 )
         w = [-f for f in F_W]
-        w += W[6:]
+        scale = solution.hand_wrench_scale
+        w += [scale * x for x in W[6:]]
 
         # Posture in the null space of every end-effector task (the internal DoF): with m spanning
         # it, N N^T tau_posture = m (m . tau_posture) / |m|^2, appended to J^T w as one more row.
@@ -363,6 +390,7 @@ class _BalancerLaw:
             w.append(sigma)
             tau_v = np.fromiter(w, float, len(w)) @ J_aug
         u = tau_v[self.joint_index]
+        u -= self.joint_damping * v_joints[self.joint_index]
 
         # The torque limits (np.minimum(np.maximum(u, -limit), limit)) and the joints at them.
         clipped, saturated = [], 0
@@ -381,13 +409,14 @@ class _BalancerLaw:
             joint_torques_unclipped=u,
             saturated=saturated,
             F_c=W[:6],
-            W_hands=W[6:],
+            W_hands=scale * W[6:],
             F_feet_S=solution.F_S,
             F_feet_W=np.fromiter(F_W, float, 12),
             residual=solution.residual,
             qp_status=solution.status,
             qp_iterations=solution.iterations,
             qp_solve_us=solution.solve_us,
+            hand_wrench_scale=scale,
         )
 
 
@@ -495,6 +524,7 @@ class ComplianceBalancer(LeafSystem):
         - desired_com_pose
         - desired_right_hand_pose
         - desired_left_hand_pose
+        - support_polygon_W
         output_ports:
         - joint_torques
         - foot_wrenches
@@ -504,11 +534,15 @@ class ComplianceBalancer(LeafSystem):
         - desired_pose_invalid
         - com_compliance_wrench
         - desired_positions_W
+        - demand_limited
+        - hand_wrench_scale
 
     Ports:
         robot_kinematics: abstract RobotKinematics.
         desired_com_pose: abstract RigidTransform X_WCd (CoM position, pelvis orientation), m.
         desired_right_hand_pose, desired_left_hand_pose: abstract RigidTransform X_WHd of the hand points.
+        support_polygon_W: abstract numpy array (N, 2), the support polygon (world x-y, m), for the
+            desired CoM's margin (teleop_drake.command_limits); optional (unconnected: no polygon limit).
         joint_torques: 25, actuator order, N m, limited.
         foot_wrenches: 12, right then left foot [tau; f] at the sole centre, sole frame (N m, N).
         wrench_residual: 6, A F - b at the CoM, world (N m, N): the unmet part of eq. (5).
@@ -517,7 +551,15 @@ class ComplianceBalancer(LeafSystem):
         desired_pose_invalid: 3, 1.0 where that desired pose (com, right, left) was NaN/inf
             and the last valid one is held instead.
         com_compliance_wrench: 6, F_c [tau; f], world (N m, N).
-        desired_positions_W: 9, the desired CoM, right and left hand positions in use (world, m).
+        desired_positions_W: 9, the desired CoM, right and left hand positions in use (world, m),
+            after the limits.
+        demand_limited: 3, 1.0 where a limit of BalancerConfig.limits changed that desired pose
+            (com, right hand, left hand) this step.
+        hand_wrench_scale: 1, the share s in [0, 1] of the hands' compliance wrenches that the feet
+            carry and the hands apply (1: all; less when the feet cannot carry them).
+
+    Every desired pose passes the limits of BalancerConfig.limits (the CoM inside the polygon
+    with a margin and near the CoM, the hands on a leash and within reach) before it is tracked.
 
     State (discrete, 1 ms period): the last valid desired poses (3 x 12: p and R).
     Parameters: q_posture (25, rad, plant velocity order of the joints).
@@ -540,7 +582,16 @@ class ComplianceBalancer(LeafSystem):
         self._limits = np.array(
             [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()]
         )
-        self._law = _BalancerLaw(config, self._limits, self._v_idx)
+        self._arm_joints = np.array(
+            [
+                any(
+                    part in plant.get_joint_actuator(i).joint().name()
+                    for part in ("shoulder", "elbow", "wrist")
+                )
+                for i in plant.GetJointActuatorIndices()
+            ]
+        )
+        self._law = _BalancerLaw(config, self._limits, self._v_idx, self._arm_joints)
         self._q_posture = self.DeclareNumericParameter(BasicVector(np.asarray(q_posture, float)))
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(RobotKinematics.__new__(RobotKinematics))
@@ -551,17 +602,30 @@ class ComplianceBalancer(LeafSystem):
         self.desired_com_pose_input, self.desired_right_hand_pose_input, self.desired_left_hand_pose_input = (
             self._pose_inputs
         )
+        self.support_polygon_input = self.DeclareAbstractInputPort(
+            "support_polygon_W", AbstractValue.Make(np.zeros((0, 2)))
+        )
+        self._X_C0 = initial_pose_references(
+            {
+                "com": initial_desired_poses["desired_com_pose"],
+                "right_hand": initial_desired_poses["desired_right_hand_pose"],
+                "left_hand": initial_desired_poses["desired_left_hand_pose"],
+            }
+        )
         initial = np.concatenate([_pose_to_vector(initial_desired_poses[name]) for name in POSE_INPUTS])
         self._held_poses = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(time_step_s, 0.0, self._update_held_poses)
         # The desired poses in use (validated once per step: the command and the held-pose
         # update both read them), then the command from them and the kinematics.
-        pose_tickets = {self.input_port_ticket(p.get_index()) for p in self._pose_inputs}
+        pose_tickets = {
+            self.input_port_ticket(p.get_index())
+            for p in (*self._pose_inputs, self.robot_kinematics_input, self.support_polygon_input)
+        }
         pose_tickets.add(self.discrete_state_ticket(self._held_poses))
         self._poses_cache = self.DeclareCacheEntry(
             description="desired poses in use",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make((None, None, None, None)).Clone, calc=self._calc_poses
+                allocate=AbstractValue.Make((None, None, None, None, None)).Clone, calc=self._calc_poses
             ),
             prerequisites_of_calc=pose_tickets,
         )
@@ -613,17 +677,28 @@ class ComplianceBalancer(LeafSystem):
             lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[3][_POSITION_INDICES]),
             prerequisites_of_calc={self._poses_cache.ticket()},
         )
+        self.demand_limited_output = self.DeclareVectorOutputPort(
+            "demand_limited",
+            3,
+            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[4]),
+            prerequisites_of_calc={self._poses_cache.ticket()},
+        )
+        self.hand_wrench_scale_output = vector_output(
+            "hand_wrench_scale", 1, lambda c: np.array([c.hand_wrench_scale])
+        )
 
     def _update_held_poses(self, context, discrete_state):
         discrete_state.get_mutable_vector(self._held_poses).SetFromVector(self._poses_cache.Eval(context)[3])
 
     def _calc_poses(self, context, value):
-        """The desired poses in use: each input pose, or the held one where it is not finite.
+        """The desired poses in use: each input pose (or the held one where it is not finite),
+        then limited (teleop_drake.command_limits).
 
         Value: (poses, their 4 x 4 matrices as nested lists, the invalid flags (3), the held-pose
-        vector (36) for the next state); the command and the held-pose update both read it.
+        vector (36) for the next state, the limited flags (3)); the command and the held-pose
+        update both read it.
         """
-        poses, matrices, held_flat, invalid = [], [], [], _ALL_VALID
+        poses, invalid = [], _ALL_VALID
         held = None
         for i, port in enumerate(self._pose_inputs):
             X = port.Eval(context)
@@ -634,16 +709,33 @@ class ComplianceBalancer(LeafSystem):
                     held = context.get_discrete_state(self._held_poses).get_value()
                     invalid = np.zeros(3)
                 X = _vector_to_pose(held[12 * i : 12 * i + 12])
-                M = X.GetAsMatrix4().tolist()
                 invalid[i] = 1.0
             poses.append(X)
+        kin = self.robot_kinematics_input.Eval(context)
+        polygon = (
+            self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
+        )
+        com, hands, limited = limit_desired_poses(
+            poses[0],
+            {"right_hand": poses[1], "left_hand": poses[2]},
+            kin.X_WC,
+            kin.p_WCm,
+            {name: kin.end_effectors[name].X_WE for name in HANDS},
+            polygon,
+            self._X_C0,
+            self._config.limits,
+        )
+        poses = [com, hands["right_hand"], hands["left_hand"]]
+        matrices, held_flat = [], []
+        for X in poses:
+            M = X.GetAsMatrix4().tolist()
             matrices.append(M)
             # _pose_to_vector: p, then R row by row.
             held_flat += (M[0][3], M[1][3], M[2][3], *M[0][:3], *M[1][:3], *M[2][:3])
-        value.set_value((poses, matrices, invalid, np.fromiter(held_flat, float, 36)))
+        value.set_value((poses, matrices, invalid, np.fromiter(held_flat, float, 36), limited))
 
     def _calc_command(self, context, value):
-        poses, matrices, _, _ = self._poses_cache.Eval(context)
+        poses, matrices, _, _, _ = self._poses_cache.Eval(context)
         value.set_value(
             self._law.command(
                 self.robot_kinematics_input.Eval(context),

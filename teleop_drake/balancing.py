@@ -149,6 +149,7 @@ def add_balancing_systems(
             ),
         )
         builder.Connect(kinematics.robot_kinematics_output, balancer.robot_kinematics_input)
+        builder.Connect(polygon.support_polygon_output, balancer.support_polygon_input)
         builder.Connect(balancer.joint_torques_output, plant.get_actuation_input_port())
         if scripted_targets:
             targets = builder.AddNamedSystem(

@@ -23,6 +23,12 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from teleop_drake.command_limits import (
+    CommandLimitsConfig,
+    clamp_norm,
+    initial_pose_references,
+    limit_desired_poses,
+)
 from teleop_drake.errors import UserError
 from teleop_drake.kinematics import FEET, HANDS, RobotKinematics
 
@@ -37,9 +43,21 @@ class NullSpaceConfig:
         gain: k, scales nu_des (m^2/s per unit potential gradient, since nu_des is a gradient).
         max_com_speed_m_s: the null-space term's CoM linear speed is saturated at this.
         max_com_angular_speed_rad_s: and its angular speed at this.
+        max_com_command_speed_m_s, max_com_command_angular_speed_rad_s: the whole v_c (both
+            terms) is saturated at these (5 cm/s, 0.2 rad/s). The first term moves the CoM
+            with the hands (about 0.36 m/s per m/s of one hand): a fast hand would move the
+            desired CoM faster than the robot can follow on its feet. 5 cm/s is below what
+            the capture point allows with the CoM 2 cm inside an edge (3.2 rad/s x 2 cm =
+            6.4 cm/s, balance-bounds.md).
         integrate_com_orientation: integrate the angular part of v_c into the desired CoM
             frame orientation (False: hold the initial orientation). On by default: a far
             reach needs the pelvis to pitch forward (TORO's waist has only a yaw joint).
+        max_hand_speed_m_s, max_hand_angular_speed_rad_s: each hand's commanded twist v_h is
+            saturated at these (0.5 m/s, 1 rad/s: well above the paper's reaching, 3 cm/s,
+            and what the arms can follow with the balancer's hand gains).
+        max_hand_acceleration_m_s2, max_hand_angular_acceleration_rad_s2: and its change per
+            step at these times the step (2 m/s^2, 8 rad/s^2: a spike of the operator's force
+            moves the hand targets by millimetres, not by the 0.56 m a 3 m/s jump did).
         time_step_s: integration period (the loop's 1 ms).
     """
 
@@ -48,11 +66,28 @@ class NullSpaceConfig:
     max_com_speed_m_s: float = 0.03
     max_com_angular_speed_rad_s: float = 0.2
     integrate_com_orientation: bool = True
+    max_com_command_speed_m_s: float = 0.02
+    max_com_command_angular_speed_rad_s: float = 0.2
+    max_hand_speed_m_s: float = 0.3
+    max_hand_angular_speed_rad_s: float = 1.0
+    max_hand_acceleration_m_s2: float = 2.0
+    max_hand_angular_acceleration_rad_s2: float = 8.0
     time_step_s: float = 0.001
 
 
 def validate_nullspace_config(config: NullSpaceConfig, prefix: str = "nullspace") -> None:
-    for name in ("gain", "max_com_speed_m_s", "max_com_angular_speed_rad_s", "time_step_s"):
+    for name in (
+        "gain",
+        "max_com_speed_m_s",
+        "max_com_angular_speed_rad_s",
+        "max_com_command_speed_m_s",
+        "max_com_command_angular_speed_rad_s",
+        "max_hand_speed_m_s",
+        "max_hand_angular_speed_rad_s",
+        "max_hand_acceleration_m_s2",
+        "max_hand_angular_acceleration_rad_s2",
+        "time_step_s",
+    ):
         value = getattr(config, name)
         if not (math.isfinite(value) and value >= 0) or (name == "time_step_s" and value <= 0):
             raise UserError(f"{prefix}.{name} must be a non-negative finite number, got {value!r}")
@@ -66,7 +101,8 @@ def stacked_task_jacobian(kin: RobotKinematics) -> np.ndarray:
 def com_velocity_command(
     kin: RobotKinematics, v_hands: np.ndarray, nu_des: np.ndarray, config: NullSpaceConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(v_c, first term, null-space term), each a CoM-frame twist [w; v] (6,), eq. (19)."""
+    """(v_c, first term, null-space term), each a CoM-frame twist [w; v] (6,), eq. (19); v_c is
+    the sum, saturated at max_com_command_speed_m_s and max_com_command_angular_speed_rad_s."""
     J = stacked_task_jacobian(kin)
     JJt = J @ J.T
     y = np.concatenate([v_hands, np.zeros(12)])
@@ -83,7 +119,34 @@ def com_velocity_command(
         turn = np.linalg.norm(null[:3])
         if turn > config.max_com_angular_speed_rad_s:
             null[:3] *= config.max_com_angular_speed_rad_s / turn
-    return first + null, first, null
+    v_c = first + null
+    v_c[:3] = clamp_norm(v_c[:3], config.max_com_command_angular_speed_rad_s)[0]
+    v_c[3:] = clamp_norm(v_c[3:], config.max_com_command_speed_m_s)[0]
+    return v_c, first, null
+
+
+def limit_hand_velocity(
+    v_h: np.ndarray, v_h_last: np.ndarray, config: NullSpaceConfig
+) -> tuple[np.ndarray, bool]:
+    """(v_h (12) within the speed and per-step acceleration limits of config, starting from the
+    last step's v_h_last, whether a limit acted). Per hand, [w; v] saturated by norm."""
+    dt = config.time_step_s
+    out = np.array(v_h, float)
+    limited = False
+    for k in range(2):
+        for part, speed, accel in (
+            (
+                slice(6 * k, 6 * k + 3),
+                config.max_hand_angular_speed_rad_s,
+                config.max_hand_angular_acceleration_rad_s2,
+            ),
+            (slice(6 * k + 3, 6 * k + 6), config.max_hand_speed_m_s, config.max_hand_acceleration_m_s2),
+        ):
+            x, fast = clamp_norm(out[part], speed)
+            change, sudden = clamp_norm(x - v_h_last[part], accel * dt)
+            out[part] = v_h_last[part] + change
+            limited = limited or fast or sudden
+    return out, limited
 
 
 def null_space_motion(kin: RobotKinematics, nu_des: np.ndarray) -> np.ndarray:
@@ -129,29 +192,48 @@ class NullSpaceIntegrator(LeafSystem):
         - robot_kinematics
         - hand_velocity_command
         - desired_state_velocity
+        - support_polygon_W
         output_ports:
         - desired_com_pose
         - desired_right_hand_pose
         - desired_left_hand_pose
         - com_velocity_command
         - desired_positions_W
+        - demand_limited
 
     Ports:
         robot_kinematics: abstract RobotKinematics.
         hand_velocity_command: 12, v_h of the right and left hand, [w; v], world (rad/s, m/s).
         desired_state_velocity: 31, nu_des (eq. 16), paper coordinates.
+        support_polygon_W: abstract numpy array (N, 2), the support polygon (world x-y, m);
+            optional (unconnected: no polygon limit on the desired CoM).
         desired_com_pose, desired_right_hand_pose, desired_left_hand_pose: abstract
             RigidTransforms (world, m), from the state.
         com_velocity_command: 6, v_c of eq. (19), [w; v] (rad/s, m/s).
         desired_positions_W: 9, the desired CoM, right and left hand positions (m), for logs.
+        demand_limited: 4, 1.0 where a limit acted in the last step: the desired CoM, right
+            hand, left hand pose (teleop_drake.command_limits, the balancer's limits applied to
+            the integrated poses, so that a limited demand does not wind up), and the hands'
+            velocity command (speed and acceleration limits of NullSpaceConfig).
 
-    State (discrete, period time_step_s): the three desired poses as (p, quaternion wxyz), 21.
+    The hand commands are limited in speed and acceleration before they are integrated, and
+    the integrated poses are kept within the balancer's limits.
+
+    State (discrete, period time_step_s): the three desired poses as (p, quaternion wxyz), 21;
+    the last limited hand velocity command, 12; the limit flags, 4.
     """
 
-    def __init__(self, config: NullSpaceConfig, initial_poses: dict[str, RigidTransform]):
+    def __init__(
+        self,
+        config: NullSpaceConfig,
+        initial_poses: dict[str, RigidTransform],
+        limits: CommandLimitsConfig | None = None,
+    ):
         super().__init__()
         validate_nullspace_config(config)
         self._config = config
+        self._limits = limits if limits is not None else CommandLimitsConfig()
+        self._X_C0 = initial_pose_references(initial_poses)
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(RobotKinematics.__new__(RobotKinematics))
         )
@@ -159,6 +241,11 @@ class NullSpaceIntegrator(LeafSystem):
         self.desired_state_velocity_input = self.DeclareVectorInputPort("desired_state_velocity", 31)
         self._poses = self.DeclareDiscreteState(
             np.concatenate([_pose_vector(initial_poses[n]) for n in POSES])
+        )
+        self._last_hand_velocity = self.DeclareDiscreteState(np.zeros(12))
+        self._limited = self.DeclareDiscreteState(np.zeros(4))
+        self.support_polygon_input = self.DeclareAbstractInputPort(
+            "support_polygon_W", AbstractValue.Make(np.zeros((0, 2)))
         )
         self.DeclarePeriodicDiscreteUpdateEvent(config.time_step_s, 0.0, self._integrate)
         inputs = {
@@ -201,6 +288,12 @@ class NullSpaceIntegrator(LeafSystem):
             ),
             prerequisites_of_calc=state,
         )
+        self.demand_limited_output = self.DeclareVectorOutputPort(
+            "demand_limited",
+            4,
+            lambda context, out: out.SetFromVector(context.get_discrete_state(self._limited).get_value()),
+            prerequisites_of_calc={self.discrete_state_ticket(self._limited)},
+        )
 
     def _calc_command(self, context, value):
         kin = self.robot_kinematics_input.Eval(context)
@@ -221,9 +314,32 @@ class NullSpaceIntegrator(LeafSystem):
         v_h = self.hand_velocity_command_input.Eval(context)
         if not np.all(np.isfinite(v_h)):
             v_h = np.zeros(12)
+        v_h, hands_limited = limit_hand_velocity(
+            v_h, context.get_discrete_state(self._last_hand_velocity).get_value(), self._config
+        )
         twists = (v_c, v_h[:6], v_h[6:])
         for i, twist in enumerate(twists):
             p, q = integrate_pose(x[7 * i : 7 * i + 3], x[7 * i + 3 : 7 * i + 7], twist, dt)
             x[7 * i : 7 * i + 3] = p
             x[7 * i + 3 : 7 * i + 7] = q
+        # The balancer's limits on the integrated poses: a demand it would limit does not wind up.
+        kin = self.robot_kinematics_input.Eval(context)
+        polygon = (
+            self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
+        )
+        com, hands, pose_limited = limit_desired_poses(
+            _pose(x[0:7]),
+            {"right_hand": _pose(x[7:14]), "left_hand": _pose(x[14:21])},
+            kin.X_WC,
+            kin.p_WCm,
+            {name: kin.end_effectors[name].X_WE for name in HANDS},
+            polygon,
+            self._X_C0,
+            self._limits,
+        )
+        for i, X in enumerate((com, hands["right_hand"], hands["left_hand"])):
+            if pose_limited[i]:
+                x[7 * i : 7 * i + 7] = _pose_vector(X)
         discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
+        discrete_state.get_mutable_vector(self._last_hand_velocity).SetFromVector(v_h)
+        discrete_state.get_mutable_vector(self._limited).SetFromVector([*pose_limited, float(hands_limited)])

@@ -128,6 +128,9 @@ LOG_FIELDS = {
     "wrench_residual": "unmet part of the CoM wrench equality, [tau; f], N m and N (balancer)",
     "qp_status": "QP (status 0 = solved, iterations, solve time in us) (balancer)",
     "torque_saturation": "number of joints at their torque limit (balancer)",
+    "demand_limited": "1 where a limit changed the desired CoM, right hand, left hand pose (balancer)",
+    "hand_wrench_scale": "the share of the hands' compliance wrenches the feet carry, in [0, 1] (balancer)",
+    "command_limited": "1 where the integrator limited the desired CoM, right, left hand pose, the hand speeds (teleop)",
     "alpha": "the constraint activation alpha in [0, 1] (teleop)",
     "balance_potential": "H_b (teleop)",
     "workspace_potential": "H_d, both hands (teleop)",
@@ -393,6 +396,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         loggers["master_twist"] = LogVectorOutput(m.GetOutputPort("handle_twists"), builder, period)
         loggers["master_positions_m"] = LogVectorOutput(m.GetOutputPort("handle_positions"), builder, period)
         loggers["operator_fault"] = LogVectorOutput(m.GetOutputPort("operator_fault"), builder, period)
+        loggers["command_limited"] = LogVectorOutput(teleop.integrator.demand_limited_output, builder, period)
         loggers["com_velocity_command"] = LogVectorOutput(
             teleop.integrator.com_velocity_command_output, builder, period
         )
@@ -426,6 +430,8 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
                 "wrench_residual": LogVectorOutput(b.wrench_residual_output, builder, period),
                 "qp_status": LogVectorOutput(b.qp_status_output, builder, period),
                 "torque_saturation": LogVectorOutput(b.torque_saturation_output, builder, period),
+                "demand_limited": LogVectorOutput(b.demand_limited_output, builder, period),
+                "hand_wrench_scale": LogVectorOutput(b.hand_wrench_scale_output, builder, period),
             }
         )
     diagram = builder.Build()

@@ -200,10 +200,11 @@ def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
 def convex_hull_2d(points: np.ndarray) -> np.ndarray:
     """Convex hull (N, 2) of 2-D points (Andrew's monotone chain), counter-clockwise.
 
-    Repeated points and collinear points (to a relative tolerance of 1e-12 on the
-    squared extent of the set) are dropped. The first vertex is the
-    lexicographically smallest (x, then y). Degenerate input returns one vertex
-    (all points coincide) or two (all points collinear).
+    The chain uses the exact sign of each turn, so no extreme point is ever dropped; then
+    repeated and collinear vertices, to a distance of 1e-6 of the set's extent, are merged
+    (:func:`simplify_convex_polygon`). The first vertex is the lexicographically smallest
+    (x, then y) of those kept. Degenerate input returns one vertex (all points coincide)
+    or two (all points collinear).
 
     Args:
         points: (M, 2) array-like, M >= 1, in any length unit.
@@ -216,20 +217,18 @@ def convex_hull_2d(points: np.ndarray) -> np.ndarray:
     order = np.lexsort((P[:, 1], P[:, 0]))
     P = P[order]
     extent = float(np.max(np.ptp(P, axis=0)))
-    tol_cross = _HULL_RELATIVE_TOLERANCE * max(extent, 1e-300) ** 2
     tol_dist = math.sqrt(_HULL_RELATIVE_TOLERANCE) * extent
-    # Drop repeats (consecutive after the sort, to the tolerance).
     unique = [P[0]]
     for p in P[1:]:
-        if np.max(np.abs(p - unique[-1])) > tol_dist:
+        if np.max(np.abs(p - unique[-1])) > 0.0:
             unique.append(p)
-    if len(unique) == 1:
+    if len(unique) == 1 or extent == 0.0:
         return unique[0][np.newaxis, :].copy()
 
     def half_chain(seq: Sequence[np.ndarray]) -> list[np.ndarray]:
         chain: list[np.ndarray] = []
         for p in seq:
-            while len(chain) >= 2 and _cross(chain[-2], chain[-1], p) <= tol_cross:
+            while len(chain) >= 2 and _cross(chain[-2], chain[-1], p) <= 0.0:
                 chain.pop()
             chain.append(p)
         return chain
@@ -237,18 +236,11 @@ def convex_hull_2d(points: np.ndarray) -> np.ndarray:
     lower = half_chain(unique)
     upper = half_chain(unique[::-1])
     hull = lower[:-1] + upper[:-1]
-    if len(hull) < 3:
+    if len(hull) >= 3:
+        hull = list(simplify_convex_polygon(np.array(hull), tol_dist))
+    if len(hull) < 3 or abs(polygon_area(np.array(hull))) <= tol_dist * extent:
         # Collinear input: the two extreme points.
         return np.array([unique[0], unique[-1]])
-    # A last cyclic pass for near-collinear vertices left at the chains' joins.
-    changed = True
-    while changed and len(hull) > 3:
-        changed = False
-        for i in range(len(hull)):
-            if _cross(hull[i - 1], hull[i], hull[(i + 1) % len(hull)]) <= tol_cross:
-                del hull[i]
-                changed = True
-                break
     return np.array(hull)
 
 

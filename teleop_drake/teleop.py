@@ -105,7 +105,7 @@ def add_teleop_systems(
     master = builder.AddNamedSystem("hug_master", HugMasterDevice(config.master, handles0))
     haptics = builder.AddNamedSystem("haptic_feedback", HapticFeedback(config.haptics))
     integrator = builder.AddNamedSystem(
-        "null_space_integrator", NullSpaceIntegrator(config.nullspace, poses0)
+        "null_space_integrator", NullSpaceIntegrator(config.nullspace, poses0, scenario.balancer.limits)
     )
 
     kinematics_out = balancing.kinematics.robot_kinematics_output
@@ -149,6 +149,7 @@ def add_teleop_systems(
         rendered_force_port = haptics.GetOutputPort("feedback_force")
     builder.Connect(rendered_force_port, master.GetInputPort("haptic_force"))
     builder.Connect(kinematics_out, integrator.robot_kinematics_input)
+    builder.Connect(balancing.support_polygon.support_polygon_output, integrator.support_polygon_input)
     builder.Connect(haptics.GetOutputPort("hand_velocity_command"), integrator.hand_velocity_command_input)
     builder.Connect(haptics.GetOutputPort("desired_state_velocity"), integrator.desired_state_velocity_input)
     balancer = balancing.balancer

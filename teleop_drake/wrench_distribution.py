@@ -1,20 +1,34 @@
 """The foot-wrench distribution QP, paper eq. (4)-(6) (Henze, Roa, Ott 2016).
 
-Decision variable: F = (F_r, F_l), each foot's contact wrench [tau; f] at its
-sole centre S, in the sole frame (N m, N): 12 entries. The program
+Decision variables: F = (F_r, F_l), each foot's contact wrench [tau; f] at its
+sole centre S, in the sole frame (N m, N): 12 entries; and s in [0, 1], the share of
+the hands' wrench the feet carry (balance before the hands). The program
 
-    minimise    (F - F_def)^T Q (F - F_def) + w |A F - b|^2
-    subject to  per foot k:  f_z >= f_min
+    minimise    |A F - (b_0 + s h)|_W^2 + (F - F_def)^T Q (F - F_def) + w_h |h|_W^2 (1 - s)^2
+    subject to  0 <= s <= 1
+                per foot k:  f_z >= f_min
                              |f_x|, |f_y| <= mu f_z               (friction pyramid)
                              x_min f_z <= -tau_y <= x_max f_z      (CoP inside S_k)
                              y_min f_z <=  tau_x <= y_max f_z
                              |tau_z| <= mu_torsion f_z             (torsional friction)
 
-where A F is the wrench the feet apply at the CoM (A_k = Ad_k^T blockdiag(R_WS, R_WS))
-and b the wrench demanded there (gravity compensation + CoM compliance + hand
-reactions). The equality of eq. (5) is a heavily weighted cost, so that the
-program is always feasible: when the demanded wrench cannot be met, the
-residual A F - b is non-zero and reported instead of the solve failing.
+where A F is the wrench the feet apply at the CoM (A_k = Ad_k^T blockdiag(R_WS, R_WS)),
+b_0 the wrench the balance needs there (gravity compensation + CoM compliance) and h the
+hands' reactions, so that b = b_0 + h is eq. (5)'s demand. The equality of eq. (5) is a
+heavily weighted cost, so that the program is always feasible: when the demanded wrench
+cannot be met, the residual A F - b is non-zero and reported instead of the solve failing.
+
+The equality's weight W = diag(w_tau I_3, I_3) puts the moment about the CoM first
+(w_tau = MOMENT_WEIGHT): when the feet cannot carry the whole wrench, what is left unmet is
+the horizontal force (the CoM then accelerates as the CoP at the edge of the foot allows: the
+ankle strategy at its limit), not the moment, which would turn the whole robot about a foot's
+edge and tip it.
+
+Balance before the hands. While the feet can carry the whole demand, s = 1 and the program
+is the paper's. When they cannot (a hand pulling the robot over), dropping a newton of the
+hands' wrench costs w_h = HAND_YIELD_WEIGHT of leaving one unmet at the CoM: the hands
+give way (the balancer then applies s W_int at the hands) and the CoM wrench, which keeps
+the robot up, is met first.
 
 The inequalities are constant in the sole frames: they are built once. Each
 step only updates the quadratic cost in place (``UpdateCoefficients``).
@@ -40,6 +54,15 @@ from teleop_drake.errors import UserError
 
 _perf_counter = time.perf_counter
 
+#: w_tau: a newton metre of unmet moment about the CoM costs as much as 10 N of unmet force
+#: (the moment arm of a force at the CoM about the feet is about 1 m: this is 10x that).
+MOMENT_WEIGHT = 100.0
+#: w_h: the cost of a newton of the hands' wrench the feet do not carry, relative to one of the
+#: CoM wrench left unmet (1): the hands give way 100 times more readily than the balance.
+HAND_YIELD_WEIGHT = 0.01
+#: A small pull of s toward 1, so that s is defined when the hands ask nothing (h = 0).
+_HAND_SCALE_REGULARIZATION = 1e-6
+
 
 @dataclass
 class CopRectangle:
@@ -53,8 +76,9 @@ class CopRectangle:
 
 @dataclass
 class WrenchSolution:
-    """One solve. F_S: (12,) foot wrenches in the sole frames; residual: (6,) A F - b at the
-    CoM [tau; f] (N m, N); status: 0 solved, otherwise the solver's failure; iterations; solve_us."""
+    """One solve. F_S: (12,) foot wrenches in the sole frames; residual: (6,) A F - (b_0 + s h)
+    at the CoM [tau; f] (N m, N), the unmet part of what the feet were to carry; status: 0
+    solved, otherwise the solver's failure; iterations; solve_us; hand_wrench_scale: s."""
 
     F_S: np.ndarray
     residual: np.ndarray
@@ -62,6 +86,7 @@ class WrenchSolution:
     iterations: int
     solve_us: float
     solver: str
+    hand_wrench_scale: float = 1.0
 
 
 def skew(r: np.ndarray) -> np.ndarray:
@@ -141,16 +166,22 @@ class WrenchDistributionQP:
         self.f_min_N, self.mu, self.mu_torsion_m = f_min_N, mu, mu_torsion_m
         self.prog = MathematicalProgram()
         self.F = self.prog.NewContinuousVariables(6 * len(self.cops), "F")
+        self.s = self.prog.NewContinuousVariables(1, "hand_wrench_scale")
         for k, cop in enumerate(self.cops):
             C, lb, ub = foot_constraints(cop, f_min_N, mu, mu_torsion_m)
             self.prog.AddLinearConstraint(C, lb, ub, self.F[6 * k : 6 * k + 6])
+        self.prog.AddBoundingBoxConstraint(0.0, 1.0, self.s)
         q = np.tile(np.r_[[regularization_torque] * 3, [regularization_force] * 3], len(self.cops))
         self.Q = np.diag(q)
-        n = len(self.F)
-        self._cost = self.prog.AddQuadraticCost(np.eye(n), np.zeros(n), self.F, is_convex=True)
+        n = len(self.F) + 1
+        x = np.concatenate([self.F, self.s])
+        self._cost = self.prog.AddQuadraticCost(np.eye(n), np.zeros(n), x, is_convex=True)
         self._cost_evaluator = self._cost.evaluator()
-        # The variables are the program's only ones, in order: get_x_val() is F.
+        # The variables are the program's only ones, in order: get_x_val() is (F, s).
         assert self.prog.num_vars() == n
+        self._W = np.array([MOMENT_WEIGHT] * 3 + [1.0] * 3)
+        self._H = np.zeros((n, n))
+        self._g = np.zeros(n)
         solvers = {"daqp": DaqpSolver, "osqp": OsqpSolver, "clarabel": ClarabelSolver}
         if solver not in solvers:
             raise UserError(f"solver must be one of {sorted(solvers)}, got {solver!r}")
@@ -173,17 +204,35 @@ class WrenchDistributionQP:
         F_def[5::6] = weight_N / len(self.cops)
         return F_def
 
-    def solve(self, A: np.ndarray, b: np.ndarray, F_def: np.ndarray) -> WrenchSolution:
-        """Solves with the equality A F = b weighted by 1 and the regulariser Q toward F_def."""
-        return self._solve(A, b, F_def, -2.0 * (self.Q @ F_def + A.T @ b))
-
-    def _solve(self, A: np.ndarray, b: np.ndarray, F_def: np.ndarray, g: np.ndarray) -> WrenchSolution:
-        """:meth:`solve` with the cost's linear term g = -2 (Q F_def + A^T b) given."""
-        # Cost 0.5 x^T H x + g^T x, H = 2 (Q + A^T A).
-        H = A.T @ A  # exactly symmetric (numpy computes A^T A as a symmetric rank-k update)
-        H += self.Q
+    def solve(
+        self, A: np.ndarray, b: np.ndarray, F_def: np.ndarray, hand_wrench: np.ndarray | None = None
+    ) -> WrenchSolution:
+        """Solves with the equality A F = b + s h weighted by 1, the regulariser Q toward F_def, and
+        the hands' share s (module docstring). b: b_0 (6,), what the balance needs at the CoM;
+        hand_wrench: h (6,), the hands' reactions at the CoM (None: no hands, s = 1)."""
+        A = np.asarray(A, float)
+        b = np.asarray(b, float)
+        h = np.zeros(6) if hand_wrench is None else np.asarray(hand_wrench, float)
+        # x = (F, s), the residual B x - b with B = [A, -h]; cost 0.5 x^T H x + g^T x with
+        # H = 2 (B^T W B + diag(Q, w)), g = -2 (B^T W b + (Q F_def, w)), w = w_h |h|_W^2 + eps.
+        n = A.shape[1]
+        WA = A * self._W[:, None]
+        Wh = h * self._W
+        hWh = float(h @ Wh)
+        w = HAND_YIELD_WEIGHT * hWh + _HAND_SCALE_REGULARIZATION
+        H, g = self._H, self._g
+        H[:n, :n] = A.T @ WA
+        H[:n, :n] += self.Q
+        AtWh = A.T @ Wh
+        H[:n, n] = -AtWh
+        H[n, :n] = -AtWh
+        H[n, n] = hWh + w
         H *= 2.0
-        # H.T: the same (symmetric) matrix in the column-major order the binding wants, without a copy.
+        g[:n] = self.Q @ F_def
+        g[:n] += WA.T @ b
+        g[n] = w - float(Wh @ b)
+        g *= -2.0
+        # H is symmetric: the same matrix in the column-major order the binding wants.
         self._cost_evaluator.UpdateCoefficients(H.T, g, 0.0, True)
         solver = self.solver
         if solver is not self._named_solver:
@@ -200,13 +249,15 @@ class WrenchDistributionQP:
             success = result.is_success()
         if success:
             status = 0
-            F = result.get_x_val()
+            x = result.get_x_val()
+            F, scale = x[:n], min(max(float(x[n]), 0.0), 1.0)
         else:
             status = int(result.get_solution_result().value) or 1
-            F = F_def.copy()
+            F, scale = F_def.copy(), 1.0
         residual = A @ F
         residual -= b
-        return WrenchSolution(F, residual, status, _iterations(result), solve_us, solver_name)
+        residual -= scale * h
+        return WrenchSolution(F, residual, status, _iterations(result), solve_us, solver_name, scale)
 
 
 def _iterations(result) -> int:
@@ -231,12 +282,14 @@ def solve_wrench_distribution(
     weight_N: float,
     f_min_N: float = 50.0,
     mu: float = 1.0,
+    hand_wrench: np.ndarray | None = None,
     **kwargs,
 ) -> WrenchSolution:
-    """One-shot convenience: builds the QP for these feet and solves it (for tests and scripts)."""
+    """One-shot convenience: builds the QP for these feet and solves it (for tests and scripts).
+    b: the wrench the balance needs at the CoM; hand_wrench: the hands' (see WrenchDistributionQP.solve)."""
     qp = WrenchDistributionQP(cops, f_min_N=f_min_N, mu=mu, **kwargs)
     A = np.hstack([foot_wrench_map(R, p) for R, p in zip(R_WS, p_CmS_W, strict=True)])
-    return qp.solve(A, np.asarray(b, float), qp.default_wrenches(weight_N))
+    return qp.solve(A, np.asarray(b, float), qp.default_wrenches(weight_N), hand_wrench)
 
 
 def gravity_compensation_wrench(mass_kg: float, gravity_m_s2: float = 9.81) -> np.ndarray:

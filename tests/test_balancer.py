@@ -247,7 +247,9 @@ def test_com_offset_net_force_is_the_spring(yaw_deg):
     np.testing.assert_allclose(total, J_C.T @ command.F_c, atol=1e-3 * weight)
     # The feet's horizontal forces push the CoM forward, with the CoPs moved back to balance the moment.
     assert command.F_feet_W[3] + command.F_feet_W[9] == pytest.approx(command.F_c[3], rel=1e-3)
-    assert -command.F_feet_S[1] / command.F_feet_S[5] < -0.005
+    at_rest = _command(robot)
+    cop_shift = -command.F_feet_S[1] / command.F_feet_S[5] + at_rest.F_feet_S[1] / at_rest.F_feet_S[5]
+    assert cop_shift < -0.005
 
 
 def test_posture_term_changes_no_end_effector_wrench(robot):

@@ -6,6 +6,7 @@ potentials?), the closed forms of eq. (11) and the corrected eq. (14) at chosen
 points, and the library's support-polygon geometry.
 """
 
+import functools
 import math
 
 import numpy as np
@@ -27,8 +28,9 @@ from teleop_drake.haptics import (
     validate_haptic_config,
     workspace_potential,
 )
+from teleop_drake.keyframe import compute_standing_keyframe
 from teleop_drake.kinematics import FEET, HANDS, compute_robot_kinematics
-from teleop_drake.model import add_toro, load_keyframe, set_keyframe
+from teleop_drake.model import add_toro, set_keyframe
 from teleop_drake.support_polygon import (
     FootContact,
     polygon_centroid,
@@ -70,9 +72,17 @@ def plant():
     return plant
 
 
+@functools.cache
+def _keyframe_com_behind_centroid():
+    """A standing keyframe with the CoM at x = 0, 2 cm behind the paper polygon's centroid, so that
+    both potentials take part."""
+    return compute_standing_keyframe(com_x_m=0.0)
+
+
 def _set_configuration(plant, context, name: str) -> None:
-    """Named robot configurations: the keyframe, and one reaching forward near the front edge."""
-    set_keyframe(plant, context, load_keyframe())
+    """Named robot configurations: standing with the CoM at x = 0, and one reaching forward near
+    the front edge."""
+    set_keyframe(plant, context, _keyframe_com_behind_centroid())
     if name == "forward_reach":
         q = plant.GetPositions(context)
         q[4] += 0.05  # pelvis x: moves the CoM to x ~ 5 cm, 2 cm from the polygon's front edge

@@ -157,7 +157,8 @@ def test_gravity_acts_on_com_rows_only(plant, random_states):
 
 
 def test_kinematics_at_keyframe_feet_flat(plant):
-    """At the standing keyframe the soles are flat on the ground at y = -/+0.10 m, the CoM above their middle."""
+    """At the standing keyframe the soles are flat on the ground at y = -/+0.10 m, the CoM midway between
+    them over the default polygon's centroid (x = +2 cm)."""
     context = plant.CreateDefaultContext()
     set_keyframe(plant, context, load_keyframe())
     kin = compute_robot_kinematics(plant, context)
@@ -165,7 +166,7 @@ def test_kinematics_at_keyframe_feet_flat(plant):
         X_WS = kin.end_effectors[name].X_WE
         np.testing.assert_allclose(X_WS.translation(), [0.0, y, 0.0], atol=1e-5)
         np.testing.assert_allclose(X_WS.rotation().matrix()[:, 2], [0, 0, 1], atol=1e-9)
-    np.testing.assert_allclose(kin.p_WCm[:2], [0.0, 0.0], atol=1e-5)
+    np.testing.assert_allclose(kin.p_WCm[:2], [0.02, 0.0], atol=1e-5)
     assert kin.mass_kg == pytest.approx(plant.CalcTotalMass(context))
     np.testing.assert_array_equal(kin.nu, 0.0)
 
