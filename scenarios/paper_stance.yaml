@@ -5,7 +5,7 @@ name: paper_stance
 duration_s: 10.0
 controller: balancer
 stance:
-  right_foot: {x_m: 0.0, y_m: -0.10, yaw_rad: 0.0, cop_x_min_m: -0.03, cop_x_max_m: 0.07, cop_y_min_m: -0.05, cop_y_max_m: 0.05}
-  left_foot: {x_m: 0.0, y_m: 0.10, yaw_rad: 0.0, cop_x_min_m: -0.03, cop_x_max_m: 0.07, cop_y_min_m: -0.05, cop_y_max_m: 0.05}
+  right_foot: {x_m: 0.0, y_m: -0.10, yaw_rad: 0.0, cop_x_min_m: -0.03, cop_x_max_m: 0.07, cop_y_min_m: -0.04, cop_y_max_m: 0.04}
+  left_foot: {x_m: 0.0, y_m: 0.10, yaw_rad: 0.0, cop_x_min_m: -0.03, cop_x_max_m: 0.07, cop_y_min_m: -0.04, cop_y_max_m: 0.04}
 balancer:
   f_min_N: 50.0

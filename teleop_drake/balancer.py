@@ -68,7 +68,10 @@ class BalancerConfig:
             next to the hand task's own damping seen at a joint (60 N s/m at a 0.5 m lever is
             15 N m s/rad).
         f_min_N: minimum normal force per foot (50 N on TORO).
-        friction_coefficient: mu of the friction pyramid.
+        friction_coefficient: mu of the friction pyramid. 0.6: the plant's ground friction is
+            1.0 (a cone), and a pyramid |f_x|, |f_y| <= mu f_z lies inside that cone only for
+            mu <= 1 / sqrt(2) = 0.71; 0.6 leaves a margin, so the feet do not slip at a
+            corner of the pyramid.
         torsional_friction_m: |tau_z| <= this * f_z per foot.
         qp_solver: "daqp", "osqp" or "clarabel".
         qp_regularization_torque, qp_regularization_force: the QP's Q diagonal relative to
@@ -89,7 +92,7 @@ class BalancerConfig:
     posture_damping_N_m_s_per_rad: float = 6.0
     arm_joint_damping_N_m_s_per_rad: float = 1.0
     f_min_N: float = 50.0
-    friction_coefficient: float = 1.0
+    friction_coefficient: float = 0.6
     torsional_friction_m: float = 0.02
     qp_solver: str = "daqp"
     qp_regularization_torque: float = 1e-4

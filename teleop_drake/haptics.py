@@ -57,7 +57,9 @@ class HapticConfig:
     Fields:
         guidance_enabled: give cue forces and scale opposing commands [True]. False:
             damping only, and the operator's commands pass unscaled.
-        max_force_N: F_max, the cue force's magnitude at alpha = 1, N [15.0].
+        max_force_N: F_max, the cue force's magnitude at alpha = 1, N [15.0]. The force rendered
+            on each handle (cue plus damping) never exceeds it: a device's force is bounded.
+        max_torque_N_m: the bound on each handle's torque (damping only), N m [1.5].
         damping_translational_N_s_per_m: B's diagonal for the handles' linear
             velocity, N s/m [4.0].
         damping_rotational_N_m_s_per_rad: B's diagonal for the handles' angular
@@ -82,6 +84,7 @@ class HapticConfig:
 
     guidance_enabled: bool = True
     max_force_N: float = 15.0
+    max_torque_N_m: float = 1.5
     damping_translational_N_s_per_m: float = 4.0
     damping_rotational_N_m_s_per_rad: float = 0.2
     damping_sign: str = "corrected"
@@ -110,6 +113,7 @@ def validate_haptic_config(config: HapticConfig, prefix: str = "haptics") -> Non
         raise UserError(f"{prefix}.guidance_enabled must be true or false, got {config.guidance_enabled!r}")
     for name in (
         "max_force_N",
+        "max_torque_N_m",
         "damping_translational_N_s_per_m",
         "damping_rotational_N_m_s_per_rad",
         "balance_gain_mu",
@@ -401,7 +405,8 @@ def cue_forces(v_tilde: np.ndarray, alpha: float, v_m: np.ndarray, config: Hapti
 
     Returns:
         (12,) the handles' wrenches [tau; f] per hand, master frame (N m, N). A hand with
-        |v_tilde_h| = 0 gets no cue term. Per hand |F_m,h| <= F_max + |B v_m,h|.
+        |v_tilde_h| = 0 gets no cue term. Per hand the force is scaled down to at most F_max
+        and the torque to max_torque_N_m (a scaled damper still only dissipates).
     """
     sign = -1.0 if config.damping_sign == "corrected" else 1.0
     F = sign * _damping_diagonal(config) * np.asarray(v_m, float)
@@ -411,6 +416,14 @@ def cue_forces(v_tilde: np.ndarray, alpha: float, v_m: np.ndarray, config: Hapti
         norms = np.sqrt(np.einsum("ij,ij->i", vt, vt))[:, np.newaxis]
         unit = np.divide(vt, norms, out=np.zeros_like(vt), where=norms > 0.0)
         F += (config.max_force_N * alpha) * master_to_robot(unit.reshape(12), -config.master_to_robot_yaw_rad)
+    for k in range(2):
+        for part, bound in (
+            (slice(6 * k, 6 * k + 3), config.max_torque_N_m),
+            (slice(6 * k + 3, 6 * k + 6), config.max_force_N),
+        ):
+            norm = math.sqrt(float(F[part] @ F[part]))
+            if norm > bound:
+                F[part] *= bound / norm
     return F
 
 

@@ -64,6 +64,9 @@ class MasterConfig:
             pose), then coupling resumes; "stop": the first fault latches for the rest of
             the run.
         fault_recovery_s: with "hold", how long a fault stays active after its last event.
+        rearm_max_speed_m_s, rearm_max_angular_speed_rad_s: with "hold", a fault clears only
+            once both handles move slower than these (0.1 m/s, 1 rad/s: a hand at rest in a
+            person's grip); a handle still flying after a spike does not re-arm the coupling.
         time_step_s: the period of the discrete update, s.
 
     The defaults are inferred, not published (the paper and HUG's papers give the
@@ -85,6 +88,8 @@ class MasterConfig:
     operator_timeout_s: float = 0.2
     on_operator_fault: str = "hold"
     fault_recovery_s: float = 0.2
+    rearm_max_speed_m_s: float = 0.1
+    rearm_max_angular_speed_rad_s: float = 1.0
     time_step_s: float = 0.001
 
 
@@ -95,6 +100,8 @@ def validate_master_config(config: MasterConfig, prefix: str = "master") -> None
         "rotational_inertia_kg_m2",
         "max_speed_m_s",
         "operator_timeout_s",
+        "rearm_max_speed_m_s",
+        "rearm_max_angular_speed_rad_s",
         "time_step_s",
     ):
         value = getattr(config, name)
@@ -235,18 +242,35 @@ def detect_operator_fault(
     return FAULT_NONE
 
 
+def handles_at_rest(twists: np.ndarray, config: MasterConfig) -> bool:
+    """Whether both handles move slower than the re-arming speeds (twists (12,), [w; v] per arm)."""
+    t = np.asarray(twists, float).reshape(2, 2, 3)
+    return bool(
+        np.all(np.linalg.norm(t[:, 1], axis=1) <= config.rearm_max_speed_m_s)
+        and np.all(np.linalg.norm(t[:, 0], axis=1) <= config.rearm_max_angular_speed_rad_s)
+    )
+
+
 def update_fault_state(
-    code: int, last_event_s: float, detected: int, t: float, config: MasterConfig
+    code: int,
+    last_event_s: float,
+    detected: int,
+    t: float,
+    config: MasterConfig,
+    at_rest: bool = True,
 ) -> tuple[int, float]:
     """The fault state (active code, time of the last fault event) after a step that detected
     ``detected`` at time t: a detection becomes active; with "hold" a fault clears
-    fault_recovery_s after its last event, with "stop" it never clears."""
+    fault_recovery_s after its last event once the handles are ``at_rest`` (slower than the
+    re-arming speeds: coupling never resumes onto a handle still flying), with "stop" it never
+    clears."""
     if detected != FAULT_NONE:
         return detected, t
     if (
         code != FAULT_NONE
         and config.on_operator_fault == "hold"
         and t - last_event_s >= config.fault_recovery_s
+        and at_rest
     ):
         return FAULT_NONE, last_event_s
     return code, last_event_s
@@ -400,7 +424,14 @@ class HugMasterDevice(LeafSystem):
         state_next = master_step(state, F_m + F_used, config)
         sample_time = float(self.operator_sample_time_input.Eval(context)[0])
         detected = detect_operator_fault(F_h, state, state_next, t, sample_time, config)
-        code, last_event_s = update_fault_state(int(code), float(last_event_s), detected, t, config)
+        code, last_event_s = update_fault_state(
+            int(code),
+            float(last_event_s),
+            detected,
+            t,
+            config,
+            handles_at_rest(handle_twists(state_next), config),
+        )
         discrete_state.get_mutable_vector(self.device_state_index).SetFromVector(state_next)
         discrete_state.get_mutable_vector(self.fault_state_index).SetFromVector([float(code), last_event_s])
 

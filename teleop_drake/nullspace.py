@@ -219,8 +219,8 @@ class NullSpaceIntegrator(LeafSystem):
     The hand commands are limited in speed and acceleration before they are integrated, and
     the integrated poses are kept within the balancer's limits.
 
-    State (discrete, period time_step_s): the three desired poses as (p, quaternion wxyz), 21;
-    the last limited hand velocity command, 12; the limit flags, 4.
+    State (discrete, period time_step_s, one vector of 37): the three desired poses as (p,
+    quaternion wxyz), 21; the last limited hand velocity command, 12; the limit flags, 4.
     """
 
     def __init__(
@@ -239,11 +239,10 @@ class NullSpaceIntegrator(LeafSystem):
         )
         self.hand_velocity_command_input = self.DeclareVectorInputPort("hand_velocity_command", 12)
         self.desired_state_velocity_input = self.DeclareVectorInputPort("desired_state_velocity", 31)
+        # One group: the poses (21), the last limited hand command (12), the limit flags (4).
         self._poses = self.DeclareDiscreteState(
-            np.concatenate([_pose_vector(initial_poses[n]) for n in POSES])
+            np.concatenate([*(_pose_vector(initial_poses[n]) for n in POSES), np.zeros(12 + 4)])
         )
-        self._last_hand_velocity = self.DeclareDiscreteState(np.zeros(12))
-        self._limited = self.DeclareDiscreteState(np.zeros(4))
         self.support_polygon_input = self.DeclareAbstractInputPort(
             "support_polygon_W", AbstractValue.Make(np.zeros((0, 2)))
         )
@@ -284,15 +283,17 @@ class NullSpaceIntegrator(LeafSystem):
             "desired_positions_W",
             9,
             lambda context, out: out.SetFromVector(
-                context.get_discrete_state(self._poses).get_value().reshape(3, 7)[:, :3].ravel()
+                context.get_discrete_state(self._poses).get_value()[:21].reshape(3, 7)[:, :3].ravel()
             ),
             prerequisites_of_calc=state,
         )
         self.demand_limited_output = self.DeclareVectorOutputPort(
             "demand_limited",
             4,
-            lambda context, out: out.SetFromVector(context.get_discrete_state(self._limited).get_value()),
-            prerequisites_of_calc={self.discrete_state_ticket(self._limited)},
+            lambda context, out: out.SetFromVector(
+                context.get_discrete_state(self._poses).get_value()[33:37]
+            ),
+            prerequisites_of_calc=state,
         )
 
     def _calc_command(self, context, value):
@@ -314,9 +315,7 @@ class NullSpaceIntegrator(LeafSystem):
         v_h = self.hand_velocity_command_input.Eval(context)
         if not np.all(np.isfinite(v_h)):
             v_h = np.zeros(12)
-        v_h, hands_limited = limit_hand_velocity(
-            v_h, context.get_discrete_state(self._last_hand_velocity).get_value(), self._config
-        )
+        v_h, hands_limited = limit_hand_velocity(v_h, x[21:33], self._config)
         twists = (v_c, v_h[:6], v_h[6:])
         for i, twist in enumerate(twists):
             p, q = integrate_pose(x[7 * i : 7 * i + 3], x[7 * i + 3 : 7 * i + 7], twist, dt)
@@ -340,6 +339,6 @@ class NullSpaceIntegrator(LeafSystem):
         for i, X in enumerate((com, hands["right_hand"], hands["left_hand"])):
             if pose_limited[i]:
                 x[7 * i : 7 * i + 7] = _pose_vector(X)
+        x[21:33] = v_h
+        x[33:37] = [*pose_limited, float(hands_limited)]
         discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
-        discrete_state.get_mutable_vector(self._last_hand_velocity).SetFromVector(v_h)
-        discrete_state.get_mutable_vector(self._limited).SetFromVector([*pose_limited, float(hands_limited)])

@@ -43,7 +43,10 @@ class FootConfig:
             simulated robot starts from its keyframe; these must match where the
             keyframe puts the feet (checked when the diagram is built).
         cop_x_min_m, cop_x_max_m, cop_y_min_m, cop_y_max_m: the CoP rectangle S_k
-            in the sole frame (m): where the balancer lets the CoP go.
+            in the sole frame (m): where the balancer lets the CoP go. x: the paper's
+            (the polygon from -3 to +7 cm). y: +-4 cm, 1 cm inside the 10 cm wide sole (the
+            paper gives no y extent): a CoP at the sole's edge leaves the foot on the verge
+            of rolling over that edge, with no moment left to stop it.
     """
 
     x_m: float = 0.0
@@ -51,8 +54,8 @@ class FootConfig:
     yaw_rad: float = 0.0
     cop_x_min_m: float = -0.03
     cop_x_max_m: float = 0.07
-    cop_y_min_m: float = -0.05
-    cop_y_max_m: float = 0.05
+    cop_y_min_m: float = -0.04
+    cop_y_max_m: float = 0.04
 
 
 @dataclass

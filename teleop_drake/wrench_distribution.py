@@ -18,11 +18,12 @@ hands' reactions, so that b = b_0 + h is eq. (5)'s demand. The equality of eq. (
 heavily weighted cost, so that the program is always feasible: when the demanded wrench
 cannot be met, the residual A F - b is non-zero and reported instead of the solve failing.
 
-The equality's weight W = diag(w_tau I_3, I_3) puts the moment about the CoM first
-(w_tau = MOMENT_WEIGHT): when the feet cannot carry the whole wrench, what is left unmet is
-the horizontal force (the CoM then accelerates as the CoP at the edge of the foot allows: the
-ankle strategy at its limit), not the moment, which would turn the whole robot about a foot's
-edge and tip it.
+The equality's weight W = diag(w_tau, w_tau, 1, 1, 1, 1) puts the tipping moments about the
+CoM (roll and pitch) first (w_tau = MOMENT_WEIGHT): when the feet cannot carry the whole
+wrench, what is left unmet is the horizontal force (the CoM then accelerates as the CoP at
+the edge of the foot allows: the ankle strategy at its limit), not the moment, which would
+turn the whole robot about a foot's edge and tip it. The yaw moment keeps weight 1: a feet
+pair can make it only with opposed friction forces, and asking those hard makes the feet slip.
 
 Balance before the hands. While the feet can carry the whole demand, s = 1 and the program
 is the paper's. When they cannot (a hand pulling the robot over), dropping a newton of the
@@ -54,7 +55,7 @@ from teleop_drake.errors import UserError
 
 _perf_counter = time.perf_counter
 
-#: w_tau: a newton metre of unmet moment about the CoM costs as much as 10 N of unmet force
+#: w_tau: a newton metre of unmet roll or pitch moment about the CoM costs as much as 10 N of unmet force
 #: (the moment arm of a force at the CoM about the feet is about 1 m: this is 10x that).
 MOMENT_WEIGHT = 100.0
 #: w_h: the cost of a newton of the hands' wrench the feet do not carry, relative to one of the
@@ -179,7 +180,7 @@ class WrenchDistributionQP:
         self._cost_evaluator = self._cost.evaluator()
         # The variables are the program's only ones, in order: get_x_val() is (F, s).
         assert self.prog.num_vars() == n
-        self._W = np.array([MOMENT_WEIGHT] * 3 + [1.0] * 3)
+        self._W = np.array([MOMENT_WEIGHT, MOMENT_WEIGHT, 1.0, 1.0, 1.0, 1.0])
         self._H = np.zeros((n, n))
         self._g = np.zeros(n)
         solvers = {"daqp": DaqpSolver, "osqp": OsqpSolver, "clarabel": ClarabelSolver}

@@ -452,10 +452,17 @@ def test_damping_passivity():
         # The damping part: the force minus the cue part (the force at alpha = 0 has no cue).
         powers_c.append(cue_forces(v_tilde, 0.0, v_m, corrected) @ v_m)
         powers_p.append(cue_forces(v_tilde, 0.0, v_m, printed) @ v_m)
-        np.testing.assert_allclose(
-            cue_forces(v_tilde, 0.6, v_m, corrected) - cue_forces(v_tilde, 0.6, np.zeros(12), corrected),
-            cue_forces(v_tilde, 0.0, v_m, corrected),
-        )
+        total = (
+            cue_forces(v_tilde, 0.6, np.zeros(12), corrected) + cue_forces(v_tilde, 0.0, v_m, corrected)
+        ).reshape(2, 2, 3)
+        if (
+            np.linalg.norm(total[:, 1], axis=1).max() < corrected.max_force_N
+            and np.linalg.norm(total[:, 0], axis=1).max() < corrected.max_torque_N_m
+        ):  # within the device's bounds, the cue and the damping add up
+            np.testing.assert_allclose(
+                cue_forces(v_tilde, 0.6, v_m, corrected) - cue_forces(v_tilde, 0.6, np.zeros(12), corrected),
+                cue_forces(v_tilde, 0.0, v_m, corrected),
+            )
     assert max(powers_c) <= 0.0 and min(powers_c) < -1e-3
     assert min(powers_p) >= 0.0 and max(powers_p) > 1e-3
 
@@ -628,3 +635,16 @@ def test_balance_potential_unchanged_by_a_tiny_foot_yaw(paper_polygon, yaw):
         H, g = balance_potential(np.array(p), yawed, 1.0, CLAMP)
         assert H == pytest.approx(H0, rel=0.01)
         assert np.linalg.norm(g - g0) <= 0.01 * np.linalg.norm(g0)
+
+
+def test_rendered_force_never_exceeds_the_device_bounds():
+    """Whatever the handle speed and alpha, each handle's force (cue plus damping) is at most F_max
+    and its torque at most max_torque_N_m, and the bounded damping still only removes energy."""
+    rng = np.random.default_rng(5)
+    cfg = HapticConfig()
+    for _ in range(200):
+        v_m = rng.normal(size=12) * rng.uniform(0.0, 20.0)
+        F = cue_forces(rng.normal(size=12), rng.uniform(0.0, 1.0), v_m, cfg).reshape(2, 2, 3)
+        assert np.linalg.norm(F[:, 1], axis=1).max() <= cfg.max_force_N * (1 + 1e-12)
+        assert np.linalg.norm(F[:, 0], axis=1).max() <= cfg.max_torque_N_m * (1 + 1e-12)
+        assert cue_forces(np.zeros(12), 0.0, v_m, cfg) @ v_m <= 0.0

@@ -163,8 +163,9 @@ def test_clutched_arm_is_not_coupled_but_moves():
 def test_non_finite_operator_force_is_fault_1_and_state_stays_finite():
     """A NaN operator force: fault 1, the state stays finite (zero operator force is used,
     the haptic force still acts), both coupled twists are zero; with "hold" the coupling
-    resumes fault_recovery_s after the force is finite again."""
-    F = arm_wrench([0, 0, 0, 5.0, 0, 0], [0, 0, 0, 0, 5.0, 0])
+    resumes fault_recovery_s after the force is finite again (the handles then move at about
+    0.07 m/s, slower than the re-arming speed)."""
+    F = arm_wrench([0, 0, 0, 0.2, 0, 0], [0, 0, 0, 0, 0.2, 0])
     device, simulator, context = fixed_device(operator_force=F)
     advance_with_fresh_samples(device, simulator, context, 0.05)
     assert np.all(device.coupled_handle_twists_output.Eval(context)[[3, 10]] > 0)
@@ -190,6 +191,29 @@ def test_non_finite_operator_force_is_fault_1_and_state_stays_finite():
     )
     assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
     assert np.all(device.coupled_handle_twists_output.Eval(context)[[3, 10]] > 0)
+
+
+def test_fault_does_not_rearm_while_a_handle_still_moves_fast():
+    """After a fault, with "hold", the coupling stays off past fault_recovery_s while a handle moves
+    faster than rearm_max_speed_m_s, and resumes once friction has slowed it below that speed."""
+    F = arm_wrench([0, 0, 0, 3.0, 0, 0], [0, 0, 0, 0, 0, 0])  # 1 m/s at steady state (b = 3 N s/m)
+    device, simulator, context = fixed_device(operator_force=F)
+    advance_with_fresh_samples(device, simulator, context, 1.5)
+    bad = F.copy()
+    bad[3] = np.inf
+    device.operator_force_input.FixValue(context, bad)
+    advance_with_fresh_samples(device, simulator, context, 1.51)
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NON_FINITE_FORCE
+    device.operator_force_input.FixValue(context, np.zeros(12))
+    config = device.model_config(context)
+    advance_with_fresh_samples(device, simulator, context, 1.51 + 2 * config.fault_recovery_s)
+    speed = np.linalg.norm(device.handle_twists_output.Eval(context)[3:6])
+    assert speed > config.rearm_max_speed_m_s
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NON_FINITE_FORCE
+    # Friction alone: v(t) = v0 exp(-b t / m); below 0.1 m/s within about 2.5 s of the fault.
+    advance_with_fresh_samples(device, simulator, context, 1.51 + 3.5)
+    assert np.linalg.norm(device.handle_twists_output.Eval(context)[3:6]) <= config.rearm_max_speed_m_s
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
 
 
 def test_stop_policy_latches():

@@ -63,7 +63,7 @@ def test_first_term_realises_the_hand_command_with_feet_fixed(kin):
 def test_switch_off_keeps_only_the_first_term(kin):
     """With the null-space balancer off, v_c is the first term alone whatever nu_des is."""
     rng = np.random.default_rng(3)
-    v_h, nu_des = rng.normal(size=12) * 0.1, rng.normal(size=31)
+    v_h, nu_des = rng.normal(size=12) * 0.01, rng.normal(size=31)  # below the CoM speed cap
     on, first_on, null_on = com_velocity_command(kin, v_h, nu_des, NullSpaceConfig(enabled=True, gain=0.01))
     off, first_off, null_off = com_velocity_command(kin, v_h, nu_des, NullSpaceConfig(enabled=False))
     np.testing.assert_allclose(off, first_off)
@@ -94,7 +94,8 @@ def test_integrate_pose_matches_exponential():
 
 
 def test_integrator_system_integrates_hand_commands(kin):
-    """A constant hand command for N steps moves that desired hand by N dt v; feet-fixed CoM follows eq. (19)."""
+    """A constant hand command for N steps moves that desired hand by the integral of the command
+    as the acceleration limit ramps it up (v_k = min(v, k a dt)); the feet-fixed CoM follows eq. (19)."""
     poses = {
         "com": kin.X_WC,
         "right_hand": kin.end_effectors["right_hand"].X_WE,
@@ -112,7 +113,9 @@ def test_integrator_system_integrates_hand_commands(kin):
         update = system.EvalUniquePeriodicDiscreteUpdate(context)
         context.get_mutable_discrete_state().SetFrom(update)  # re-fetched: notifies dependents
     right = system.pose_outputs["right_hand"].Eval(context).translation()
-    np.testing.assert_allclose(right - poses["right_hand"].translation(), [0.005, 0.0, 0.0], atol=1e-12)
+    dt, a = 0.001, NullSpaceConfig().max_hand_acceleration_m_s2
+    expected = sum(min(0.05, k * a * dt) for k in range(1, 101)) * dt
+    np.testing.assert_allclose(right - poses["right_hand"].translation(), [expected, 0.0, 0.0], atol=1e-12)
     com = system.pose_outputs["com"].Eval(context).translation()
     np.testing.assert_allclose(com - poses["com"].translation(), 100 * 0.001 * v_c[3:], atol=1e-12)
     assert v_c[3] > 0  # reaching forward pulls the CoM forward with the feet fixed
