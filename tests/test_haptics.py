@@ -452,12 +452,13 @@ def test_damping_passivity():
         # The damping part: the force minus the cue part (the force at alpha = 0 has no cue).
         powers_c.append(cue_forces(v_tilde, 0.0, v_m, corrected) @ v_m)
         powers_p.append(cue_forces(v_tilde, 0.0, v_m, printed) @ v_m)
-        total = (
-            cue_forces(v_tilde, 0.6, np.zeros(12), corrected) + cue_forces(v_tilde, 0.0, v_m, corrected)
-        ).reshape(2, 2, 3)
-        if (
-            np.linalg.norm(total[:, 1], axis=1).max() < corrected.max_force_N
-            and np.linalg.norm(total[:, 0], axis=1).max() < corrected.max_torque_N_m
+        B = [corrected.damping_rotational_N_m_s_per_rad] * 3 + [corrected.damping_translational_N_s_per_m] * 3
+        damping = (-np.array(B * 2) * v_m).reshape(2, 2, 3)
+        total = cue_forces(v_tilde, 0.6, np.zeros(12), corrected).reshape(2, 2, 3) + damping
+        if all(
+            np.linalg.norm(f[:, 1], axis=1).max() < corrected.max_force_N
+            and np.linalg.norm(f[:, 0], axis=1).max() < corrected.max_torque_N_m
+            for f in (total, damping)
         ):  # within the device's bounds, the cue and the damping add up
             np.testing.assert_allclose(
                 cue_forces(v_tilde, 0.6, v_m, corrected) - cue_forces(v_tilde, 0.6, np.zeros(12), corrected),
