@@ -54,7 +54,7 @@ class CommandLimitsConfig:
         com_margin_m: the desired CoM stays this far inside every support-polygon edge [0.02].
         max_com_position_error_m: the desired CoM is at most this far from the CoM [0.02].
         max_com_tilt_rad: the desired CoM frame turns at most this far from its initial
-            orientation [0.35].
+            orientation [0.8: a far reach needs the pelvis pitched by about 0.5 rad].
         max_hand_position_error_m: a desired hand position is at most this far from the hand [0.05].
         max_hand_rotation_error_rad: a desired hand orientation is at most this far from the
             hand's [0.3].
@@ -67,7 +67,7 @@ class CommandLimitsConfig:
 
     com_margin_m: float = 0.02
     max_com_position_error_m: float = 0.02
-    max_com_tilt_rad: float = 0.35
+    max_com_tilt_rad: float = 0.8
     max_hand_position_error_m: float = 0.03
     max_hand_rotation_error_rad: float = 0.3
     max_hand_reach_m: float = 1.0
