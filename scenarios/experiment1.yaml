@@ -15,9 +15,6 @@ teleop:
     right:
       - {start_s: 0.5, goal_velocity_m_s: [0.03, 0.0, 0.0], stop_when_cue_force_above_N: 6.0}
   haptics:
-    # The hand-to-CoM workspace limit (eq. 13-14) set short of this arm's full stretch.
-    hand_limit_m: 0.9
-    hand_activation_distance_m: 0.8
     guidance_enabled: false
   nullspace:
     enabled: false

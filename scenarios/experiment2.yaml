@@ -17,9 +17,6 @@ teleop:
     left:
       - {start_s: 0.5, goal_velocity_m_s: [0.0, 0.0, 0.0], follow_cue_gain_m_per_N_s: 0.005}
   haptics:
-    # The hand-to-CoM workspace limit (eq. 13-14) set short of this arm's full stretch.
-    hand_limit_m: 0.9
-    hand_activation_distance_m: 0.8
     guidance_enabled: true
   nullspace:
     enabled: false

@@ -17,14 +17,6 @@ teleop:
     left:
       - {start_s: 0.5, goal_velocity_m_s: [0.03, 0.0, 0.0], stop_when_cue_force_above_N: 6.0}
   haptics:
-    # The hand-to-CoM workspace limit (eq. 13-14) set short of this arm's full stretch.
-    hand_limit_m: 0.9
-    hand_activation_distance_m: 0.8
     guidance_enabled: true
   nullspace:
     enabled: true
-    gain: 0.1
-    max_com_speed_m_s: 0.03
-    # Saturating the null-space term's pelvis rotation harder (0.2 -> 0.05 rad/s)
-    # stopped a pitch chatter that cost the robot its balance at full reach.
-    max_com_angular_speed_rad_s: 0.05

@@ -13,11 +13,6 @@ teleop:
     random_bandwidth_hz: 3.0
     seed: 0
   haptics:
-    hand_limit_m: 0.9
-    hand_activation_distance_m: 0.8
     guidance_enabled: true
   nullspace:
     enabled: true
-    gain: 0.1
-    max_com_speed_m_s: 0.03
-    max_com_angular_speed_rad_s: 0.05

@@ -9,5 +9,3 @@ teleop:
   enabled: true
   operator: interactive
   haptics:
-    hand_limit_m: 0.9
-    hand_activation_distance_m: 0.8

@@ -8,7 +8,4 @@ teleop:
   operator: replay
   replay_file: output/experiment3/operator_log.npz
   haptics:
-    hand_limit_m: 0.9
-    hand_activation_distance_m: 0.8
   nullspace:
-    max_com_angular_speed_rad_s: 0.05

@@ -72,9 +72,10 @@ class HapticConfig:
             linearly from 0 at this distance (m) from edge i to 1 at the edge [0.02].
         hand_potential_start_m: d_s, the hand-to-CoM distance at which the workspace
             potential starts, m [0.55].
-        hand_limit_m: d_th, the hand-to-CoM distance limit, m [0.95].
+        hand_limit_m: d_th, the hand-to-CoM distance limit, m [0.9: short of this arm's full
+            stretch, where the hand tasks become singular].
         hand_activation_distance_m: each hand's alpha rises linearly from 0 at this
-            hand-to-CoM distance (m) to 1 at hand_limit_m [0.85].
+            hand-to-CoM distance (m) to 1 at hand_limit_m [0.8].
         potential_clamp_fraction: the barriers' argument s (1 at the limit) is clamped at
             1 - this, i.e. the tan argument at (1 - this) pi/2; beyond it the potential
             continues linearly so that it and its gradient stay finite [0.02].
@@ -92,8 +93,8 @@ class HapticConfig:
     workspace_gain_rho: float = 1.0
     polygon_activation_distance_m: float = 0.02
     hand_potential_start_m: float = 0.55
-    hand_limit_m: float = 0.95
-    hand_activation_distance_m: float = 0.85
+    hand_limit_m: float = 0.9
+    hand_activation_distance_m: float = 0.8
     potential_clamp_fraction: float = 0.02
     master_to_robot_yaw_rad: float = 0.0
 
