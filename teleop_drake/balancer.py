@@ -40,6 +40,7 @@ from teleop_drake.command_limits import (
 from teleop_drake.errors import UserError
 from teleop_drake.kinematics import FEET, HANDS, RobotKinematics
 from teleop_drake.model import actuated_joint_indices
+from teleop_drake.support_polygon import signed_distance_to_edges
 from teleop_drake.wrench_distribution import (
     CopRectangle,
     WrenchDistributionQP,
@@ -228,6 +229,17 @@ class BalancerCommand:
     hand_wrench_scale: float = 1.0
 
 
+def hand_share_limit(p_WCm_xy: np.ndarray, polygon_W: np.ndarray, com_margin_m: float) -> float:
+    """The most of the hands' wrenches the feet may carry, in [0, 1]: 1 while the CoM is at least
+    com_margin_m inside every polygon edge, falling linearly to 0 at the edge. The hands' springs
+    pull on the CoM (eq. 5 carries their reaction); near an edge balance comes first and they
+    give way, whatever the QP could still carry."""
+    if com_margin_m <= 0:
+        return 1.0
+    distance = float(np.min(signed_distance_to_edges(polygon_W, p_WCm_xy)))
+    return min(max(distance / com_margin_m, 0.0), 1.0)
+
+
 def compute_balancer_command(
     kin: RobotKinematics,
     X_WCd: RigidTransform,
@@ -294,7 +306,15 @@ class _BalancerLaw:
         mask = np.zeros(len(self.joint_index), bool) if arm_joints is None else np.asarray(arm_joints, bool)
         self.joint_damping = config.arm_joint_damping_N_m_s_per_rad * mask
 
-    def command(self, kin: RobotKinematics, desired, desired_M, qp: WrenchDistributionQP, q_posture):
+    def command(
+        self,
+        kin: RobotKinematics,
+        desired,
+        desired_M,
+        qp: WrenchDistributionQP,
+        q_posture,
+        hand_share_max: float = 1.0,
+    ):
         """desired: X_WCd, X_WRd, X_WLd; desired_M: the same as nested lists (GetAsMatrix4().tolist())."""
         ees = kin.end_effectors
         right_hand, left_hand = ees["right_hand"], ees["left_hand"]
@@ -359,7 +379,7 @@ class _BalancerLaw:
         ).reshape(6, 12)
         # fmt: on
 
-        solution = qp.solve(A, b, qp.default_wrenches(weight_N), h)
+        solution = qp.solve(A, b, qp.default_wrenches(weight_N), h, hand_share_max)
 
         # The foot wrenches in the world; w = [-F_r,W; -F_l,W; s W_right; s W_left] for Jbar^T w:
         # the hands apply the share s of their wrenches that the feet carry.
@@ -739,13 +759,20 @@ class ComplianceBalancer(LeafSystem):
 
     def _calc_command(self, context, value):
         poses, matrices, _, _, _ = self._poses_cache.Eval(context)
+        kin = self.robot_kinematics_input.Eval(context)
+        share = 1.0
+        if self.support_polygon_input.HasValue(context):
+            polygon = self.support_polygon_input.Eval(context)
+            if len(polygon) >= 3:
+                share = hand_share_limit(kin.p_WCm[:2], polygon, self._config.limits.com_margin_m)
         value.set_value(
             self._law.command(
-                self.robot_kinematics_input.Eval(context),
+                kin,
                 poses,
                 matrices,
                 self._qp,
                 context.get_numeric_parameter(self._q_posture).value(),
+                share,
             )
         )
 

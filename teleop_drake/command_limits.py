@@ -15,7 +15,9 @@ integrates (so that a limited demand does not wind up). The limits, each a physi
   centroid (5 cm) and a little more, so that a CoM off centre is still pulled back at full
   strength;
 - the desired CoM frame (the pelvis) is tilted at most ``max_com_tilt_rad`` from its initial
-  orientation;
+  orientation, and the desired CoM is at most ``max_com_height_change_m`` above or below its
+  initial height: the null-space law raises the CoM toward far hands, and the legs, bent at
+  the keyframe (knees 0.7 rad), would stretch to their singularity;
 - a desired hand position is at most ``max_hand_position_error_m`` from the hand, and its
   orientation at most ``max_hand_rotation_error_rad`` from the hand's: the hand spring (800
   N/m, 20 N m/rad) then pulls with at most 40 N and 6 N m, and a target the hand cannot reach
@@ -53,6 +55,8 @@ class CommandLimitsConfig:
     Fields:
         com_margin_m: the desired CoM stays this far inside every support-polygon edge [0.02].
         max_com_position_error_m: the desired CoM is at most this far from the CoM [0.02].
+        max_com_height_change_m: the desired CoM is at most this far above or below its initial
+            height [0.02].
         max_com_tilt_rad: the desired CoM frame turns at most this far from its initial
             orientation [0.8: a far reach needs the pelvis pitched by about 0.5 rad].
         max_hand_position_error_m: a desired hand position is at most this far from the hand [0.05].
@@ -67,6 +71,7 @@ class CommandLimitsConfig:
 
     com_margin_m: float = 0.02
     max_com_position_error_m: float = 0.02
+    max_com_height_change_m: float = 0.02
     max_com_tilt_rad: float = 0.8
     max_hand_position_error_m: float = 0.03
     max_hand_rotation_error_rad: float = 0.3
@@ -79,6 +84,7 @@ def validate_command_limits_config(config: CommandLimitsConfig, prefix: str = "l
     """Raises UserError naming ``{prefix}.{field}`` and its value when a bound is not positive."""
     for name in (
         "max_com_position_error_m",
+        "max_com_height_change_m",
         "max_com_tilt_rad",
         "max_hand_position_error_m",
         "max_hand_rotation_error_rad",
@@ -162,14 +168,15 @@ def limit_com_pose(
     X_WCd: RigidTransform,
     p_WCm: np.ndarray,
     polygon_W: np.ndarray | None,
-    R_WC0: RotationMatrix,
+    X_WC0: RigidTransform,
     config: CommandLimitsConfig,
 ) -> tuple[RigidTransform, bool]:
     """(the desired CoM frame pose within the limits, whether a limit acted).
 
     p_WCm: the CoM (3,), m. polygon_W: the support polygon (N, 2), or None (no polygon limit).
-    R_WC0: the CoM frame's initial orientation (the tilt limit's reference).
+    X_WC0: the CoM frame's initial pose (the tilt and height limits' reference).
     """
+    R_WC0 = X_WC0.rotation()
     # The leash first, then the polygon: a CoM outside the inner polygon is pulled back into it.
     p = np.array(X_WCd.translation())
     error, limited = clamp_norm(p - p_WCm, config.max_com_position_error_m)
@@ -183,6 +190,11 @@ def limit_com_pose(
         if moved:
             p[:2] = p_xy
             limited = True
+    z0 = X_WC0.translation()[2]
+    z = min(max(p[2], z0 - config.max_com_height_change_m), z0 + config.max_com_height_change_m)
+    if z != p[2]:
+        p[2] = z
+        limited = True
     R, turned = limit_rotation(X_WCd.rotation(), R_WC0, config.max_com_tilt_rad)
     if not limited and not turned:
         return X_WCd, False
@@ -229,10 +241,10 @@ def limit_desired_poses(
 
     X_WC, p_WCm, X_WH: where the CoM frame, the CoM and the hands are now. polygon_W: the support
     polygon (N, 2) or None. X_C0: the initial poses, "com" (X_WC0: its orientation is the tilt
-    limit's reference) and per hand its pose in the initial CoM frame (X_C0H0, the centre of its
+    and height limits' reference) and per hand its pose in the initial CoM frame (X_C0H0, the centre of its
     workspace, carried along with the CoM frame X_WC).
     """
-    com, com_limited = limit_com_pose(X_WCd, p_WCm, polygon_W, X_C0["com"].rotation(), config)
+    com, com_limited = limit_com_pose(X_WCd, p_WCm, polygon_W, X_C0["com"], config)
     hands, flags = {}, [float(com_limited)]
     for name in ("right_hand", "left_hand"):
         hands[name], hand_limited = limit_hand_pose(X_WHd[name], X_WH[name], p_WCm, X_WC @ X_C0[name], config)

@@ -460,6 +460,7 @@ def compute_haptics(
     handle_twists: np.ndarray,
     coupled_handle_twists: np.ndarray,
     config: HapticConfig,
+    desired_positions_W: np.ndarray | None = None,
 ) -> HapticResult:
     """Everything the HapticFeedback system outputs, for one instant.
 
@@ -468,6 +469,14 @@ def compute_haptics(
         handle_twists: (12,) the handles' twists, master frame (for the damping).
         coupled_handle_twists: (12,) the same with a clutched arm zeroed (the command).
         config: the settings.
+        desired_positions_W: (9,) the desired CoM, right and left hand positions (world, m),
+            or None. Given, nu_des (and the guidance directions along it) is minus the
+            potentials' gradient at the desired positions, through the robot's Jacobians:
+            the null-space law then descends the potentials on the poses it integrates,
+            without the balancer's tracking lag inside that loop (with the gradient taken at
+            the measured state, the steep barriers and that lag made a 1 Hz limit cycle at
+            full reach). The potentials, alpha and the edge distances are always the
+            measured state's.
     """
     clamp = config.potential_clamp_fraction
     H_b, dHb, edge_d = _balance_terms(
@@ -488,6 +497,17 @@ def compute_haptics(
         config.hand_activation_distance_m,
         config.hand_limit_m,
     )
+    if desired_positions_W is not None and np.all(np.isfinite(desired_positions_W)):
+        p = np.asarray(desired_positions_W, float).reshape(3, 3)
+        _, dHb, _ = _balance_terms(p[0, :2], np.asarray(vertices, float), config.balance_gain_mu, clamp)
+        _, dHd, _ = _workspace_terms(
+            p[0],
+            p[1:],
+            config.hand_potential_start_m,
+            config.hand_limit_m,
+            config.workspace_gain_rho,
+            clamp,
+        )
     nu_des = _desired_state_velocity(kin, dHb, dHd)
     v_tilde = guidance_directions(kin, nu_des)
     v_robot = master_to_robot(coupled_handle_twists, config.master_to_robot_yaw_rad)
@@ -521,6 +541,7 @@ class HapticFeedback(LeafSystem):
         - support_polygon_W
         - handle_twists
         - coupled_handle_twists
+        - desired_positions_W
         output_ports:
         - hand_velocity_command
         - feedback_force
@@ -538,6 +559,9 @@ class HapticFeedback(LeafSystem):
             frame (world rotated by R_k^T), rad/s and m/s.
         coupled_handle_twists: 12, the same but zero for a clutched arm or during an
             operator fault: what the robot's hands should follow.
+        desired_positions_W: 9, the desired CoM, right and left hand positions (world, m), from
+            the null-space integrator's state; optional: when connected, nu_des and the
+            guidance directions are taken at these positions (compute_haptics).
         hand_velocity_command: 12, v_h, robot world frame (rad/s, m/s): R_k times the
             coupled twists, scaled by (1 - alpha) per hand where they oppose the guidance
             (eq. 22); with guidance off, R_k times the coupled twists unscaled.
@@ -549,7 +573,7 @@ class HapticFeedback(LeafSystem):
         guidance_direction: 12, v_tilde (eq. 21 corrected), robot world frame.
         desired_state_velocity: 31, nu_des (eq. 16), paper coordinates nu.
 
-    All outputs come from one cache entry that depends on the four inputs only.
+    All outputs come from one cache entry that depends on the inputs only.
     """
 
     def __init__(self, config: HapticConfig):
@@ -564,11 +588,13 @@ class HapticFeedback(LeafSystem):
         )
         self.handle_twists_input = self.DeclareVectorInputPort("handle_twists", 12)
         self.coupled_handle_twists_input = self.DeclareVectorInputPort("coupled_handle_twists", 12)
+        self.desired_positions_input = self.DeclareVectorInputPort("desired_positions_W", 9)
         inputs = (
             self.robot_kinematics_input,
             self.support_polygon_input,
             self.handle_twists_input,
             self.coupled_handle_twists_input,
+            self.desired_positions_input,
         )
         self._result_cache = self.DeclareCacheEntry(
             description="haptic feedback",
@@ -609,6 +635,9 @@ class HapticFeedback(LeafSystem):
                 self.handle_twists_input.Eval(context),
                 self.coupled_handle_twists_input.Eval(context),
                 self._config,
+                self.desired_positions_input.Eval(context)
+                if self.desired_positions_input.HasValue(context)
+                else None,
             )
         )
 

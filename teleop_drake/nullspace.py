@@ -41,12 +41,13 @@ class NullSpaceConfig:
         enabled: add the null-space balancing term (False: the CoM follows only the
             first term of eq. 19, the motion the hand commands imply).
         gain: k, scales nu_des (m^2/s per unit potential gradient, since nu_des is a gradient).
-        max_com_speed_m_s: the null-space term's CoM linear speed is saturated at this.
-        max_com_angular_speed_rad_s: and its angular speed at this.
+        max_com_speed_m_s, max_com_angular_speed_rad_s: the null-space term is scaled down (as a
+            whole: its direction is kept) until its CoM linear speed and its angular speed are
+            at most these.
         max_com_command_speed_m_s, max_com_command_angular_speed_rad_s: the whole v_c (both
-            terms) is saturated at these (5 cm/s, 0.2 rad/s). The first term moves the CoM
+            terms) is scaled down as a whole to these (2 cm/s, 0.2 rad/s). The first term moves the CoM
             with the hands (about 0.36 m/s per m/s of one hand): a fast hand would move the
-            desired CoM faster than the robot can follow on its feet. 5 cm/s is below what
+            desired CoM faster than the robot can follow on its feet. 2 cm/s is well below what
             the capture point allows with the CoM 2 cm inside an edge (3.2 rad/s x 2 cm =
             6.4 cm/s, balance-bounds.md).
         integrate_com_orientation: integrate the angular part of v_c into the desired CoM
@@ -112,17 +113,26 @@ def com_velocity_command(
     if config.enabled and config.gain > 0:
         scaled = config.gain * nu_des
         nu_null = scaled - J.T @ np.linalg.solve(JJt, J @ scaled)
-        null = nu_null[:6].copy()
-        speed = np.linalg.norm(null[3:])
-        if speed > config.max_com_speed_m_s:
-            null[3:] *= config.max_com_speed_m_s / speed
-        turn = np.linalg.norm(null[:3])
-        if turn > config.max_com_angular_speed_rad_s:
-            null[:3] *= config.max_com_angular_speed_rad_s / turn
+        null = nu_null[:6] * _twist_scale(
+            nu_null[:6], config.max_com_speed_m_s, config.max_com_angular_speed_rad_s
+        )
     v_c = first + null
-    v_c[:3] = clamp_norm(v_c[:3], config.max_com_command_angular_speed_rad_s)[0]
-    v_c[3:] = clamp_norm(v_c[3:], config.max_com_command_speed_m_s)[0]
+    v_c *= _twist_scale(v_c, config.max_com_command_speed_m_s, config.max_com_command_angular_speed_rad_s)
     return v_c, first, null
+
+
+def _twist_scale(twist: np.ndarray, max_speed: float, max_angular_speed: float) -> float:
+    """The factor (<= 1) that brings a twist [w; v] within both speed limits, applied to the whole
+    twist: the null-space motion is a coupled 6-D motion (the pelvis turns so that the CoM can
+    move with the hands and feet held), and saturating its parts apart would change its direction."""
+    speed = math.sqrt(float(twist[3:] @ twist[3:]))
+    turn = math.sqrt(float(twist[:3] @ twist[:3]))
+    scale = 1.0
+    if speed > max_speed:
+        scale = max_speed / speed
+    if turn * scale > max_angular_speed:
+        scale = max_angular_speed / turn
+    return scale
 
 
 def limit_hand_velocity(

@@ -152,6 +152,7 @@ def add_teleop_systems(
     builder.Connect(balancing.support_polygon.support_polygon_output, integrator.support_polygon_input)
     builder.Connect(haptics.GetOutputPort("hand_velocity_command"), integrator.hand_velocity_command_input)
     builder.Connect(haptics.GetOutputPort("desired_state_velocity"), integrator.desired_state_velocity_input)
+    builder.Connect(integrator.desired_positions_output, haptics.GetInputPort("desired_positions_W"))
     balancer = balancing.balancer
     builder.Connect(integrator.pose_outputs["com"], balancer.desired_com_pose_input)
     hand_command_offset = pelvis_push = None

@@ -171,7 +171,8 @@ class WrenchDistributionQP:
         for k, cop in enumerate(self.cops):
             C, lb, ub = foot_constraints(cop, f_min_N, mu, mu_torsion_m)
             self.prog.AddLinearConstraint(C, lb, ub, self.F[6 * k : 6 * k + 6])
-        self.prog.AddBoundingBoxConstraint(0.0, 1.0, self.s)
+        self._s_bounds = self.prog.AddBoundingBoxConstraint(0.0, 1.0, self.s)
+        self._s_max = 1.0
         q = np.tile(np.r_[[regularization_torque] * 3, [regularization_force] * 3], len(self.cops))
         self.Q = np.diag(q)
         n = len(self.F) + 1
@@ -206,11 +207,20 @@ class WrenchDistributionQP:
         return F_def
 
     def solve(
-        self, A: np.ndarray, b: np.ndarray, F_def: np.ndarray, hand_wrench: np.ndarray | None = None
+        self,
+        A: np.ndarray,
+        b: np.ndarray,
+        F_def: np.ndarray,
+        hand_wrench: np.ndarray | None = None,
+        hand_share_max: float = 1.0,
     ) -> WrenchSolution:
-        """Solves with the equality A F = b + s h weighted by 1, the regulariser Q toward F_def, and
-        the hands' share s (module docstring). b: b_0 (6,), what the balance needs at the CoM;
-        hand_wrench: h (6,), the hands' reactions at the CoM (None: no hands, s = 1)."""
+        """Solves with the equality A F = b + s h weighted by W, the regulariser Q toward F_def, and
+        the hands' share s in [0, hand_share_max] (module docstring). b: b_0 (6,), what the balance
+        needs at the CoM; hand_wrench: h (6,), the hands' reactions at the CoM (None: no hands)."""
+        s_max = min(max(float(hand_share_max), 0.0), 1.0)
+        if s_max != self._s_max:
+            self._s_bounds.evaluator().UpdateUpperBound([s_max])
+            self._s_max = s_max
         A = np.asarray(A, float)
         b = np.asarray(b, float)
         h = np.zeros(6) if hand_wrench is None else np.asarray(hand_wrench, float)
@@ -251,10 +261,10 @@ class WrenchDistributionQP:
         if success:
             status = 0
             x = result.get_x_val()
-            F, scale = x[:n], min(max(float(x[n]), 0.0), 1.0)
+            F, scale = x[:n], min(max(float(x[n]), 0.0), s_max)
         else:
             status = int(result.get_solution_result().value) or 1
-            F, scale = F_def.copy(), 1.0
+            F, scale = F_def.copy(), s_max
         residual = A @ F
         residual -= b
         residual -= scale * h
