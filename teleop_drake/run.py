@@ -277,7 +277,10 @@ def summarize(
     it ("lost_balance", "contact_lost", "fell", "non_finite_state", "simulation_error",
     "operator_fault"). lost_balance, contact_lost, fell (with their *_time_s, the first
     time, s): see :class:`BalanceEvents`; each is told whether or not it stopped the run.
-    balanced: none of the three happened.
+    balanced: none of the three happened. demand_limited (with its first time and the fraction
+    of samples): a limit of teleop_drake.command_limits changed a desired pose (a demand the robot
+    could not meet was limited, not obeyed). hand_wrench_scale_min: the least share of the hands'
+    wrenches the feet carried.
     """
     weight = systems.weight_N
     force = arrays["contact_force_on_robot_W_N"]
@@ -322,6 +325,16 @@ def summarize(
         summary["qp_solve_us_p99"] = float(np.percentile(solve_us, 99))
         summary["qp_failures"] = int(np.count_nonzero(arrays["qp_status"][:, 0]))
         summary["wrench_residual_max"] = float(np.abs(arrays["wrench_residual"]).max())
+        # Demands the robot could not meet, limited instead of obeyed (teleop_drake.command_limits).
+        limited = arrays["demand_limited"].max(axis=1) > 0
+        if "command_limited" in arrays:
+            limited |= arrays["command_limited"][:, :3].max(axis=1) > 0
+        summary["demand_limited"] = bool(limited.any())
+        summary["demand_limited_time_s"] = (
+            float(arrays["time_s"][limited.argmax()]) if limited.any() else None
+        )
+        summary["demand_limited_fraction"] = float(limited.mean()) if len(limited) else 0.0
+        summary["hand_wrench_scale_min"] = float(arrays["hand_wrench_scale"].min())
         settled = arrays["time_s"] >= 0.05  # contact forces build up over the first steps
         summary["min_foot_normal_force_N"] = float(
             np.min(arrays["foot_normal_forces_N"][settled], initial=np.inf)
@@ -556,6 +569,12 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             write_figures(arrays, output_dir, scenario.name, scenario.teleop.haptics.max_force_N)
         except Exception as e:  # a figure must not cost the run its log
             events(t_end, f"figures not written: {type(e).__name__}: {e}")
+    if summary.get("demand_limited"):
+        events(
+            summary["demand_limited_time_s"],
+            f"demand limited: a desired pose the robot could not meet was limited "
+            f"({100 * summary['demand_limited_fraction']:.0f} % of the run)",
+        )
     summary["scenario_config"] = asdict(scenario)
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     (output_dir / "run.log").write_text("\n".join(events.lines) + "\n")

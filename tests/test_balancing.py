@@ -118,9 +118,11 @@ def test_hand_reach_tracked_and_balanced(hand_reach):
         assert signed_distance_to_edges(_polygon(log, i), log["com_position_W_m"][i, :2]).min() > 0
 
 
-@pytest.mark.parametrize("direction", [(150.0, 0.0, 0.0), (0.0, 150.0, 0.0)], ids=["forward", "sideways"])
+@pytest.mark.parametrize("direction", [(100.0, 0.0, 0.0), (0.0, 150.0, 0.0)], ids=["forward", "sideways"])
 def test_push_recovery(tmp_path_factory, direction):
-    """After a 150 N, 0.1 s push at the pelvis the CoM is back within 1 cm within 3 s, and no foot lifts."""
+    """After a 0.1 s push at the pelvis below the ankle strategy's bound m w d (forward d = 5 cm:
+    123 N; sideways d = 12.7 cm: 310 N; balance-bounds.md) the CoM is back within 1 cm within 3 s,
+    and no foot lifts."""
     scenario = Scenario(
         name="push",
         duration_s=4.5,
