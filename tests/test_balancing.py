@@ -139,8 +139,10 @@ def test_push_recovery(tmp_path_factory, direction):
 
 
 def test_desired_com_outside_polygon_stays_feasible(tmp_path_factory):
-    """A desired CoM 5 cm beyond the polygon's front edge: every inequality still holds, the residual
-    is non-zero and reported, and the run ends without raising."""
+    """A desired CoM 5 cm beyond the polygon's front edge is limited, not obeyed: the desired CoM in
+    use stays 2 cm inside the edge, the summary says the demand was limited, every inequality of the
+    QP holds, and the robot stays balanced. (The QP's own best effort on a demand it cannot meet is
+    tested in test_wrench_distribution.)"""
     scenario = Scenario(
         name="outside",
         duration_s=1.5,
@@ -149,6 +151,6 @@ def test_desired_com_outside_polygon_stays_feasible(tmp_path_factory):
     summary, log = _run(tmp_path_factory, scenario)
     assert summary["qp_constraint_violation_max"] <= 1e-6
     assert summary["qp_failures"] == 0
-    residual = np.abs(log["wrench_residual"][log["time_s"] > 0.25]).max(axis=1)
-    assert residual.max() > 1.0
     assert summary["wrench_residual_max"] == pytest.approx(np.abs(log["wrench_residual"]).max())
+    assert summary["demand_limited"] is True and summary["balanced"] is True
+    assert log["desired_positions_W_m"][:, 0].max() <= 0.07 - 0.02 + 1e-9

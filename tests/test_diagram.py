@@ -10,7 +10,8 @@ from teleop_drake.diagram import build_standing_diagram
 
 
 def test_plant_configuration():
-    """The plant is discrete at 1 ms with SAP and point contact, and starts at the keyframe."""
+    """The plant is discrete at 1 ms with SAP and point contact, and starts at the keyframe (the CoM over
+    the default polygon's centroid, x = +2 cm, midway between the feet)."""
     setup = build_standing_diagram()
     plant = setup.plant
     assert plant.time_step() == pytest.approx(0.001)
@@ -18,7 +19,7 @@ def test_plant_configuration():
     assert plant.get_contact_model().name == "kPoint"
     context = plant.CreateDefaultContext()
     p_WCm = plant.CalcCenterOfMassPositionInWorld(context)
-    assert abs(p_WCm[0]) < 1e-3 and abs(p_WCm[1]) < 1e-3
+    assert abs(p_WCm[0] - 0.02) < 1e-3 and abs(p_WCm[1]) < 1e-3
     names = [setup.diagram.GetSubsystemByName(n).get_name() for n in ("stand_in_standing_controller",)]
     assert names == ["stand_in_standing_controller"]
 
