@@ -153,4 +153,5 @@ def test_desired_com_outside_polygon_stays_feasible(tmp_path_factory):
     assert summary["qp_failures"] == 0
     assert summary["wrench_residual_max"] == pytest.approx(np.abs(log["wrench_residual"]).max())
     assert summary["demand_limited"] is True and summary["balanced"] is True
-    assert log["desired_positions_W_m"][:, 0].max() <= 0.07 - 0.02 + 1e-9
+    front_x = np.nanmax(log["support_polygon_vertices_W_m"][:, 0::2], axis=1)  # the feet settle by microns
+    assert np.all(log["desired_positions_W_m"][:, 0] <= front_x - 0.02 + 1e-9)

@@ -68,7 +68,10 @@ def test_experiment1_is_limited_not_tipped(experiments):
     summary = results["experiment1"]
     assert summary["balanced"] is True and summary["demand_limited"] is True
     assert summary["min_edge_distance_m"] > 0.0
-    assert logs["experiment1"]["desired_positions_W_m"][:, 0].max() <= 0.07 - 0.02 + 1e-9
+    front_x = np.nanmax(
+        logs["experiment1"]["support_polygon_vertices_W_m"][:, 0::2], axis=1
+    )  # the feet settle by microns
+    assert np.all(logs["experiment1"]["desired_positions_W_m"][:, 0] <= front_x - 0.02 + 1e-9)
 
 
 def test_experiment3_reaches_far(experiments):

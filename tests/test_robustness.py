@@ -144,7 +144,8 @@ def test_impossible_demands_are_limited_not_obeyed(tmp_path_factory, move):
     assert summary["demand_limited"] is True and summary["demand_limited_time_s"] == pytest.approx(
         1.0, abs=0.02
     )
-    assert log["desired_positions_W_m"][:, 0].max() <= 0.07 - 0.02 + 1e-9
+    front_x = np.nanmax(log["support_polygon_vertices_W_m"][:, 0::2], axis=1)  # the feet settle by microns
+    assert np.all(log["desired_positions_W_m"][:, 0] <= front_x - 0.02 + 1e-9)
 
 
 @pytest.mark.acceptance
