@@ -8,4 +8,3 @@ keyframe: models/toro/paper_keyframe.yaml
 teleop:
   enabled: true
   operator: interactive
-  haptics:

@@ -7,5 +7,3 @@ teleop:
   enabled: true
   operator: replay
   replay_file: output/experiment3/operator_log.npz
-  haptics:
-  nullspace:

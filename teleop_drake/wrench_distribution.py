@@ -61,8 +61,11 @@ MOMENT_WEIGHT = 100.0
 #: w_h: the cost of a newton of the hands' wrench the feet do not carry, relative to one of the
 #: CoM wrench left unmet (1): the hands give way 100 times more readily than the balance.
 HAND_YIELD_WEIGHT = 0.01
-#: A small pull of s toward 1, so that s is defined when the hands ask nothing (h = 0).
-_HAND_SCALE_REGULARIZATION = 1e-6
+#: A pull of s toward 1: dropping the hands' whole wrench costs at least what 1 N of unmet CoM
+#: force does. It defines s when the hands ask nothing (h = 0), and keeps the step smooth when they
+#: ask little (with 1e-6 the share wandered on a nearly flat cost, and a 1e-3 m/s perturbation of
+#: a leg joint's velocity bent the one-step map 16x more than the linear model allows).
+_HAND_SCALE_REGULARIZATION = 1.0
 
 
 @dataclass

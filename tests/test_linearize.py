@@ -92,23 +92,7 @@ def test_linear_model_reproduces_one_step_for_a_master_state_perturbation(loop):
     assert np.linalg.norm(nonlinear - linear) < 1e-4 * change
 
 
-@pytest.mark.parametrize(
-    "velocity_index",
-    [
-        pytest.param(
-            3,
-            marks=pytest.mark.xfail(
-                reason="measured 3.5e-4 of the state change (the ankle joints' velocities): the error is "
-                "the step's curvature, not the model's (a 1e-4 perturbation gives 5e-5: it falls 68x for "
-                "10x less), and the robust balancer (moments weighted 100:1 in the QP) bends the step more",
-                raises=AssertionError,
-                strict=False,
-            ),
-        ),
-        6 + 10,
-        6 + 20,
-    ],
-)
+@pytest.mark.parametrize("velocity_index", [3, 6 + 10, 6 + 20])
 def test_linear_model_reproduces_one_step_for_a_robot_velocity_perturbation(loop, velocity_index):
     """A 1e-3 (m/s or rad/s) perturbation of a robot velocity (the pelvis's, a leg joint's, an arm
     joint's): the step goes through the contact solver and the balancer's QP, and the linear model

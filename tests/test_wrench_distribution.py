@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from teleop_drake.wrench_distribution import (
+    MOMENT_WEIGHT,
     CopRectangle,
     WrenchDistributionQP,
     constraint_violation,
@@ -137,11 +138,14 @@ def test_feasible_demand_is_met():
 
 def test_infeasible_demand_is_best_effort():
     """A CoM moment that puts the CoP 5 cm beyond the polygon's front edge (x = 0.12 m): the solve
-    succeeds, every inequality holds, and the residual is the least possible.
+    succeeds, every inequality holds, and the residual is the least possible in the QP's weighted
+    norm, which puts the tipping moment first (MOMENT_WEIGHT on tau_x, tau_y).
 
     Lower bound: the feet can give at the CoM tau_y >= -x_max f_z - h f_x (CoPs at most x_max ahead,
     horizontal force at the CoM height h), so with residuals (a, c_x, c_z) of (tau_y, f_x, f_z),
-    a + h c_x + x_max c_z >= (0.12 - x_max) m g, hence |residual| >= 0.05 m g / sqrt(1 + h^2 + x_max^2).
+    a + h c_x + x_max c_z >= D = (0.12 - x_max) m g; the least w a^2 + c_x^2 + c_z^2 under it is
+    D^2 / (1 / w + h^2 + x_max^2), at a = D / (w (1 / w + h^2 + x_max^2)), c_x = h w a: the unmet
+    moment is 1 / (w h) of the unmet force's.
     """
     b = _cop_demand(COP.x_max_m + 0.05, 0.0)
     solution = solve_wrench_distribution(
@@ -151,10 +155,13 @@ def test_infeasible_demand_is_best_effort():
     assert np.all(np.isfinite(solution.F_S))
     _assert_contact_feasible(solution.F_S, COPS, F_MIN_N, MU, MU_TORSION_M, 1e-6 * WEIGHT_N)
     assert constraint_violation(solution.F_S, COPS, F_MIN_N, MU, MU_TORSION_M) <= 1e-6 * WEIGHT_N
-    bound = 0.05 * WEIGHT_N / math.sqrt(1.0 + COM_HEIGHT_M**2 + COP.x_max_m**2)
-    residual = np.linalg.norm(solution.residual)
+    w = MOMENT_WEIGHT
+    bound = 0.05 * WEIGHT_N / math.sqrt(1.0 / w + COM_HEIGHT_M**2 + COP.x_max_m**2)
+    r = solution.residual
+    residual = math.sqrt(w * (r[0] ** 2 + r[1] ** 2) + float(r[2:] @ r[2:]))
     assert residual >= bound * (1.0 - 1e-6)
     assert residual <= bound * 1.01  # and the QP gets (nearly) that close
+    assert abs(r[1]) <= 1.01 * abs(r[3]) / (w * COM_HEIGHT_M)  # the moment is met first
     # Both feet push their CoP to the front edge.
     np.testing.assert_allclose(-solution.F_S[1::6][:2] / solution.F_S[5::6], COP.x_max_m, atol=1e-6)
 
@@ -239,8 +246,9 @@ def test_solvers_agree_on_foot_wrenches(solver, case):
 
 @pytest.mark.parametrize("case", sorted(DEMANDS))
 def test_daqp_solution_is_the_optimum(case):
-    """DAQP's solution satisfies the KKT conditions of min (F - F_def)^T Q (F - F_def) + |A F - b|^2
-    (Q the documented default diagonal) on its active set: stationarity and multipliers of the right
+    """DAQP's solution satisfies the KKT conditions of min (F - F_def)^T Q (F - F_def) + |A F - b|_W^2
+    (Q the documented default diagonal, W = diag(MOMENT_WEIGHT, MOMENT_WEIGHT, 1, 1, 1, 1); no hands,
+    so the hands' share plays no part) on its active set: stationarity and multipliers of the right
     sign. This makes it the reference the other solvers are compared with."""
     b = DEMANDS[case]
     solution = _solve_with("daqp", b)
@@ -248,7 +256,8 @@ def test_daqp_solution_is_the_optimum(case):
     Q = np.diag([1e-4] * 3 + [1e-5] * 3 + [1e-4] * 3 + [1e-5] * 3)
     F_def = np.array([0, 0, 0, 0, 0, WEIGHT_N / 2] * 2)
     F = solution.F_S
-    gradient = 2.0 * Q @ (F - F_def) + 2.0 * A.T @ (A @ F - b)
+    W = np.diag([MOMENT_WEIGHT, MOMENT_WEIGHT, 1.0, 1.0, 1.0, 1.0])
+    gradient = 2.0 * Q @ (F - F_def) + 2.0 * A.T @ W @ (A @ F - b)
     # The active contact inequalities, as outward normals n_i (n_i . F <= 0 at the boundary).
     normals = []
     for k in range(2):
@@ -275,7 +284,7 @@ def test_daqp_solution_is_the_optimum(case):
     else:
         stationarity = gradient
     # The cost is nearly flat in some directions, so judge the gradient by the step it implies.
-    hessian = 2.0 * (Q + A.T @ A)
+    hessian = 2.0 * (Q + A.T @ W @ A)
     assert np.abs(np.linalg.solve(hessian, stationarity)).max() < 1e-6 * np.abs(F).max()
     assert (len(normals) > 0) == (case == "infeasible")
 
