@@ -100,6 +100,29 @@ def test_experiment3_keeps_the_com_centred(experiments):
     assert np.linalg.norm(log["com_position_W_m"][early, :2] - centre, axis=1).max() < 0.01
 
 
+def test_experiment3_com_settles_at_full_reach(experiments):
+    """Holding at full reach, III's CoM settles: under 2 mm peak to peak along every axis over the
+    last 5 s (no limit cycle of the guidance, the scaling and the balancer)."""
+    _, _, logs = experiments
+    log = logs["experiment3"]
+    last = log["time_s"] >= log["time_s"][-1] - 5.0
+    assert np.ptp(log["com_position_W_m"][last], axis=0).max() < 0.002
+
+
+@pytest.mark.xfail(
+    reason="HANDS_REASON",
+    raises=AssertionError,
+    strict=True,
+)
+def test_experiment3_hands_settle_at_full_reach(experiments):
+    """Holding at full reach, III's hands settle: under 2 mm peak to peak along every axis over the
+    last 5 s."""
+    _, _, logs = experiments
+    log = logs["experiment3"]
+    last = log["time_s"] >= log["time_s"][-1] - 5.0
+    assert np.ptp(log["end_effector_positions_W_m"][last, 6:12], axis=0).max() < 0.002
+
+
 def test_experiment3_cues_small_until_near_full_reach(experiments):
     """In III the cue forces stay below 10 % of F_max until the hands are close (10 cm) to their furthest reach."""
     _, results, logs = experiments
