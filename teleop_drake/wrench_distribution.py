@@ -26,10 +26,12 @@ turn the whole robot about a foot's edge and tip it. The yaw moment keeps weight
 pair can make it only with opposed friction forces, and asking those hard makes the feet slip.
 
 Balance before the hands. While the feet can carry the whole demand, s = 1 and the program
-is the paper's. When they cannot (a hand pulling the robot over), dropping a newton of the
-hands' wrench costs w_h = HAND_YIELD_WEIGHT of leaving one unmet at the CoM: the hands
-give way (the balancer then applies s W_int at the hands) and the CoM wrench, which keeps
-the robot up, is met first.
+is the paper's. When they cannot (a hand pulling the robot over), the hands give way (the
+balancer then applies s W_int at the hands): dropping a newton metre of the hands' tipping
+moment costs w_h w_tau = 1 (per (N m)^2), about what the unmet horizontal force that would
+otherwise carry it costs (1 per N^2, a newton of force at the CoM height makes 0.94 N m), so
+the excess is shared between the two and the tipping moment is met. The balancer also caps s
+(hand_share_max) as the CoM nears an edge, so there the hands give way entirely.
 
 The inequalities are constant in the sole frames: they are built once. Each
 step only updates the quadratic cost in place (``UpdateCoefficients``).
@@ -58,8 +60,8 @@ _perf_counter = time.perf_counter
 #: w_tau: a newton metre of unmet roll or pitch moment about the CoM costs as much as 10 N of unmet force
 #: (the moment arm of a force at the CoM about the feet is about 1 m: this is 10x that).
 MOMENT_WEIGHT = 100.0
-#: w_h: the cost of a newton of the hands' wrench the feet do not carry, relative to one of the
-#: CoM wrench left unmet (1): the hands give way 100 times more readily than the balance.
+#: w_h: the cost of the hands' wrench the feet do not carry, relative to the same wrench left
+#: unmet at the CoM (in the weighted norm |.|_W).
 HAND_YIELD_WEIGHT = 0.01
 #: A pull of s toward 1: dropping the hands' whole wrench costs at least what 1 N of unmet CoM
 #: force does. It defines s when the hands ask nothing (h = 0), and keeps the step smooth when they

@@ -368,3 +368,14 @@ def test_validate_rejects_f_min_above_half_weight(robot):
             kin.q[7:],
             _initial_poses(kin),
         )
+
+
+def test_hand_share_limit_falls_to_zero_at_the_edge():
+    """The hands' share is 1 with the CoM at least the margin inside every edge, falls linearly to 0
+    at the edge, and is 0 outside."""
+    from teleop_drake.balancer import hand_share_limit
+
+    polygon = np.array([[-0.03, -0.13], [0.07, -0.13], [0.07, 0.13], [-0.03, 0.13]])
+    assert hand_share_limit(np.array([0.02, 0.0]), polygon, 0.02) == 1.0
+    assert hand_share_limit(np.array([0.06, 0.0]), polygon, 0.02) == pytest.approx(0.5)
+    assert hand_share_limit(np.array([0.08, 0.0]), polygon, 0.02) == 0.0

@@ -142,3 +142,34 @@ def test_config_validation():
     """A negative gain is a UserError naming the field."""
     with pytest.raises(UserError, match="gain"):
         validate_nullspace_config(NullSpaceConfig(gain=-1.0))
+
+
+def test_hand_velocity_limits_bound_speed_and_acceleration():
+    """limit_hand_velocity keeps each hand's linear and angular speed within the limits and changes
+    them per step by at most the acceleration limits times the step; a command within both passes."""
+    from teleop_drake.nullspace import limit_hand_velocity
+
+    config = NullSpaceConfig()
+    dt = config.time_step_s
+    rng = np.random.default_rng(2)
+    last = np.zeros(12)
+    for _ in range(500):
+        command = rng.normal(size=12) * 3.0
+        v, limited = limit_hand_velocity(command, last, config)
+        assert limited
+        for k in range(2):
+            w, u = v[6 * k : 6 * k + 3], v[6 * k + 3 : 6 * k + 6]
+            assert np.linalg.norm(u) <= config.max_hand_speed_m_s + 1e-12
+            assert np.linalg.norm(w) <= config.max_hand_angular_speed_rad_s + 1e-12
+            assert (
+                np.linalg.norm(u - last[6 * k + 3 : 6 * k + 6])
+                <= config.max_hand_acceleration_m_s2 * dt + 1e-12
+            )
+            assert (
+                np.linalg.norm(w - last[6 * k : 6 * k + 3])
+                <= config.max_hand_angular_acceleration_rad_s2 * dt + 1e-12
+            )
+        last = v
+    gentle = last + 1e-4
+    v, limited = limit_hand_velocity(gentle, last, config)
+    assert not limited and np.allclose(v, gentle)

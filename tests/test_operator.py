@@ -283,3 +283,27 @@ def test_validate_names_the_field(change, field):
     """An invalid operator config raises UserError naming the field."""
     with pytest.raises(UserError, match=field):
         validate_scripted_operator_config(dataclasses.replace(ScriptedOperatorConfig(), **change))
+
+
+def test_disturbance_log_has_the_asked_rms_and_pulses():
+    """operator_disturbance_log: random forces of the asked rms per axis from random_start_s, zero
+    before; a pulse adds its wrench over exactly its duration; no clutch."""
+    from teleop_drake.operator import ForcePulse, OperatorDisturbanceConfig, operator_disturbance_log
+
+    config = OperatorDisturbanceConfig(
+        random_force_rms_N=15.0,
+        random_torque_rms_N_m=0.3,
+        random_start_s=0.5,
+        pulses=[ForcePulse(start_s=1.0, duration_s=0.05, wrench=[0, 0, 0, 1000.0] + [0.0] * 8)],
+    )
+    log = operator_disturbance_log(config, 10.0, 0.001)
+    t, F = log.time_s, log.operator_force
+    assert np.all(F[t < 0.5 - 1e-9] == 0.0)
+    random_part = F[t >= 0.5].copy()
+    pulse = (t >= 1.0 - 1e-9) & (t < 1.05 - 1e-9)
+    assert pulse.sum() == 50
+    random_part[pulse[t >= 0.5], 3] -= 1000.0
+    np.testing.assert_allclose(
+        random_part.std(axis=0), [0.3] * 3 + [15.0] * 3 + [0.3] * 3 + [15.0] * 3, rtol=1e-9
+    )
+    assert np.all(log.clutch == 0.0)

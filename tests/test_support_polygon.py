@@ -313,3 +313,19 @@ def test_f_min_above_half_the_weight_raises_naming_f_min():
         support_polygon(feet, 0.0, 0.0)
     with pytest.raises(UserError, match="feet"):
         support_polygon([], 0.0, WEIGHT_N)
+
+
+def test_simplify_keeps_the_corners_and_drops_what_is_no_corner():
+    """simplify_convex_polygon drops repeated vertices and points within 0.1 mm of the line through
+    their neighbours (whatever their distance from the origin), and keeps every true corner."""
+    from teleop_drake.support_polygon import simplify_convex_polygon
+
+    square = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]])
+    for offset in (np.zeros(2), np.array([100.0, -50.0])):
+        noisy = np.array(
+            [[0.0, 0.0], [0.05, -2e-5], [0.1, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1], [0.0, 0.05]]
+        )
+        np.testing.assert_allclose(simplify_convex_polygon(noisy + offset), square + offset)
+    # A real cut corner (1 cm) stays.
+    cut = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.09], [0.09, 0.1], [0.0, 0.1]])
+    assert len(simplify_convex_polygon(cut)) == 5

@@ -340,3 +340,27 @@ def test_constraint_violation_detects_violations():
     twisting = ok.copy()
     twisting[8] = MU_TORSION_M * fz + 2.0
     assert constraint_violation(twisting, COPS, F_MIN_N, MU, MU_TORSION_M) == pytest.approx(2.0)
+
+
+def test_hands_give_way_before_the_balance():
+    """With a hand reaction the feet can carry, the share s is 1 and the whole demand is met. When the
+    hands pull the CoM moment past what the CoPs allow (a 60 N m pitch moment: the CoP would have to
+    go 8 cm further forward), the hands give way (s < 1) and the tipping moment is met: what is left
+    unmet is horizontal force, at most what the moment excess asks (22.5 N m over the CoM height). With
+    hand_share_max 0.3, s is at most 0.3."""
+    A = _flat_A()
+    qp = WrenchDistributionQP(COPS, f_min_N=F_MIN_N, mu=MU, mu_torsion_m=MU_TORSION_M)
+    F_def = qp.default_wrenches(WEIGHT_N)
+    b0 = _cop_demand(0.02, 0.0)
+    small = np.array([0.0, -5.0, 0.0, 0.0, 0.0, 0.0])  # 5 N m: the CoP moves by 7 mm
+    solution = qp.solve(A, b0, F_def, small)
+    assert solution.hand_wrench_scale == pytest.approx(1.0, abs=1e-3)
+    assert np.abs(solution.residual).max() < 1e-3 * WEIGHT_N
+    large = np.array([0.0, -60.0, 0.0, 0.0, 0.0, 0.0])
+    solution = qp.solve(A, b0, F_def, large)
+    excess = 60.0 - (COP.x_max_m - 0.02) * WEIGHT_N  # N m beyond the front edge
+    assert solution.hand_wrench_scale < 0.9
+    assert np.abs(solution.residual[:2]).max() < 0.02 * excess  # the tipping moment is met
+    assert np.abs(solution.residual[3]) <= excess / COM_HEIGHT_M  # what is unmet is force
+    capped = qp.solve(A, b0, F_def, small, hand_share_max=0.3)
+    assert capped.hand_wrench_scale <= 0.3 + 1e-9
