@@ -76,7 +76,8 @@ class BalancerConfig:
         torsional_friction_m: |tau_z| <= this * f_z per foot.
         qp_solver: "daqp", "osqp" or "clarabel".
         qp_regularization_torque, qp_regularization_force: the QP's Q diagonal relative to
-            the equality weight 1 (1/(N m)^2, 1/N^2).
+            the equality weight of a force (1; the tipping moments weigh MOMENT_WEIGHT) (1/(N m)^2,
+            1/N^2).
         limits: the bounds on the desired poses (teleop_drake.command_limits): demands the
             robot cannot meet are limited, not obeyed.
     """
@@ -568,7 +569,9 @@ class ComplianceBalancer(LeafSystem):
             desired CoM's margin (teleop_drake.command_limits); optional (unconnected: no polygon limit).
         joint_torques: 25, actuator order, N m, limited.
         foot_wrenches: 12, right then left foot [tau; f] at the sole centre, sole frame (N m, N).
-        wrench_residual: 6, A F - b at the CoM, world (N m, N): the unmet part of eq. (5).
+        wrench_residual: 6, A F - (b_0 + s h) at the CoM, world (N m, N): the unmet part of what the
+            feet were to carry (eq. 5 with the hands' share s; the part the hands gave up, (1 - s) h,
+            is not in it: see hand_wrench_scale).
         qp_status: 3, (status: 0 solved, iterations, solve time in microseconds).
         torque_saturation: 1, the number of joints at their torque limit.
         desired_pose_invalid: 3, 1.0 where that desired pose (com, right, left) was NaN/inf
@@ -654,6 +657,7 @@ class ComplianceBalancer(LeafSystem):
         )
         tickets = {
             self.input_port_ticket(self.robot_kinematics_input.get_index()),
+            self.input_port_ticket(self.support_polygon_input.get_index()),
             self._poses_cache.ticket(),
             self.numeric_parameter_ticket(NumericParameterIndex(self._q_posture)),
         }

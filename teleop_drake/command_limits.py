@@ -9,7 +9,9 @@ integrates (so that a limited demand does not wind up). The limits, each a physi
   polygon: a CoM held at the edge leaves no CoP margin to stop it (balance-bounds.md: the
   capture point must stay inside; with 2 cm and the pendulum's 3.2 rad/s, a CoM moving at up
   to 6 cm/s can still be stopped);
-- the desired CoM is at most ``max_com_position_error_m`` from the actual one: the CoM spring
+- the desired CoM is at most ``max_com_position_error_m`` from the actual one (unless the CoM
+  itself is outside the inner polygon or the height band: those come first and pull the desired
+  CoM in further): the CoM spring
   (3000 N/m) asks a horizontal force K e at the CoM, which the feet can give only with their
   CoP moved K e h / (m g) = 3.8 e (h = 0.94 m): 2 cm asks 7.5 cm, the polygon's reach from its
   centroid (5 cm) and a little more, so that a CoM off centre is still pulled back at full
@@ -20,7 +22,7 @@ integrates (so that a limited demand does not wind up). The limits, each a physi
   the keyframe (knees 0.7 rad), would stretch to their singularity;
 - a desired hand position is at most ``max_hand_position_error_m`` from the hand, and its
   orientation at most ``max_hand_rotation_error_rad`` from the hand's: the hand spring (800
-  N/m, 20 N m/rad) then pulls with at most 40 N and 6 N m, and a target the hand cannot reach
+  N/m, 20 N m/rad) then pulls with at most 24 N and 6 N m, and a target the hand cannot reach
   stays one leash ahead of it instead of running away;
 - a desired hand position is at most ``max_hand_reach_m`` from the CoM: beyond the arm's
   reach (0.31 + 0.31 + 0.06 m from a shoulder about 0.3 m from the CoM), pulling harder
@@ -59,12 +61,12 @@ class CommandLimitsConfig:
             height [0.02].
         max_com_tilt_rad: the desired CoM frame turns at most this far from its initial
             orientation [0.8: a far reach needs the pelvis pitched by about 0.5 rad].
-        max_hand_position_error_m: a desired hand position is at most this far from the hand [0.05].
+        max_hand_position_error_m: a desired hand position is at most this far from the hand [0.03].
         max_hand_rotation_error_rad: a desired hand orientation is at most this far from the
             hand's [0.3].
         max_hand_reach_m: a desired hand position is at most this far from the CoM [1.0].
         hand_workspace_radius_m: a desired hand position is at most this far from its initial
-            position in the CoM frame [0.55].
+            position in the CoM frame [0.4].
         max_hand_turn_rad: a desired hand orientation is at most this far from its initial
             orientation in the CoM frame [0.7].
     """
@@ -100,10 +102,15 @@ def validate_command_limits_config(config: CommandLimitsConfig, prefix: str = "l
         raise UserError(f"{prefix}.com_margin_m must be a number >= 0, got {value!r}")
 
 
+#: A bound counts as holding within this relative tolerance: a vector clamped to a limit has a
+#: norm a rounding above it, and must not count as limited again (the flags would chatter).
+_ROUND_OFF = 1e-9
+
+
 def clamp_norm(x: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
-    """(x scaled down to norm ``limit`` if longer, whether it was)."""
+    """(x scaled down to norm ``limit`` if longer (beyond round-off), whether it was)."""
     norm = math.sqrt(float(x @ x))
-    if norm <= limit:
+    if norm <= limit * (1.0 + _ROUND_OFF):
         return x, False
     return x * (limit / norm), True
 
@@ -146,7 +153,8 @@ def project_into_polygon(p: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarra
     V = np.asarray(vertices, float)
     d = np.roll(V, -1, axis=0) - V
     rel = p - V
-    if np.all(d[:, 0] * rel[:, 1] - d[:, 1] * rel[:, 0] >= 0.0):
+    # Inside (or on the boundary, to round-off: a point projected there stays unflagged).
+    if np.all(d[:, 0] * rel[:, 1] - d[:, 1] * rel[:, 0] >= -1e-12 * np.einsum("ij,ij->i", d, d)):
         return p, False
     t = np.clip(np.einsum("ij,ij->i", rel, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
     candidates = V + t[:, None] * d
@@ -159,7 +167,7 @@ def limit_rotation(
 ) -> tuple[RotationMatrix, bool]:
     """(R_WD turned back toward R_WB so that they differ by at most max_angle_rad, whether it was)."""
     angle_axis = (R_WD @ R_WB.inverse()).ToAngleAxis()
-    if angle_axis.angle() <= max_angle_rad:
+    if angle_axis.angle() <= max_angle_rad * (1.0 + _ROUND_OFF) + 1e-12:
         return R_WD, False
     return RotationMatrix(AngleAxis(max_angle_rad, angle_axis.axis())) @ R_WB, True
 

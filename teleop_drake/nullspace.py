@@ -43,7 +43,8 @@ class NullSpaceConfig:
         gain: k, scales nu_des (m^2/s per unit potential gradient, since nu_des is a gradient).
         max_com_speed_m_s, max_com_angular_speed_rad_s: the null-space term is scaled down (as a
             whole: its direction is kept) until its CoM linear speed and its angular speed are
-            at most these.
+            at most these. (The whole v_c is then capped again, at max_com_command_*: with the
+            defaults the linear cap of the sum, 2 cm/s, is the tighter.)
         max_com_command_speed_m_s, max_com_command_angular_speed_rad_s: the whole v_c (both
             terms) is scaled down as a whole to these (2 cm/s, 0.2 rad/s). The first term moves the CoM
             with the hands (about 0.36 m/s per m/s of one hand): a fast hand would move the
@@ -54,7 +55,7 @@ class NullSpaceConfig:
             frame orientation (False: hold the initial orientation). On by default: a far
             reach needs the pelvis to pitch forward (TORO's waist has only a yaw joint).
         max_hand_speed_m_s, max_hand_angular_speed_rad_s: each hand's commanded twist v_h is
-            saturated at these (0.5 m/s, 1 rad/s: well above the paper's reaching, 3 cm/s,
+            saturated at these (0.3 m/s, 1 rad/s: well above the paper's reaching, 3 cm/s,
             and what the arms can follow with the balancer's hand gains).
         max_hand_acceleration_m_s2, max_hand_angular_acceleration_rad_s2: and its change per
             step at these times the step (2 m/s^2, 8 rad/s^2: a spike of the operator's force
@@ -219,7 +220,8 @@ class NullSpaceIntegrator(LeafSystem):
             optional (unconnected: no polygon limit on the desired CoM).
         desired_com_pose, desired_right_hand_pose, desired_left_hand_pose: abstract
             RigidTransforms (world, m), from the state.
-        com_velocity_command: 6, v_c of eq. (19), [w; v] (rad/s, m/s).
+        com_velocity_command: 6, v_c of eq. (19), [w; v] (rad/s, m/s), from the limited hand
+            command (the one the hands integrate).
         desired_positions_W: 9, the desired CoM, right and left hand positions (m), for logs.
         demand_limited: 4, 1.0 where a limit acted in the last step: the desired CoM, right
             hand, left hand pose (teleop_drake.command_limits, the balancer's limits applied to
@@ -265,14 +267,24 @@ class NullSpaceIntegrator(LeafSystem):
                 self.desired_state_velocity_input,
             )
         }
+        state = {self.discrete_state_ticket(self._poses)}
+        # The hands' command after the speed and acceleration limits (from the last step's, in the
+        # state): the CoM law's first term and the hands' integration both use this one.
+        self._hand_command_cache = self.DeclareCacheEntry(
+            description="limited hand velocity command",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make((np.zeros(12), False)).Clone, calc=self._calc_hand_command
+            ),
+            prerequisites_of_calc={self.input_port_ticket(self.hand_velocity_command_input.get_index())}
+            | state,
+        )
         self._command_cache = self.DeclareCacheEntry(
             description="com velocity command",
             value_producer=ValueProducer(
                 allocate=AbstractValue.Make(np.zeros(6)).Clone, calc=self._calc_command
             ),
-            prerequisites_of_calc=inputs,
+            prerequisites_of_calc=inputs | {self._hand_command_cache.ticket()},
         )
-        state = {self.discrete_state_ticket(self._poses)}
         self.pose_outputs = {}
         for i, name in enumerate(POSES):
             self.pose_outputs[name] = self.DeclareAbstractOutputPort(
@@ -306,11 +318,21 @@ class NullSpaceIntegrator(LeafSystem):
             prerequisites_of_calc=state,
         )
 
+    def _calc_hand_command(self, context, value):
+        v_h = np.asarray(self.hand_velocity_command_input.Eval(context), float)
+        if not np.all(np.isfinite(v_h)):
+            v_h = np.zeros(12)
+        last = context.get_discrete_state(self._poses).get_value()[21:33]
+        value.set_value(limit_hand_velocity(v_h, last, self._config))
+
     def _calc_command(self, context, value):
         kin = self.robot_kinematics_input.Eval(context)
-        v_h = self.hand_velocity_command_input.Eval(context)
+        if not np.all(np.isfinite(self.hand_velocity_command_input.Eval(context))):
+            value.set_value(np.zeros(6))
+            return
+        v_h = self._hand_command_cache.Eval(context)[0]
         nu_des = self.desired_state_velocity_input.Eval(context)
-        if not (np.all(np.isfinite(v_h)) and np.all(np.isfinite(nu_des))):
+        if not np.all(np.isfinite(nu_des)):
             value.set_value(np.zeros(6))
             return
         v_c, _, _ = com_velocity_command(kin, v_h, nu_des, self._config)
@@ -322,10 +344,7 @@ class NullSpaceIntegrator(LeafSystem):
         v_c = self._command_cache.Eval(context).copy()
         if not self._config.integrate_com_orientation:
             v_c[:3] = 0.0
-        v_h = self.hand_velocity_command_input.Eval(context)
-        if not np.all(np.isfinite(v_h)):
-            v_h = np.zeros(12)
-        v_h, hands_limited = limit_hand_velocity(v_h, x[21:33], self._config)
+        v_h, hands_limited = self._hand_command_cache.Eval(context)
         twists = (v_c, v_h[:6], v_h[6:])
         for i, twist in enumerate(twists):
             p, q = integrate_pose(x[7 * i : 7 * i + 3], x[7 * i + 3 : 7 * i + 7], twist, dt)

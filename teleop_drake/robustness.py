@@ -104,19 +104,22 @@ if __name__ == "__main__":
     from teleop_drake.balancer import GRAVITY_M_S2
     from teleop_drake.balancing import build_balancing_diagram
     from teleop_drake.scenario import load_scenario
-
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    _, systems = build_balancing_diagram(load_scenario("stand"))
-    kin = systems.initial_kinematics
     from teleop_drake.support_polygon import support_polygon
     from teleop_drake.support_polygon_system import foot_contacts_from_kinematics
 
+    scenario = load_scenario("stand")
+    _, systems = build_balancing_diagram(scenario)
+    kin = systems.initial_kinematics
     polygon = support_polygon(
-        foot_contacts_from_kinematics(kin, systems.cops), 50.0, kin.mass_kg * GRAVITY_M_S2
+        foot_contacts_from_kinematics(kin, systems.cops),
+        scenario.balancer.f_min_N,
+        kin.mass_kg * GRAVITY_M_S2,
     )
     envelope = push_envelope()
     print("| direction | survived (N, 0.1 s at the pelvis) | ankle-strategy bound (N) |")
     print("|---|---|---|")
     for d, f in envelope.items():
-        bound = capture_point_bound_N(polygon_margin_m(d, polygon, kin.p_WCm[:2]), com_height_m=kin.p_WCm[2])
+        bound = capture_point_bound_N(
+            polygon_margin_m(d, polygon, kin.p_WCm[:2]), mass_kg=kin.mass_kg, com_height_m=kin.p_WCm[2]
+        )
         print(f"| {d:g} deg | {f:.0f} | {bound:.0f} |")

@@ -182,9 +182,9 @@ def simplify_convex_polygon(
             chord = nxt - prev
             length = math.hypot(chord[0], chord[1])
             gap = math.hypot(here[0] - prev[0], here[1] - prev[1])
-            # Distance from `here` to the chord's line (a turn to the right, as in a
-            # non-convex dent, counts as collinear too: a convex hull has none beyond round-off).
-            off_line = _cross(prev, here, nxt) / length if length > 0.0 else gap
+            # Distance from `here` to the chord's line, either side (a clockwise polygon keeps
+            # its corners, and is refused by whoever needs counter-clockwise).
+            off_line = abs(_cross(prev, here, nxt)) / length if length > 0.0 else gap
             if gap <= tolerance_m or off_line <= tolerance_m:
                 del V[i]
                 changed = True

@@ -104,7 +104,9 @@ class SupportPolygonSystem(LeafSystem):
     def _calc_polygon(self, context, value):
         """The polygon, memoised in the cache entry's own value (in the Context, so every
         context has its own): the feet rarely move, and the polygon is reused while their
-        planar poses are within _MEMO_TOLERANCE (m, rad) of those it was computed for."""
+        planar poses are within _MEMO_TOLERANCE (m, rad) of those it was computed for. So the
+        value is a function of the feet's poses to within 1e-9 m and rad (not exactly, as
+        Drake's cache contract asks; far below the polygon's own 0.1 mm vertex tolerance)."""
         kin = self.robot_kinematics_input.Eval(context)
         key = []
         for name in FEET:

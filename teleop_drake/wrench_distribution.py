@@ -4,7 +4,7 @@ Decision variables: F = (F_r, F_l), each foot's contact wrench [tau; f] at its
 sole centre S, in the sole frame (N m, N): 12 entries; and s in [0, 1], the share of
 the hands' wrench the feet carry (balance before the hands). The program
 
-    minimise    |A F - (b_0 + s h)|_W^2 + (F - F_def)^T Q (F - F_def) + w_h |h|_W^2 (1 - s)^2
+    minimise    |A F - (b_0 + s h)|_W^2 + (F - F_def)^T Q (F - F_def) + (w_h |h|_W^2 + eps) (1 - s)^2
     subject to  0 <= s <= 1
                 per foot k:  f_z >= f_min
                              |f_x|, |f_y| <= mu f_z               (friction pyramid)
@@ -248,7 +248,8 @@ class WrenchDistributionQP:
         g[:n] += WA.T @ b
         g[n] = w - float(Wh @ b)
         g *= -2.0
-        # H is symmetric: the same matrix in the column-major order the binding wants.
+        # H is symmetric (to round-off; Drake symmetrises the cost): pass its transpose, the same
+        # matrix in the column-major order the binding wants, without a copy.
         self._cost_evaluator.UpdateCoefficients(H.T, g, 0.0, True)
         solver = self.solver
         if solver is not self._named_solver:

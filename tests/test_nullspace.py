@@ -95,7 +95,8 @@ def test_integrate_pose_matches_exponential():
 
 def test_integrator_system_integrates_hand_commands(kin):
     """A constant hand command for N steps moves that desired hand by the integral of the command
-    as the acceleration limit ramps it up (v_k = min(v, k a dt)); the feet-fixed CoM follows eq. (19)."""
+    as the acceleration limit ramps it up (v_k = min(v, k a dt)); the feet-fixed CoM follows eq. (19)
+    for that same limited command."""
     poses = {
         "com": kin.X_WC,
         "right_hand": kin.end_effectors["right_hand"].X_WE,
@@ -117,7 +118,10 @@ def test_integrator_system_integrates_hand_commands(kin):
     expected = sum(min(0.05, k * a * dt) for k in range(1, 101)) * dt
     np.testing.assert_allclose(right - poses["right_hand"].translation(), [expected, 0.0, 0.0], atol=1e-12)
     com = system.pose_outputs["com"].Eval(context).translation()
-    np.testing.assert_allclose(com - poses["com"].translation(), 100 * 0.001 * v_c[3:], atol=1e-12)
+    # The first term is linear in the (limited) hand command: the CoM moves by the same integral.
+    v_c_full = com_velocity_command(kin, v_h, np.zeros(31), NullSpaceConfig(enabled=False))[0]
+    np.testing.assert_allclose(com - poses["com"].translation(), v_c_full[3:] * expected / 0.05, atol=1e-12)
+    assert np.allclose(v_c, v_c_full * (a * dt) / 0.05)  # the first step's command: one step of ramp
     assert v_c[3] > 0  # reaching forward pulls the CoM forward with the feet fixed
 
 
