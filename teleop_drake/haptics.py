@@ -71,7 +71,8 @@ class HapticConfig:
         polygon_activation_distance_m: d_p for the polygon's edges: alpha_i rises
             linearly from 0 at this distance (m) from edge i to 1 at the edge [0.02].
         hand_potential_start_m: d_s, the hand-to-CoM distance at which the workspace
-            potential starts, m [0.55].
+            potential starts, m [0.65: beyond the standing keyframe's 0.60 m, so that the
+            potential, and the null-space motion it drives, is zero at rest].
         hand_limit_m: d_th, the hand-to-CoM distance limit, m [0.9: short of this arm's full
             stretch, where the hand tasks become singular].
         hand_activation_distance_m: each hand's alpha rises linearly from 0 at this
@@ -92,7 +93,7 @@ class HapticConfig:
     balance_gain_mu: float = 1.0
     workspace_gain_rho: float = 1.0
     polygon_activation_distance_m: float = 0.02
-    hand_potential_start_m: float = 0.55
+    hand_potential_start_m: float = 0.65
     hand_limit_m: float = 0.9
     hand_activation_distance_m: float = 0.8
     potential_clamp_fraction: float = 0.02

@@ -290,8 +290,9 @@ def _total_potential(kin, V, cfg):
 @pytest.mark.parametrize("configuration", ["keyframe", "forward_reach"])
 def test_motion_along_guidance_lowers_potentials(plant, paper_polygon, configuration):
     """A small step of nu = N_bal nu_des (mapped to Drake's v by S^-1, integrated in q) lowers H_b + H_d
-    at the rate -|N_bal nu_des|^2, keeps the feet still, and moves the hands with the twists v_tilde."""
-    cfg = HapticConfig()
+    at the rate -|N_bal nu_des|^2, keeps the feet still, and moves the hands with the twists v_tilde.
+    (d_s = 0.55 m, below the keyframe's hand distance of 0.60 m, so that both potentials take part.)"""
+    cfg = HapticConfig(hand_potential_start_m=0.55)
     context = plant.CreateDefaultContext()
     _set_configuration(plant, context, configuration)
     kin = compute_robot_kinematics(plant, context)

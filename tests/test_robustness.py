@@ -272,16 +272,9 @@ def test_standing_joints_come_to_rest(tmp_path_factory):
     assert np.abs(log["v"][log["time_s"] >= 3.0, 6:]).max() < 1e-3
 
 
-@pytest.mark.xfail(
-    reason="measured 5.4e-3 rad/s (left knee) after 3 s: the loop is not at rest but descending the "
-    "workspace potential H_d, which is not zero at the keyframe (the hands are 0.60 m from the CoM, "
-    "d_s = 0.55 m): the null-space law raises the CoM at 0.5 mm/s and pitches the pelvis at 1e-3 rad/s "
-    "until the 2 cm height limit; a d_s above 0.61 m would start the potential at rest",
-    raises=AssertionError,
-    strict=True,
-)
 def test_teleop_loop_joints_come_to_rest(tmp_path_factory):
-    """Experiment III's loop with no operator force: every joint moves slower than 1e-3 rad/s after 3 s."""
+    """Experiment III's loop with no operator force: every joint moves slower than 1e-3 rad/s after 3 s
+    (the potentials are zero at the keyframe: the null-space law has nothing to descend)."""
     scenario = load_scenario("analysis")
     scenario.duration_s = 4.0
     _, log = _run(tmp_path_factory, scenario, "rest_teleop")
