@@ -21,7 +21,7 @@ def experiments(tmp_path_factory):
 
 
 @pytest.mark.xfail(
-    reason="measured 94.1 / 79.5 / 74.0 cm (I / II / III): the robot-side limits keep experiment I "
+    reason="measured 94.1 / 79.5 / 75.9 cm (I / II / III): the robot-side limits keep experiment I "
     "balanced (its desired CoM stops 2 cm inside the front edge), so nothing ends I's reach but the "
     "hand's workspace, while the cues and the scaling end II's and III's; the paper's I tipped at 52.7 cm",
     raises=AssertionError,
@@ -83,8 +83,8 @@ def test_experiment3_reaches_far(experiments):
 
 
 @pytest.mark.xfail(
-    reason="measured: the CoM is 1.6 cm from the centre at the hands' 50 cm and leaves the 1 cm band "
-    "at 45 cm (before the robot-side limits: 55 cm; the paper: about 60 cm)",
+    reason="measured: the CoM is 1.5 cm from the centre at the hands' 50 cm and leaves the 1 cm band "
+    "at 46 cm (before the robot-side limits: 55 cm; the paper: about 60 cm)",
     raises=AssertionError,
     strict=True,
 )
