@@ -110,7 +110,7 @@ def test_experiment3_com_settles_at_full_reach(experiments):
 
 
 @pytest.mark.xfail(
-    reason="measured 2.6 mm (x): no oscillation (the CoM moves 0.2 mm), the hands creep back at about "
+    reason="measured 2.6 mm (x): no oscillation (the CoM moves 0.8 mm), the hands creep back at about "
     "0.5 mm/s while the cue holds the operator's handles near the workspace limit",
     raises=AssertionError,
     strict=True,
