@@ -1,6 +1,6 @@
 # A 100 N push for 0.1 s at the pelvis, forward, while standing: below the ankle strategy's
 # bound m w d = 123 N for the CoM over the centroid, 5 cm from the front edge
-# (balance-bounds.md). The largest forward push survived is about 130 N (README, Robustness).
+# (balance-bounds.md). The largest forward push survived is about 120 N (README, Robustness).
 name: push_forward
 duration_s: 5.0
 pushes:

@@ -252,7 +252,7 @@ def test_pushes_no_worse_than_before(direction_deg):
 
     if direction_deg == 0:
         pytest.xfail(
-            "forward: 130 N survived, 160 N not (measured with teleop_drake.robustness). The standing "
+            "forward: 119 N survived, 160 N not (measured with teleop_drake.robustness). The standing "
             "keyframe now puts the CoM over the polygon's centroid (5 cm from the front edge, was 7 cm), "
             "so the ankle strategy's bound m w d fell from 172 N to 123 N; 160 N needs a hip strategy "
             "the balancer does not have. Backward rose from 90 N to 141 N for the same reason."
