@@ -633,11 +633,38 @@ def validate_operator_disturbance_config(
                 raise UserError(f"{prefix}.pulses[{i}].{name} must be a finite number >= 0, got {value!r}")
 
 
+def band_limited_force(
+    steps: int,
+    dt: float,
+    *,
+    seed: int = 7,
+    bandwidth_hz: float = 2.0,
+    force_rms_N: float = 3.0,
+    torque_rms_N_m: float = 0.03,
+) -> np.ndarray:
+    """(steps, 12) white noise through two first-order low-passes at bandwidth_hz, scaled to
+    torque_rms_N_m and force_rms_N per axis ([tau; f] per arm). Behind the grip the defaults move
+    the handles at about 0.09 m/s and 0.04 rad/s rms. (With 0.1 N m, 0.14 rad/s rms, the robot
+    fell after 2.7 s: the balancer does not hold random hand turns and moves together.)"""
+    rng = np.random.default_rng(seed)
+    a = dt / (dt + 1.0 / (2 * np.pi * bandwidth_hz))
+    white = rng.normal(size=(steps, 12))
+    out = np.zeros((steps, 12))
+    y1 = y2 = np.zeros(12)
+    for k in range(steps):
+        y1 = y1 + a * (white[k] - y1)
+        y2 = y2 + a * (y1 - y2)
+        out[k] = y2
+    spread = out.std(axis=0)
+    if steps < 2 or not np.all(spread > 0):
+        raise UserError(f"band_limited_force: need at least 2 steps, got {steps}")
+    out /= spread
+    return out * np.array(([torque_rms_N_m] * 3 + [force_rms_N] * 3) * 2)
+
+
 def operator_disturbance_log(config: OperatorDisturbanceConfig, duration_s: float, dt: float) -> OperatorLog:
     """The disturbance as an operator log (one sample per step of dt over duration_s, no clutch),
     replayed by :class:`ReplayOperator`."""
-    from teleop_drake.passivity_analysis import band_limited_force
-
     steps = int(math.ceil(duration_s / dt)) + 1
     time_s = dt * np.arange(steps)
     force = np.zeros((steps, 12))

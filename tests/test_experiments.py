@@ -100,13 +100,17 @@ def test_experiment3_keeps_the_com_centred(experiments):
     assert np.linalg.norm(log["com_position_W_m"][early, :2] - centre, axis=1).max() < 0.01
 
 
+def _last_5s_peak_to_peak(experiments, field: str, columns: slice) -> float:
+    """The largest peak-to-peak (m) over the last 5 s of III's log of those columns of a field."""
+    log = experiments[2]["experiment3"]
+    last = log["time_s"] >= log["time_s"][-1] - 5.0
+    return float(np.ptp(log[field][last, columns], axis=0).max())
+
+
 def test_experiment3_com_settles_at_full_reach(experiments):
     """Holding at full reach, III's CoM settles: under 2 mm peak to peak along every axis over the
     last 5 s (no limit cycle of the guidance, the scaling and the balancer)."""
-    _, _, logs = experiments
-    log = logs["experiment3"]
-    last = log["time_s"] >= log["time_s"][-1] - 5.0
-    assert np.ptp(log["com_position_W_m"][last], axis=0).max() < 0.002
+    assert _last_5s_peak_to_peak(experiments, "com_position_W_m", slice(0, 3)) < 0.002
 
 
 @pytest.mark.xfail(
@@ -118,10 +122,7 @@ def test_experiment3_com_settles_at_full_reach(experiments):
 def test_experiment3_hands_settle_at_full_reach(experiments):
     """Holding at full reach, III's hands settle: under 2 mm peak to peak along every axis over the
     last 5 s."""
-    _, _, logs = experiments
-    log = logs["experiment3"]
-    last = log["time_s"] >= log["time_s"][-1] - 5.0
-    assert np.ptp(log["end_effector_positions_W_m"][last, 6:12], axis=0).max() < 0.002
+    assert _last_5s_peak_to_peak(experiments, "end_effector_positions_W_m", slice(6, 12)) < 0.002
 
 
 def test_experiment3_cues_small_until_near_full_reach(experiments):
