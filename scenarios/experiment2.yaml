@@ -1,21 +1,19 @@
 # Paper Sec. IV, experiment II: guidance and command scaling ON, null-space
-# balancer OFF. The operator reaches as far as possible along x with the right
-# hand and, as the paper's user did, follows the haptic cue with the left hand
-# (which goes back). Paper: the right hand reached 34.9 cm farther than in I
-# (87.6 cm) and the robot stayed balanced.
+# balancer OFF. Paper: the user, feeling the cues, moved the left hand back and reached
+# 34.9 cm farther with the right hand than in I (87.6 cm); the robot stayed balanced.
 name: experiment2
-duration_s: 25.0
-stop_on_lost_balance: true
+duration_s: 50.0
+# The run goes on past a loss of balance (the CoM leaving the polygon), so that what follows
+# it (a foot losing contact, a fall) is seen; a fall ends it.
+stop_on_lost_balance: false
 # The CoM starts over the centre of the support polygon (x = +2 cm), as in the paper.
 keyframe: models/toro/paper_keyframe.yaml
 teleop:
   enabled: true
-  operator: scripted
-  scripted:
-    right:
-      - {start_s: 0.5, goal_velocity_m_s: [0.03, 0.0, 0.0], stop_when_cue_force_above_N: 6.0}
-    left:
-      - {start_s: 0.5, goal_velocity_m_s: [0.0, 0.0, 0.0], follow_cue_gain_m_per_N_s: 0.005}
+  # The paper's user, the same model in all three experiments (teleop_drake.operator.
+  # HumanOperatorConfig): told to reach as far as possible along x with the hands; it reaches
+  # with both, and once it sees its right hand held it lets the left follow the cue it feels.
+  operator: human
   haptics:
     guidance_enabled: true
   nullspace:

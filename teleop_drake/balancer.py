@@ -767,7 +767,7 @@ class ComplianceBalancer(LeafSystem):
         share = 1.0
         if self.support_polygon_input.HasValue(context):
             polygon = self.support_polygon_input.Eval(context)
-            if len(polygon) >= 3:
+            if len(polygon) >= 3 and self._config.limits.keep_com_in_polygon:
                 share = hand_share_limit(kin.p_WCm[:2], polygon, self._config.limits.com_margin_m)
         value.set_value(
             self._law.command(

@@ -3,6 +3,7 @@ scripted targets and pushes, and Meshcat (robot, support polygon, CoM)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +15,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from teleop_drake.balance_visualizer import BalanceVisualizer
 from teleop_drake.balancer import GRAVITY_M_S2, ComplianceBalancer
+from teleop_drake.command_limits import CommandLimitsConfig, effective_limits
 from teleop_drake.diagram import add_standing_systems
 from teleop_drake.errors import UserError
 from teleop_drake.kinematics import (
@@ -94,6 +96,13 @@ def initial_desired_poses(kin: RobotKinematics) -> dict[str, RigidTransform]:
     }
 
 
+def scenario_limits(scenario) -> CommandLimitsConfig:
+    """The command limits the scenario's balancer and integrator apply (see
+    teleop_drake.command_limits.effective_limits)."""
+    teleop = scenario.teleop
+    return effective_limits(scenario.balancer.limits, teleop.enabled, teleop.haptics.guidance_enabled)
+
+
 def add_balancing_systems(
     builder: DiagramBuilder,
     scenario: Scenario,
@@ -137,7 +146,7 @@ def add_balancing_systems(
             "compliance_balancer",
             ComplianceBalancer(
                 plant,
-                scenario.balancer,
+                dataclasses.replace(scenario.balancer, limits=scenario_limits(scenario)),
                 cops,
                 kin0.q[7:],
                 {

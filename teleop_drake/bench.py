@@ -124,7 +124,7 @@ def _teleop_classes():
     from teleop_drake.kinematics import RobotKinematicsSystem
     from teleop_drake.master import HugMasterDevice
     from teleop_drake.nullspace import NullSpaceIntegrator
-    from teleop_drake.operator import ScriptedOperator
+    from teleop_drake.operator import HumanOperator
     from teleop_drake.passivity import PassivityObserver
     from teleop_drake.support_polygon_system import SupportPolygonSystem
 
@@ -135,7 +135,7 @@ def _teleop_classes():
         HapticFeedback,
         NullSpaceIntegrator,
         HugMasterDevice,
-        ScriptedOperator,
+        HumanOperator,
         PassivityObserver,
     ]
 

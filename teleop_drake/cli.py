@@ -91,6 +91,14 @@ def make_parser() -> argparse.ArgumentParser:
     experiments.add_argument(
         "--duration", type=_duration, default=None, help="simulated seconds per experiment"
     )
+    experiments.add_argument(
+        "--jobs", type=int, default=1, help="how many experiments run at once, one process each (default 1)"
+    )
+    experiments.add_argument(
+        "--compare-first-terms",
+        action="store_true",
+        help="run I-III with each reading of eq. (19)'s first term and write first_terms.md instead",
+    )
 
     diagram = sub.add_parser(
         "diagram", help="write the block diagrams (Graphviz source and SVG) to diagrams/"
@@ -292,7 +300,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "experiments":
             from teleop_drake.experiments import run_experiments
 
-            results = run_experiments(args.output, duration_s=args.duration)
+            if args.compare_first_terms:
+                from teleop_drake.experiments import compare_first_terms
+
+                results = compare_first_terms(args.output, jobs=args.jobs)
+                print(f"wrote {args.output}/first_terms.md ({len(results)} runs)")
+                return 0
+            results = run_experiments(args.output, duration_s=args.duration, jobs=args.jobs)
             print(f"wrote {args.output}/results.md ({len(results)} experiments)")
             return 0
         if args.command == "diagram":

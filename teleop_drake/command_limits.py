@@ -25,13 +25,14 @@ integrates (so that a limited demand does not wind up). The limits, each a physi
   N/m, 20 N m/rad) then pulls with at most 24 N and 6 N m, and a target the hand cannot reach
   stays one leash ahead of it instead of running away;
 - a desired hand position is at most ``max_hand_reach_m`` from the CoM: beyond the arm's
-  reach (0.31 + 0.31 + 0.06 m from a shoulder about 0.3 m from the CoM), pulling harder
-  only tips the robot;
+  reach (0.31 + 0.31 + 0.06 m from a shoulder about 0.56 m from the CoM, so about 1.2 m at
+  full stretch), pulling harder only tips the robot;
 - a desired hand pose stays in the hand's workspace: within ``hand_workspace_radius_m`` of
   its initial position and ``max_hand_turn_rad`` of its initial orientation, both taken in
   the CoM frame (so the workspace turns with the body). Outside it the 6-joint arm meets its
   singularities (a stretched elbow aligns the shoulder and wrist yaw axes, which then spin)
-  and its joint limits; the paper's reach (about 0.5 m forward) is inside it.
+  and its joint limits; the paper's farthest reach (91.4 cm, about 0.5 m ahead of the
+  keyframe's hands, some of it from the pelvis pitching forward) is inside it.
 
 Each limit reports whether it acted (the ``demand_limited`` flags), so a run can say that it
 limited a demand.
@@ -39,6 +40,7 @@ limited a demand.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -64,11 +66,16 @@ class CommandLimitsConfig:
         max_hand_position_error_m: a desired hand position is at most this far from the hand [0.03].
         max_hand_rotation_error_rad: a desired hand orientation is at most this far from the
             hand's [0.3].
-        max_hand_reach_m: a desired hand position is at most this far from the CoM [1.0].
+        max_hand_reach_m: a desired hand position is at most this far from the CoM [1.1].
         hand_workspace_radius_m: a desired hand position is at most this far from its initial
-            position in the CoM frame [0.4].
+            position in the CoM frame [0.7].
         max_hand_turn_rad: a desired hand orientation is at most this far from its initial
             orientation in the CoM frame [0.7].
+        keep_com_in_polygon: the balance restrictions: the desired CoM kept com_margin_m
+            inside the polygon, and the hands' share of the feet's support falling to 0 as the
+            CoM nears an edge (the balancer) [True]. False gives the paper's experiment I, "the
+            user given unrestricted control over the hands": the teleoperation loop turns them
+            off with its guidance (:func:`effective_limits`); every other limit stays.
     """
 
     com_margin_m: float = 0.02
@@ -77,9 +84,21 @@ class CommandLimitsConfig:
     max_com_tilt_rad: float = 0.8
     max_hand_position_error_m: float = 0.03
     max_hand_rotation_error_rad: float = 0.3
-    max_hand_reach_m: float = 1.0
-    hand_workspace_radius_m: float = 0.4
+    max_hand_reach_m: float = 1.1
+    hand_workspace_radius_m: float = 0.7
     max_hand_turn_rad: float = 0.7
+    keep_com_in_polygon: bool = True
+
+
+def effective_limits(
+    config: CommandLimitsConfig, teleop_enabled: bool, guidance_enabled: bool
+) -> CommandLimitsConfig:
+    """The limits a loop applies: ``config``, without the balance restrictions when the
+    teleoperation loop runs with its guidance off (the paper's experiment I: no cues, no command
+    scaling and no restriction of the commands near a constraint). A copy; config is unchanged."""
+    if teleop_enabled and not guidance_enabled and config.keep_com_in_polygon:
+        return dataclasses.replace(config, keep_com_in_polygon=False)
+    return config
 
 
 def validate_command_limits_config(config: CommandLimitsConfig, prefix: str = "limits") -> None:
@@ -97,6 +116,10 @@ def validate_command_limits_config(config: CommandLimitsConfig, prefix: str = "l
         value = getattr(config, name)
         if isinstance(value, bool) or not (isinstance(value, int | float) and 0 < value < math.inf):
             raise UserError(f"{prefix}.{name} must be a positive number, got {value!r}")
+    if not isinstance(config.keep_com_in_polygon, bool):
+        raise UserError(
+            f"{prefix}.keep_com_in_polygon must be true or false, got {config.keep_com_in_polygon!r}"
+        )
     value = config.com_margin_m
     if isinstance(value, bool) or not (isinstance(value, int | float) and 0 <= value < math.inf):
         raise UserError(f"{prefix}.com_margin_m must be a number >= 0, got {value!r}")
@@ -189,7 +212,7 @@ def limit_com_pose(
     p = np.array(X_WCd.translation())
     error, limited = clamp_norm(p - p_WCm, config.max_com_position_error_m)
     p = p_WCm + error
-    if polygon_W is not None and len(polygon_W) >= 3:
+    if config.keep_com_in_polygon and polygon_W is not None and len(polygon_W) >= 3:
         inner = shrink_polygon(polygon_W, config.com_margin_m)
         if inner is None:  # no room for the margin: the polygon's centroid
             p_xy, moved = polygon_centroid(polygon_W), True

@@ -64,10 +64,15 @@ def min_edge_distances(log: dict) -> np.ndarray:
     return out
 
 
-def experiment_metrics(log: dict) -> dict:
+def experiment_metrics(log: dict, lost_balance_time_s: float | None = None) -> dict:
     """The figures of merit of a teleoperation run.
 
-    max_reach_right_m, max_reach_left_m: the hands' largest x (world, m).
+    max_reach_right_m, max_reach_left_m: the hands' largest x (world, m) while the robot kept its
+    balance (up to ``lost_balance_time_s`` when given: the paper's reach "before hitting the
+    support polygon's edge"); max_reach_time_s: when the right hand was there.
+    at_max_reach: what held the right hand there: alpha, the CoM's distance to the nearest
+    edge, each hand's distance to the CoM (m), and the command limits that acted (the
+    desired CoM, right hand, left hand poses; the hands' speed or acceleration).
     min_edge_distance_m: the CoM's smallest distance to a polygon edge (m; < 0: it left).
     peak_cue_force_N: the largest cue force on either handle (N).
     com_x_range_m: the CoM's smallest and largest x. com_stays_near_centre_until_hand_x_m: the
@@ -79,6 +84,14 @@ def experiment_metrics(log: dict) -> dict:
     hands = log["end_effector_positions_W_m"]
     com = log["com_position_W_m"]
     edges = min_edge_distances(log)
+    balanced = (
+        np.ones(len(log["time_s"]), bool)
+        if lost_balance_time_s is None
+        else log["time_s"] <= lost_balance_time_s + 1e-9
+    )
+    i_max = int(np.argmax(np.where(balanced, hands[:, 6], -np.inf)))
+    flags = log.get("command_limited")
+    hand_to_com = [float(np.linalg.norm(hands[i_max, 3 * k : 3 * k + 3] - com[i_max])) for k in (2, 3)]
     force = log["feedback_force"]
     cue = np.maximum(np.linalg.norm(force[:, 3:6], axis=1), np.linalg.norm(force[:, 9:12], axis=1))
     row = log["support_polygon_vertices_W_m"][0]
@@ -86,8 +99,15 @@ def experiment_metrics(log: dict) -> dict:
     mean_hand_x = 0.5 * (hands[:, 6] + hands[:, 9])
     strayed = np.nonzero(np.linalg.norm(com[:, :2] - centroid, axis=1) > 0.01)[0]
     return {
-        "max_reach_right_m": float(hands[:, 6].max()),
-        "max_reach_left_m": float(hands[:, 9].max()),
+        "max_reach_right_m": float(hands[balanced, 6].max()),
+        "max_reach_left_m": float(hands[balanced, 9].max()),
+        "max_reach_time_s": float(log["time_s"][i_max]),
+        "at_max_reach": {
+            "alpha": float(log["alpha"][i_max, 0]) if "alpha" in log else None,
+            "edge_distance_m": float(edges[i_max]),
+            "hand_to_com_m": hand_to_com,
+            "command_limited": [bool(x > 0.5) for x in flags[i_max]] if flags is not None else None,
+        },
         "initial_hand_x_m": float(hands[0, 6]),
         "min_edge_distance_m": float(np.nanmin(edges)),
         "peak_cue_force_N": float(cue.max()),
@@ -174,12 +194,38 @@ def balance_loss(summary: dict) -> tuple[bool, str, float | None]:
     return True, how, when
 
 
+def reach_limit(summary: dict) -> str:
+    """What held the right hand at its furthest reach, in words, from the summary's at_max_reach
+    (the proximity alpha of eq. 20 and its parts, the command limits that acted)."""
+    from teleop_drake.haptics import HapticConfig
+
+    if summary.get("lost_balance"):
+        return "the CoM crossed the polygon's edge"
+    at = summary.get("at_max_reach") or {}
+    config = HapticConfig()
+    parts = []
+    d = at.get("edge_distance_m")
+    if d is not None and d <= config.polygon_activation_distance_m:
+        parts.append(f"the balance constraint (CoM {100 * d:.1f} cm from the edge)")
+    right = (at.get("hand_to_com_m") or [0.0])[0]
+    if right >= config.hand_activation_distance_m:
+        parts.append(f"the hand-CoM limit ({right:.2f} m)")
+    flags = at.get("command_limited") or []
+    if len(flags) >= 2 and flags[1]:
+        parts.append("the right hand's pose limits")
+    if not parts:
+        return "nothing (the operator stopped)"
+    alpha = at.get("alpha")
+    return " and ".join(parts) + (f", alpha = {alpha:.2f}" if alpha is not None else "")
+
+
 def results_table(results: dict[str, dict]) -> str:
     """A Markdown table of this project's figures beside the paper's."""
     lines = [
         "| experiment | guidance | null-space | reach right (paper / here) | reach left (paper / here) "
-        "| lost balance (paper / here) | closest CoM-edge distance | peak cue force | CoM (paper) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| lost balance (paper / here) | closest CoM-edge distance | peak cue force | right hand held by "
+        "| CoM (paper) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name in EXPERIMENTS:
         if name not in results:
@@ -192,36 +238,97 @@ def results_table(results: dict[str, dict]) -> str:
             f"| {_cm(paper['reach_left_m'])} / {_cm(here['max_reach_left_m'])} "
             f"| {'yes' if paper['lost_balance'] else 'no'} / {'yes' if lost else 'no'}"
             f"{f' ({how}, t = {when:.1f} s)' if lost else ''} "
-            f"| {_cm(here['min_edge_distance_m'])} | {here['peak_cue_force_N']:.1f} N | {paper['com']} |"
+            f"| {_cm(here['min_edge_distance_m'])} | {here['peak_cue_force_N']:.1f} N | {reach_limit(here)} "
+            f"| {paper['com']} |"
         )
     return "\n".join(lines) + "\n"
 
 
-def run_experiments(
-    output_dir: Path | str = "output/experiments", *, progress: bool = True, duration_s: float | None = None
-) -> dict[str, dict]:
-    """Runs experiments I-III, each into output_dir/<name>/, and writes output_dir/results.md."""
-    from teleop_drake.run import RunOptions, prepare_output_dir, run_scenario
+def _run_one(
+    name: str, output_dir: str, progress: bool, duration_s: float | None, first_term: str | None = None
+) -> dict:
+    from teleop_drake.run import RunOptions, run_scenario
     from teleop_drake.scenario import load_scenario
 
-    scenarios = {
-        name: load_scenario(name) for name in EXPERIMENTS
-    }  # all validated before anything is written
+    scenario = load_scenario(name)
+    if first_term is not None:
+        scenario.teleop.nullspace.first_term = first_term
+    options = RunOptions(
+        output_dir=output_dir, realtime_rate=0.0, meshcat=False, progress=progress, duration_s=duration_s
+    )
+    return run_scenario(scenario, options, echo=False).summary
+
+
+def compare_first_terms(output_dir: Path | str = "output/first_terms", *, jobs: int = 1) -> dict:
+    """Runs experiments I-III with each reading of eq. (19)'s first term (nullspace.FIRST_TERMS),
+    into output_dir/<first_term>/<experiment>/, and writes output_dir/first_terms.md: each one's
+    figures beside the paper's claims."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from teleop_drake.nullspace import FIRST_TERMS
+    from teleop_drake.run import prepare_output_dir
+
     output_dir = prepare_output_dir(output_dir)
-    results = {}
-    for name, scenario in scenarios.items():
-        result = run_scenario(
-            scenario,
-            RunOptions(
-                output_dir=str(output_dir / name),
-                realtime_rate=0.0,
-                meshcat=False,
-                progress=progress,
-                duration_s=duration_s,
-            ),
-            echo=False,
+    cases = [(term, name) for term in FIRST_TERMS for name in EXPERIMENTS]
+    with ProcessPoolExecutor(
+        max_workers=max(jobs, 1), mp_context=multiprocessing.get_context("spawn")
+    ) as pool:
+        futures = {
+            case: pool.submit(_run_one, case[1], str(output_dir / case[0] / case[1]), False, None, case[0])
+            for case in cases
+        }
+        results = {case: future.result() for case, future in futures.items()}
+    lines = [
+        "| first term | I: reach (52.7 cm), tipped | II: reach (87.6 cm) | II - I (34.9 cm) "
+        "| III: reach right, left (91.4 cm) | III: CoM within 1 cm of the centre until (about 60 cm) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for term in FIRST_TERMS:
+        one, two, three = (results[(term, name)] for name in EXPERIMENTS)
+        centred = three["com_stays_near_centre_until_hand_x_m"]
+        lines.append(
+            f"| `{term}` | {_cm(one['max_reach_right_m'])}, {'yes' if one['contact_lost'] else 'no'} "
+            f"| {_cm(two['max_reach_right_m'])} "
+            f"| {_cm(two['max_reach_right_m'] - one['max_reach_right_m'])} "
+            f"| {_cm(three['max_reach_right_m'])}, {_cm(three['max_reach_left_m'])} "
+            f"| {_cm(centred) if centred is not None else 'the end'} |"
         )
-        results[name] = result.summary
+    table = "\n".join(lines) + "\n"
+    (output_dir / "first_terms.md").write_text("# Eq. (19)'s first term on experiments I-III\n\n" + table)
+    return {f"{term}/{name}": summary for (term, name), summary in results.items()}
+
+
+def run_experiments(
+    output_dir: Path | str = "output/experiments",
+    *,
+    progress: bool = True,
+    duration_s: float | None = None,
+    jobs: int = 1,
+) -> dict[str, dict]:
+    """Runs experiments I-III, each into output_dir/<name>/, and writes output_dir/results.md.
+
+    jobs: how many run at once, each in its own process (> 1: no progress bars)."""
+    from teleop_drake.run import prepare_output_dir
+    from teleop_drake.scenario import load_scenario
+
+    for name in EXPERIMENTS:
+        load_scenario(name)  # all validated before anything is written
+    output_dir = prepare_output_dir(output_dir)
+    if jobs > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(
+            max_workers=min(jobs, len(EXPERIMENTS)), mp_context=multiprocessing.get_context("spawn")
+        ) as pool:
+            futures = {
+                name: pool.submit(_run_one, name, str(output_dir / name), False, duration_s)
+                for name in EXPERIMENTS
+            }
+            results = {name: future.result() for name, future in futures.items()}
+    else:
+        results = {name: _run_one(name, str(output_dir / name), progress, duration_s) for name in EXPERIMENTS}
     table = results_table(results)
     (output_dir / "results.md").write_text(
         "# Experiments I-III: this project beside the paper\n\n"

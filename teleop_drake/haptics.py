@@ -69,14 +69,21 @@ class HapticConfig:
         balance_gain_mu: mu of eq. (11), dimensionless [1.0].
         workspace_gain_rho: rho of eq. (14), dimensionless [1.0].
         polygon_activation_distance_m: d_p for the polygon's edges: alpha_i rises
-            linearly from 0 at this distance (m) from edge i to 1 at the edge [0.02].
+            linearly from 0 at this distance (m) from edge i to 1 at polygon_limit_distance_m [0.035].
+        polygon_limit_distance_m: d_l for the polygon's edges: alpha_i = 1 at this distance (m)
+            inside edge i [0.02: the balancer's CoM margin (CommandLimitsConfig.com_margin_m),
+            where it stops the desired CoM: the constraint as the robot keeps it, so the cue and
+            the scaling of eq. 22 act before the balancer's clamp does].
         hand_potential_start_m: d_s, the hand-to-CoM distance at which the workspace
-            potential starts, m [0.65: beyond the standing keyframe's 0.60 m, so that the
-            potential, and the null-space motion it drives, is zero at rest].
-        hand_limit_m: d_th, the hand-to-CoM distance limit, m [0.9: short of this arm's full
-            stretch, where the hand tasks become singular].
+            potential starts, m [0.8: beyond the standing keyframe's 0.60 m, so that the
+            potential, and the null-space motion it drives, is zero at rest and while the
+            hands are short of about 70 cm; the paper's CoM stayed centred until about 60 cm].
+        hand_limit_m: d_th, the hand-to-CoM distance limit, m [1.0: the paper's reach, 91 cm,
+            puts a hand about 0.86 m ahead of, 0.37 m beside and 0.2 m above the CoM, 0.95 m
+            from it; the arm (0.31 + 0.31 + 0.06 m from a shoulder 0.56 m from the CoM) is at
+            full stretch near 1.2 m, where the hand tasks become singular].
         hand_activation_distance_m: each hand's alpha rises linearly from 0 at this
-            hand-to-CoM distance (m) to 1 at hand_limit_m [0.8].
+            hand-to-CoM distance (m) to 1 at hand_limit_m [0.9].
         potential_clamp_fraction: the barriers' argument s (1 at the limit) is clamped at
             1 - this, i.e. the tan argument at (1 - this) pi/2; beyond it the potential
             continues linearly so that it and its gradient stay finite [0.02].
@@ -92,10 +99,11 @@ class HapticConfig:
     damping_sign: str = "corrected"
     balance_gain_mu: float = 1.0
     workspace_gain_rho: float = 1.0
-    polygon_activation_distance_m: float = 0.02
-    hand_potential_start_m: float = 0.65
-    hand_limit_m: float = 0.9
-    hand_activation_distance_m: float = 0.8
+    polygon_activation_distance_m: float = 0.035
+    polygon_limit_distance_m: float = 0.02
+    hand_potential_start_m: float = 0.8
+    hand_limit_m: float = 1.0
+    hand_activation_distance_m: float = 0.9
     potential_clamp_fraction: float = 0.02
     master_to_robot_yaw_rad: float = 0.0
 
@@ -132,6 +140,12 @@ def validate_haptic_config(config: HapticConfig, prefix: str = "haptics") -> Non
     if config.damping_sign not in DAMPING_SIGNS:
         raise UserError(
             f"{prefix}.damping_sign must be one of {', '.join(DAMPING_SIGNS)}, got {config.damping_sign!r}"
+        )
+    d_l = config.polygon_limit_distance_m
+    if not (_is_finite_number(d_l) and 0 <= d_l < config.polygon_activation_distance_m):
+        raise UserError(
+            f"{prefix}.polygon_limit_distance_m must be >= 0 m and below "
+            f"{prefix}.polygon_activation_distance_m = {config.polygon_activation_distance_m!r} m, got {d_l!r}"
         )
     if not config.hand_limit_m > config.hand_potential_start_m:
         raise UserError(
@@ -271,6 +285,7 @@ def activation(
     polygon_activation_distance_m: float,
     hand_activation_distance_m: float,
     hand_limit_m: float,
+    polygon_limit_distance_m: float = 0.0,
 ) -> tuple[float, float, np.ndarray]:
     """The proximity function alpha of eq. (20).
 
@@ -278,15 +293,19 @@ def activation(
         edge_distances_m: (N,) signed distances of the CoM to the polygon's edges,
             positive inside, m.
         hand_distances_m: (2,) hand-to-CoM distances, m.
-        polygon_activation_distance_m: d_p: an edge's alpha_i = clip(1 - d_i / d_p, 0, 1).
+        polygon_activation_distance_m: d_p: an edge's alpha_i = clip((d_p - d_i) / (d_p - d_l), 0, 1).
         hand_activation_distance_m, hand_limit_m: a hand's alpha =
             clip((d - d_act) / (d_th - d_act), 0, 1).
+        polygon_limit_distance_m: d_l, where an edge's alpha_i reaches 1 (m inside the edge).
 
     Returns:
         (alpha, alpha_polygon, alpha_hands (2,)): alpha = max of all, each in [0, 1],
         0 beyond the activation distances and 1 at (and past) the limits.
     """
-    alpha_polygon = min(max(1.0 - float(np.min(edge_distances_m)) / polygon_activation_distance_m, 0.0), 1.0)
+    span = polygon_activation_distance_m - polygon_limit_distance_m
+    alpha_polygon = min(
+        max((polygon_activation_distance_m - float(np.min(edge_distances_m))) / span, 0.0), 1.0
+    )
     s = (np.asarray(hand_distances_m, float) - hand_activation_distance_m) / (
         hand_limit_m - hand_activation_distance_m
     )
@@ -497,6 +516,7 @@ def compute_haptics(
         config.polygon_activation_distance_m,
         config.hand_activation_distance_m,
         config.hand_limit_m,
+        config.polygon_limit_distance_m,
     )
     if desired_positions_W is not None and np.all(np.isfinite(desired_positions_W)):
         p = np.asarray(desired_positions_W, float).reshape(3, 3)

@@ -72,7 +72,9 @@ class RobotKinematics:
 
     Fields: time_s; q (32), v (31), nu (31); mass_kg; p_WCm, v_WCm (m, m/s);
     J_Cm_v (3 x 31); X_WC (CoM frame pose), V_WC (6, [w; v] at Cm); end_effectors
-    by name; S, S_inv (31 x 31, nu = S v) computed on request.
+    by name; S, S_inv (31 x 31, nu = S v) computed on request; mass_matrix_v (31 x 31, Drake's
+    M(q) in v, kg and kg m^2) when the producer computed it, else None; mass_matrix_nu, M in the
+    paper's nu (S^-T M S^-1), on request.
     """
 
     time_s: float
@@ -86,6 +88,15 @@ class RobotKinematics:
     X_WC: RigidTransform
     V_WC: np.ndarray
     end_effectors: dict[str, EndEffectorState] = field(default_factory=dict)
+    mass_matrix_v: np.ndarray | None = None
+
+    @property
+    def mass_matrix_nu(self) -> np.ndarray | None:
+        """M in the paper's coordinates (31 x 31): the kinetic energy is nu^T M_nu nu / 2."""
+        if self.mass_matrix_v is None:
+            return None
+        S_inv = self.S_inv
+        return S_inv.T @ self.mass_matrix_v @ S_inv
 
     @property
     def S(self) -> np.ndarray:
@@ -146,7 +157,7 @@ def compute_robot_kinematics(
     pelvis's translational velocity is the identity), which is checked.
     """
     frames = frames or {name: plant.GetFrameByName(f) for name, f in END_EFFECTOR_FRAMES.items()}
-    return _compute_robot_kinematics(
+    kin = _compute_robot_kinematics(
         plant,
         plant_context,
         tuple(frames),
@@ -158,6 +169,8 @@ def compute_robot_kinematics(
         plant_context.get_time(),
         True,
     )
+    kin.mass_matrix_v = plant.CalcMassMatrix(plant_context)
+    return kin
 
 
 def _compute_robot_kinematics(
@@ -309,9 +322,8 @@ class RobotKinematicsSystem(LeafSystem):
         plant.SetPositionsAndVelocities(plant_context, x)
         # The CoM Jacobian from the mass matrix once that is known to give it
         # (see _mass_matrix_gives_com_jacobian).
-        J_Cm_v = (
-            plant.CalcMassMatrix(plant_context)[3:6] / self._mass_kg if self._com_from_mass_matrix else None
-        )
+        M = plant.CalcMassMatrix(plant_context)
+        J_Cm_v = M[3:6] / self._mass_kg if self._com_from_mass_matrix else None
         nq = self._nq
         kin = _compute_robot_kinematics(
             plant,
@@ -330,6 +342,7 @@ class RobotKinematicsSystem(LeafSystem):
         if self._check_base:
             self._check_base = False
             self._com_from_mass_matrix = _mass_matrix_gives_com_jacobian(plant, plant_context, kin)
+        kin.mass_matrix_v = M
         value.set_value(kin)
 
 

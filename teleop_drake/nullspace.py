@@ -40,7 +40,11 @@ class NullSpaceConfig:
     Fields:
         enabled: add the null-space balancing term (False: the CoM follows only the
             first term of eq. 19, the motion the hand commands imply).
-        gain: k, scales nu_des (m^2/s per unit potential gradient, since nu_des is a gradient).
+        gain: k, scales nu_des (m^2/s per unit potential gradient, since nu_des is a gradient)
+            [1.0: the projection (I - J^+ J) keeps under 1 % of nu_des's CoM part at the paper's
+            keyframe (with hands and feet held the CoM moves only as the body turns), so k = 1
+            moves the CoM back at about 1.2 cm/s per mm it is off the polygon's centre, against
+            the 1.7 cm/s the first term gives both hands reaching at 3 cm/s].
         max_com_speed_m_s, max_com_angular_speed_rad_s: the null-space term is scaled down (as a
             whole: its direction is kept) until its CoM linear speed and its angular speed are
             at most these. (The whole v_c is then capped again, at max_com_command_*: with the
@@ -60,11 +64,19 @@ class NullSpaceConfig:
         max_hand_acceleration_m_s2, max_hand_angular_acceleration_rad_s2: and its change per
             step at these times the step (2 m/s^2, 8 rad/s^2: a spike of the operator's force
             moves the hand targets by millimetres, not by the 0.56 m a 3 m/s jump did).
+        first_term: the inverse in eq. (19)'s first term, the CoM motion the hand commands
+            imply with the feet held [see FIRST_TERMS and README "Eq. (19)'s first term"]:
+            "pseudo_inverse": v_c = first six entries of J^+ (v_h; 0), J^+ = J^T (J J^T)^-1 (the
+                whole-body least-norm motion: the pelvis turns and shifts as much as the joints);
+            "adjoint": v_c = Ad^+ (v_h; 0), Ad^+ = (Ad^T Ad)^-1 Ad^T, as printed: the CoM frame
+                motion that moves all four end effectors as one rigid body best (least squares);
+            "mass_weighted": the first six entries of J^+_M (v_h; 0), J^+_M = M^-1 J^T (J M^-1
+                J^T)^-1 (dynamically consistent: the motion of least kinetic energy).
         time_step_s: integration period (the loop's 1 ms).
     """
 
     enabled: bool = True
-    gain: float = 0.1
+    gain: float = 1.0
     max_com_speed_m_s: float = 0.03
     max_com_angular_speed_rad_s: float = 0.2
     integrate_com_orientation: bool = True
@@ -74,10 +86,19 @@ class NullSpaceConfig:
     max_hand_angular_speed_rad_s: float = 1.0
     max_hand_acceleration_m_s2: float = 2.0
     max_hand_angular_acceleration_rad_s2: float = 8.0
+    first_term: str = "adjoint"
     time_step_s: float = 0.001
 
 
+#: The readings of eq. (19)'s first term (NullSpaceConfig.first_term).
+FIRST_TERMS = ("pseudo_inverse", "adjoint", "mass_weighted")
+
+
 def validate_nullspace_config(config: NullSpaceConfig, prefix: str = "nullspace") -> None:
+    if config.first_term not in FIRST_TERMS:
+        raise UserError(
+            f"{prefix}.first_term must be one of {', '.join(FIRST_TERMS)}, got {config.first_term!r}"
+        )
     for name in (
         "gain",
         "max_com_speed_m_s",
@@ -108,8 +129,7 @@ def com_velocity_command(
     J = stacked_task_jacobian(kin)
     JJt = J @ J.T
     y = np.concatenate([v_hands, np.zeros(12)])
-    nu_first = J.T @ np.linalg.solve(JJt, y)
-    first = nu_first[:6]
+    first = first_term_com_velocity(kin, J, y, config.first_term, JJt)
     null = np.zeros(6)
     if config.enabled and config.gain > 0:
         scaled = config.gain * nu_des
@@ -120,6 +140,26 @@ def com_velocity_command(
     v_c = first + null
     v_c *= _twist_scale(v_c, config.max_com_command_speed_m_s, config.max_com_command_angular_speed_rad_s)
     return v_c, first, null
+
+
+def first_term_com_velocity(
+    kin: RobotKinematics, J: np.ndarray, y: np.ndarray, first_term: str, JJt: np.ndarray | None = None
+) -> np.ndarray:
+    """Eq. (19)'s first term: the CoM frame twist v_c (6, [w; v]) that the end-effector
+    velocities y (24: hands, then feet) imply, with the inverse named by ``first_term`` (see
+    NullSpaceConfig). J: the stacked task Jacobian (24 x 31), J J^T when the caller has it."""
+    if first_term == "adjoint":
+        Ad = J[:, :6]
+        return np.linalg.solve(Ad.T @ Ad, Ad.T @ y)
+    if first_term == "mass_weighted":
+        M = kin.mass_matrix_nu
+        if M is None:
+            raise ValueError("first_term mass_weighted needs the kinematics' mass matrix")
+        Minv_Jt = np.linalg.solve(M, J.T)
+        return (Minv_Jt @ np.linalg.solve(J @ Minv_Jt, y))[:6]
+    if JJt is None:
+        JJt = J @ J.T
+    return (J.T @ np.linalg.solve(JJt, y))[:6]
 
 
 def _twist_scale(twist: np.ndarray, max_speed: float, max_angular_speed: float) -> float:

@@ -116,6 +116,64 @@ class MeshcatOperatorConfig(HumanArmConfig):
     gamepad_deadzone: float = 0.1
 
 
+@dataclass
+class HumanOperatorConfig(HumanArmConfig):
+    """The paper's user, as one model for every experiment: told to "reach as far as possible
+    along x with the hands", and reacting to what it feels and sees.
+
+    The arm model is HumanArmConfig's (a compliant arm toward a goal the human has in mind).
+    From ``start_s`` the human moves both goals along ``reach_direction`` at
+    ``reach_speed_m_s``, each at most ``max_lead_m`` ahead of its handle (so the human pushes
+    with at most K max_lead_m: 300 N/m x 0.07 m = 21 N, more than the cue's F_max = 15 N: the
+    cue informs, it does not overpower the human). It keeps pushing as long as the run lasts:
+    the reach ends where the robot stops the hand (the command scaling of eq. 22 at alpha = 1,
+    the workspace and balance limits), never at a threshold of the human's.
+
+    It sees whether each robot hand follows its handle: the hand's lag is the part of the
+    handle-to-hand offset (handle displacement minus hand displacement since the start) that
+    built up over about the last ``lag_time_constant_s`` (the offset minus its low-pass), and
+    the hand looks held while that lag exceeds ``held_lag_m`` (and until it falls below half
+    of it). Its one reaction, the paper's user's in experiment II ("the user then reactively
+    started moving the left hand backwards, following the haptic guidance"): once both hands
+    look held, pushing on with both gains nothing, and the human gives up reaching with the
+    other hand for the rest of the run. From then on, while the ``dominant_hand`` looks held
+    and the other hand follows, the human lets the other hand follow the cue it feels (its goal
+    moves along the felt force at ``yield_gain_m_per_N_s`` m/s per N), but not more than
+    ``max_retreat_m`` behind where it started along the instruction (the human's own body);
+    otherwise the other hand stays where it is. With
+    no cue (guidance off) this reaction moves nothing.
+
+    Fields (units in the names):
+        start_s: when the human starts reaching, s (>= 0).
+        reach_direction: (3,) the instruction's direction in the master frame (normalised).
+        reach_speed_m_s: how fast the human moves a goal [0.03: the paper's figures reach
+            about 40 cm in 15 s].
+        max_lead_m: a goal is at most this far ahead of its handle, m.
+        dominant_hand: "right" or "left": the hand the human reaches with first.
+        held_lag_m: the lag (m) at which the human sees a robot hand held [0.02: at the
+            reaching speed, a hand slowed to a third of its handle's speed for a second].
+        lag_time_constant_s: over about how long the human judges the lag, s [1.0].
+        yield_gain_m_per_N_s: how readily the given-up hand follows the felt force, m/(N s).
+        max_retreat_m: how far behind its start (along the instruction) the human can pull a
+            handle back, m [0.4: HUG's handles start about 0.4 m in front of the operator's
+            chest].
+        done_after_s, progress_m: the human takes its dominant hand's reach as the farthest
+            once the hand has gained less than progress_m (m) in done_after_s (s) [5.0, 0.01].
+    """
+
+    start_s: float = 0.5
+    reach_direction: list[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])
+    reach_speed_m_s: float = 0.03
+    max_lead_m: float = 0.07
+    dominant_hand: str = "right"
+    held_lag_m: float = 0.02
+    lag_time_constant_s: float = 1.0
+    yield_gain_m_per_N_s: float = 0.005
+    max_retreat_m: float = 0.4
+    done_after_s: float = 5.0
+    progress_m: float = 0.01
+
+
 ARM_GAIN_FIELDS = (
     "arm_stiffness_N_per_m",
     "arm_damping_N_s_per_m",
@@ -162,6 +220,32 @@ def validate_scripted_operator_config(config: ScriptedOperatorConfig, prefix: st
     validate_human_arm_config(config, prefix)
     for arm in ARMS:
         validate_arm_script(getattr(config, arm), f"{prefix}.{arm}")
+
+
+def validate_human_operator_config(config: HumanOperatorConfig, prefix: str = "operator") -> None:
+    """Raises UserError naming the field when the arm model or a behaviour setting is invalid."""
+    validate_human_arm_config(config, prefix)
+    if not (_is_number(config.start_s) and config.start_s >= 0):
+        raise UserError(f"{prefix}.start_s must be >= 0, got {config.start_s!r}")
+    d = config.reach_direction
+    if not (len(d) == 3 and all(_is_number(v) for v in d) and math.hypot(*d) > 0):
+        raise UserError(f"{prefix}.reach_direction must be 3 finite numbers, not all 0, got {d!r}")
+    for name in (
+        "reach_speed_m_s",
+        "max_lead_m",
+        "held_lag_m",
+        "lag_time_constant_s",
+        "max_retreat_m",
+        "done_after_s",
+        "progress_m",
+    ):
+        value = getattr(config, name)
+        if not (_is_number(value) and value > 0):
+            raise UserError(f"{prefix}.{name} must be positive, got {value!r}")
+    if not (_is_number(config.yield_gain_m_per_N_s) and config.yield_gain_m_per_N_s >= 0):
+        raise UserError(f"{prefix}.yield_gain_m_per_N_s must be >= 0, got {config.yield_gain_m_per_N_s!r}")
+    if config.dominant_hand not in ARMS:
+        raise UserError(f"{prefix}.dominant_hand must be one of {ARMS}, got {config.dominant_hand!r}")
 
 
 def validate_meshcat_operator_config(config: MeshcatOperatorConfig, prefix: str = "operator") -> None:
@@ -246,6 +330,58 @@ def advance_scripted_goal(
         return goal, stopped_at_s
     step = dt * (np.asarray(segment.goal_velocity_m_s, float) + segment.follow_cue_gain_m_per_N_s * f)
     return goal + step, stopped_at_s
+
+
+def hands_held(lag_m: np.ndarray, was_held: np.ndarray, held_lag_m: float) -> np.ndarray:
+    """(2,) bool: which robot hands look held, from their lags (2, 3) m, with hysteresis: held
+    from a lag above held_lag_m until it falls below half of it."""
+    lag = np.linalg.norm(np.asarray(lag_m, float).reshape(2, 3), axis=1)
+    lag = np.where(np.isfinite(lag), lag, 0.0)
+    return np.where(np.asarray(was_held, bool), lag > 0.5 * held_lag_m, lag > held_lag_m)
+
+
+def advance_human_goals(
+    goals: np.ndarray,
+    gave_up: bool,
+    held: np.ndarray,
+    handle_positions: np.ndarray,
+    start_goals: np.ndarray,
+    haptic_force: np.ndarray,
+    config: HumanOperatorConfig,
+    dt: float,
+    done: bool = False,
+) -> tuple[np.ndarray, bool]:
+    """The human's goals (6,) and whether it has given up reaching with the other hand, after
+    one step. done: the human has ended the task (the goals hold). held: (2,) bool, which robot hands look held (:func:`hands_held`).
+    handle_positions: (6,) m. start_goals: (6,) the goals at the start, m. haptic_force: (12,) the felt F_m [tau; f] per arm. See
+    HumanOperatorConfig for the behaviour.
+    """
+    d = np.asarray(config.reach_direction, float)
+    d = d / np.linalg.norm(d)
+    dominant = ARMS.index(config.dominant_hand)
+    gave_up = bool(gave_up or (held[0] and held[1]))
+    out = np.array(goals, float)
+    for k in range(2):
+        part = slice(3 * k, 3 * k + 3)
+        goal = out[part]
+        if done:
+            pass
+        elif k == dominant or not gave_up:
+            goal = goal + dt * config.reach_speed_m_s * d
+        elif held[dominant] and not held[k]:
+            f = np.asarray(haptic_force[6 * k + 3 : 6 * k + 6], float)
+            goal = goal + dt * config.yield_gain_m_per_N_s * np.where(np.isfinite(f), f, 0.0)
+            behind = float((goal - start_goals[part]) @ d) + config.max_retreat_m
+            if behind < 0.0:  # not back past the human's body
+                goal = goal - behind * d
+        lead, _ = _clamp(goal - handle_positions[part], config.max_lead_m)
+        out[part] = handle_positions[part] + lead
+    return out, gave_up
+
+
+def _clamp(x: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
+    norm = float(np.linalg.norm(x))
+    return (x * (limit / norm), True) if norm > limit else (x, False)
 
 
 def _gamepad_axis(value: float, deadzone: float) -> float:
@@ -430,6 +566,101 @@ class ScriptedOperator(_CompliantHumanArm):
             goals[3 * k : 3 * k + 3] = goal
         discrete_state.get_mutable_vector(self.goal_positions_index).SetFromVector(goals)
         discrete_state.get_mutable_vector(self.stopped_index).SetFromVector(stopped_at)
+
+
+class HumanOperator(_CompliantHumanArm):
+    """The paper's user (HumanOperatorConfig): reaches along x with both hands, feels the cues
+    and sees the robot's hands.
+
+    .. pydrake_system::
+
+        name: HumanOperator
+        input_ports:
+        - handle_positions
+        - handle_quaternions
+        - handle_twists
+        - haptic_force
+        - end_effector_positions_W
+        output_ports:
+        - operator_force
+        - clutch
+        - operator_sample_time
+        - goal_positions
+
+    Ports: as ScriptedOperator's (world frame, right arm then left arm), and
+        end_effector_positions_W: 12, m, the robot's right foot, left foot, right hand, left
+            hand positions (what the human sees; the hands are used).
+        clutch: 2, always 0 (the human does not clutch).
+
+    State (discrete, period time_step_s): goal positions (6, m); and one vector of 22: whether
+    the other hand was given up (1), whether the state below was initialised (1), the
+    handles' and the hands' positions at the first update (6 + 6, m), the low-passed
+    handle-to-hand offsets (6, m), the held flags (2), the dominant hand's last progress mark
+    (its advance along the instruction, m, and when it got there, s), whether the task is done
+    (1). Parameters: arm_gains, goal_quaternions.
+    """
+
+    def __init__(self, config: HumanOperatorConfig, initial_handle_poses: dict[str, RigidTransform]):
+        validate_human_operator_config(config)
+        super().__init__(config, initial_handle_poses)
+        self.end_effector_positions_input = self.DeclareVectorInputPort("end_effector_positions_W", 12)
+        # gave up (1), initialised (1), initial handle positions (6), initial hand positions (6),
+        # low-passed offsets (6), held flags (2), progress mark (advance, time) (2), done (1).
+        self.behaviour_index = self.DeclareDiscreteState(np.zeros(25))
+        self.clutch_output = self.DeclareVectorOutputPort(
+            "clutch",
+            2,
+            lambda context, out: out.SetFromVector(np.zeros(2)),
+            prerequisites_of_calc={self.nothing_ticket()},
+        )
+        self._declare_common_outputs()
+        self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._update)
+
+    def gave_up(self, context) -> bool:
+        """Whether the human has given up reaching with the non-dominant hand."""
+        return bool(context.get_discrete_state(self.behaviour_index).get_value()[0] > 0.5)
+
+    def done(self, context) -> bool:
+        """Whether the human has ended the task (its dominant hand no longer gains ground)."""
+        return bool(context.get_discrete_state(self.behaviour_index).get_value()[24] > 0.5)
+
+    def _update(self, context, discrete_state):
+        config = self._config
+        b = np.array(context.get_discrete_state(self.behaviour_index).get_value())
+        handles = np.asarray(self.handle_positions_input.Eval(context), float)
+        hands = np.asarray(self.end_effector_positions_input.Eval(context), float)[6:12]
+        if b[1] < 0.5:
+            b[1], b[2:8], b[8:14] = 1.0, handles, hands
+            b[23] = max(config.start_s, context.get_time())  # the progress clock starts with the task
+        goals = np.array(self.goal_positions(context))
+        offset = (handles - b[2:8]) - (hands - b[8:14])
+        b[14:20] += (self._dt / config.lag_time_constant_s) * (offset - b[14:20])
+        held = hands_held(offset - b[14:20], b[20:22] > 0.5, config.held_lag_m)
+        b[20:22] = held
+        if context.get_time() >= config.start_s - TIME_EPSILON_S:
+            d = np.asarray(config.reach_direction, float)
+            k = 3 * ARMS.index(config.dominant_hand)
+            advance = float((hands[k : k + 3] - b[8 + k : 11 + k]) @ d) / float(np.linalg.norm(d))
+            t = context.get_time()
+            if not b[22] <= advance - config.progress_m:  # no new progress (NaN counts as none)
+                if t - b[23] >= config.done_after_s - TIME_EPSILON_S:
+                    b[24] = 1.0
+            else:
+                b[22], b[23] = advance, t
+            goals, gave_up = advance_human_goals(
+                goals,
+                b[0] > 0.5,
+                held,
+                handles,
+                self._initial_goal_positions,
+                np.asarray(self.haptic_force_input.Eval(context), float),
+                config,
+                self._dt,
+                done=b[24] > 0.5,
+            )
+            b[0] = float(gave_up)
+        discrete_state.get_mutable_vector(self.goal_positions_index).SetFromVector(goals)
+        discrete_state.get_mutable_vector(self.behaviour_index).SetFromVector(b)
 
 
 class MeshcatOperator(_CompliantHumanArm):

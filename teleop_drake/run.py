@@ -564,7 +564,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     if teleop is not None and len(arrays["time_s"]) > 1:
         from teleop_drake.experiments import experiment_metrics, write_figures
 
-        summary.update(experiment_metrics(arrays))
+        summary.update(experiment_metrics(arrays, summary.get("lost_balance_time_s")))
         try:
             write_figures(arrays, output_dir, scenario.name, scenario.teleop.haptics.max_force_N)
         except Exception as e:  # a figure must not cost the run its log

@@ -22,9 +22,11 @@ from teleop_drake.master import MasterConfig, validate_master_config
 from teleop_drake.model import REPO_ROOT
 from teleop_drake.nullspace import NullSpaceConfig, validate_nullspace_config
 from teleop_drake.operator import (
+    HumanOperatorConfig,
     MeshcatOperatorConfig,
     OperatorDisturbanceConfig,
     ScriptedOperatorConfig,
+    validate_human_operator_config,
     validate_meshcat_operator_config,
     validate_operator_disturbance_config,
     validate_scripted_operator_config,
@@ -98,10 +100,13 @@ class TeleopConfig:
 
     Fields:
         enabled: run the loop (False: the balancer's targets follow target_moves).
-        operator: "scripted" (a compliant human arm following a script), "interactive"
+        operator: "human" (the paper's user: one model of a person told to reach as far as
+            possible along x, reacting to what it feels and sees; the experiments' operator),
+            "scripted" (a compliant human arm following a script), "interactive"
             (Meshcat sliders and gamepad), "replay" (an operator log of an earlier run)
             "external" (the diagram exports an operator_force input port) or "disturbance"
             (forces straight on the handles, no human: random, constant, spikes, NaN).
+        human: the human operator model (HumanOperatorConfig; its defaults are the experiments').
         scripted: the scripted human. interactive: the browser controls. disturbance: the
             forces of operator "disturbance".
         replay_file: the operator log (operator_log.npz of an earlier run) for "replay".
@@ -113,6 +118,7 @@ class TeleopConfig:
 
     enabled: bool = False
     operator: str = "scripted"
+    human: HumanOperatorConfig = field(default_factory=HumanOperatorConfig)
     scripted: ScriptedOperatorConfig = field(default_factory=ScriptedOperatorConfig)
     interactive: MeshcatOperatorConfig = field(default_factory=MeshcatOperatorConfig)
     disturbance: OperatorDisturbanceConfig = field(default_factory=OperatorDisturbanceConfig)
@@ -275,9 +281,9 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
         if move.duration_s < 0 or move.start_s < 0:
             raise UserError(f"{source}: target_moves[{i}] start_s and duration_s must be >= 0")
     teleop = scenario.teleop
-    if teleop.operator not in ("scripted", "interactive", "replay", "external", "disturbance"):
+    if teleop.operator not in ("human", "scripted", "interactive", "replay", "external", "disturbance"):
         raise UserError(
-            f"{source}: teleop.operator must be scripted, interactive, replay, external or disturbance, "
+            f"{source}: teleop.operator must be human, scripted, interactive, replay, external or disturbance, "
             f"got {teleop.operator!r}"
         )
     if teleop.enabled:
@@ -287,6 +293,7 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
             )
         if teleop.operator == "replay" and not teleop.replay_file:
             raise UserError(f"{source}: teleop.replay_file must name an operator log for operator: replay")
+        validate_human_operator_config(teleop.human, prefix=f"{source}: teleop.human")
         validate_scripted_operator_config(teleop.scripted, prefix=f"{source}: teleop.scripted")
         validate_meshcat_operator_config(teleop.interactive, prefix=f"{source}: teleop.interactive")
         validate_operator_disturbance_config(teleop.disturbance, prefix=f"{source}: teleop.disturbance")
@@ -296,6 +303,7 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
         validate_passivity_config(teleop.passivity, prefix=f"{source}: teleop.passivity")
         for name, step in (
             ("teleop.master.time_step_s", teleop.master.time_step_s),
+            ("teleop.human.time_step_s", teleop.human.time_step_s),
             ("teleop.scripted.time_step_s", teleop.scripted.time_step_s),
             ("teleop.interactive.time_step_s", teleop.interactive.time_step_s),
         ):

@@ -36,12 +36,14 @@ from teleop_drake.balancing import (
     add_balancing_systems,
     initial_desired_poses,
     resolve_repo_path,
+    scenario_limits,
 )
 from teleop_drake.errors import UserError
 from teleop_drake.haptics import HapticFeedback
 from teleop_drake.master import HugMasterDevice
 from teleop_drake.nullspace import NullSpaceIntegrator
 from teleop_drake.operator import (
+    HumanOperator,
     MeshcatOperator,
     ReplayOperator,
     ScriptedOperator,
@@ -105,7 +107,7 @@ def add_teleop_systems(
     master = builder.AddNamedSystem("hug_master", HugMasterDevice(config.master, handles0))
     haptics = builder.AddNamedSystem("haptic_feedback", HapticFeedback(config.haptics))
     integrator = builder.AddNamedSystem(
-        "null_space_integrator", NullSpaceIntegrator(config.nullspace, poses0, scenario.balancer.limits)
+        "null_space_integrator", NullSpaceIntegrator(config.nullspace, poses0, scenario_limits(scenario))
     )
 
     kinematics_out = balancing.kinematics.robot_kinematics_output
@@ -183,7 +185,9 @@ def add_teleop_systems(
         builder.Connect(clutch.get_output_port(), master.GetInputPort("clutch"))
         builder.Connect(clock.time_output, master.GetInputPort("operator_sample_time"))
     else:
-        if config.operator == "scripted":
+        if config.operator == "human":
+            operator = HumanOperator(config.human, handles0)
+        elif config.operator == "scripted":
             operator = ScriptedOperator(config.scripted, handles0)
         elif config.operator == "interactive":
             if meshcat is None:
@@ -204,6 +208,12 @@ def add_teleop_systems(
             # The human feels what the master renders: the cue force, plus the passivity
             # controller's damping when it is on.
             builder.Connect(rendered_force_port, operator.GetInputPort("haptic_force"))
+        if operator.HasInputPort("end_effector_positions_W"):
+            # The human sees the robot's hands.
+            builder.Connect(
+                balancing.kinematics.end_effector_positions_output,
+                operator.GetInputPort("end_effector_positions_W"),
+            )
         for name in ("operator_force", "clutch", "operator_sample_time"):
             builder.Connect(operator.GetOutputPort(name), master.GetInputPort(name))
         builder.Connect(operator.GetOutputPort("operator_force"), observer.port_force_input)

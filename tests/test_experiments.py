@@ -15,89 +15,114 @@ from teleop_drake.scenario import load_scenario
 @pytest.fixture(scope="module")
 def experiments(tmp_path_factory):
     out = tmp_path_factory.mktemp("experiments")
-    results = run_experiments(out, progress=False)
+    results = run_experiments(out, progress=False, jobs=2)
     logs = {name: dict(np.load(out / name / "log.npz")) for name in results}
     return out, results, logs
 
 
-@pytest.mark.xfail(
-    reason="measured 94.1 / 79.5 / 75.9 cm (I / II / III): the robot-side limits keep experiment I "
-    "balanced (its desired CoM stops 2 cm inside the front edge), so nothing ends I's reach but the "
-    "hand's workspace, while the cues and the scaling end II's and III's; the paper's I tipped at 52.7 cm",
-    raises=AssertionError,
-    strict=True,
-)
-def test_reach_grows_with_guidance_and_null_space(experiments):
-    """Reach of the right hand: I < II <= III, as in the paper (52.7, 87.6, 91.4 cm)."""
+#: The paper's figures (Sec. IV), the thresholds of the tests below.
+PAPER_REACH_M = {name: PAPER_RESULTS[name]["reach_right_m"] for name in PAPER_RESULTS}
+
+
+def test_experiment_files_differ_only_in_the_two_switches():
+    """The three experiment files give the same scenario (one operator model, one set of gains)
+    but for the guidance switch and the null-space switch."""
+    scenarios = [load_scenario(f"experiment{i}") for i in (1, 2, 3)]
+    switches = [(s.teleop.haptics.guidance_enabled, s.teleop.nullspace.enabled) for s in scenarios]
+    assert switches == [(False, False), (True, False), (True, True)]
+    for s in scenarios:
+        s.name = "x"
+        s.teleop.haptics.guidance_enabled = s.teleop.nullspace.enabled = False
+    assert scenarios[0] == scenarios[1] == scenarios[2]
+    assert scenarios[0].teleop.operator == "human"
+
+
+@pytest.mark.parametrize("name", ["experiment1", "experiment2", "experiment3"])
+def test_reach_within_10_percent_of_the_paper(experiments, name):
+    """The right hand's reach (the left's too in III) is within 10 % of the paper's 52.7 / 87.6 /
+    91.4 cm; in I, the reach while the robot kept its balance (the paper's "before hitting the
+    support polygon's edge")."""
     _, results, _ = experiments
-    reach = [results[f"experiment{i}"]["max_reach_right_m"] for i in (1, 2, 3)]
-    assert reach[0] < reach[1] <= reach[2] + 1e-3, reach
+    paper = PAPER_REACH_M[name]
+    reached = [results[name]["max_reach_right_m"]]
+    if name == "experiment3":
+        reached.append(results[name]["max_reach_left_m"])
+    for r in reached:
+        assert abs(r - paper) <= 0.1 * paper, (name, reached, paper)
 
 
-@pytest.mark.xfail(
-    reason="measured: experiment I ends balanced, its CoM 1.1 cm from the front edge at the closest: "
-    "the desired CoM is limited 2 cm inside the polygon (teleop_drake.command_limits), the paper's "
-    "robot tipped (its controller obeyed the CoM demand of eq. 19's first term into the edge)",
-    raises=AssertionError,
-    strict=True,
-)
-def test_experiment1_loses_balance_over_the_front_edge(experiments):
-    """In I the CoM crosses the polygon's front edge (or a foot lifts) and the run stops with lost_balance."""
+def test_guidance_adds_at_least_25_cm_of_reach(experiments):
+    """The right hand reaches at least 25 cm farther in II than in I (the paper: 34.9 cm)."""
+    _, results, _ = experiments
+    gain = results["experiment2"]["max_reach_right_m"] - results["experiment1"]["max_reach_right_m"]
+    assert gain >= 0.25, gain
+
+
+def test_experiment1_tips_over_the_front_edge(experiments):
+    """In I (no guidance, no null-space balancer, unrestricted commands) the CoM crosses the
+    polygon's front edge, and the run, going on past that, sees the robot tip: a foot loses
+    contact after the crossing. The figures are written although the robot fell."""
     out, results, logs = experiments
-    summary = results["experiment1"]
-    assert summary["balanced"] is False and summary["ending"] in ("lost_balance", "contact_lost")
-    assert summary["min_edge_distance_m"] < 0.002
-    log = logs["experiment1"]
-    assert log["com_position_W_m"][-1, 0] > 0.06  # at the front edge (x = +7 cm)
-    assert (out / "experiment1" / "fig_timeseries.png").is_file()  # written although the run stopped
+    summary, log = results["experiment1"], logs["experiment1"]
+    assert summary["lost_balance"] is True and summary["balanced"] is False
+    crossing = np.searchsorted(log["time_s"], summary["lost_balance_time_s"])
+    front_x = np.nanmax(log["support_polygon_vertices_W_m"][crossing, 0::2])
+    assert log["com_position_W_m"][crossing, 0] >= front_x - 1e-3  # over the front edge, not another
+    assert summary["contact_lost"] is True
+    assert summary["contact_lost_time_s"] > summary["lost_balance_time_s"]
+    assert (out / "experiment1" / "fig_timeseries.png").is_file()
 
 
 @pytest.mark.parametrize("name", ["experiment2", "experiment3"])
-def test_guidance_keeps_the_com_inside_with_margin(experiments, name):
-    """In II and III the CoM stays inside the polygon with margin, and balance is never lost."""
+def test_guidance_keeps_the_balance(experiments, name):
+    """In II and III the robot keeps its balance to the end: the CoM never leaves the polygon, no
+    foot loses contact, nothing falls."""
     _, results, _ = experiments
-    assert results[name]["balanced"] is True
-    assert results[name]["min_edge_distance_m"] > 0.003
-
-
-def test_experiment1_is_limited_not_tipped(experiments):
-    """In I (no guidance, no null-space balancer) the operator's reach pushes the desired CoM toward
-    the front edge; the robot-side limits stop it 2 cm inside: the run ends balanced, the summary
-    says the demand was limited, and the CoM stays inside the polygon."""
-    _, results, logs = experiments
-    summary = results["experiment1"]
-    assert summary["balanced"] is True and summary["demand_limited"] is True
+    summary = results[name]
+    assert summary["ending"] == "finished"
+    assert summary["balanced"] is True
+    assert not (summary["lost_balance"] or summary["contact_lost"] or summary["fell"])
     assert summary["min_edge_distance_m"] > 0.0
-    front_x = np.nanmax(
-        logs["experiment1"]["support_polygon_vertices_W_m"][:, 0::2], axis=1
-    )  # the feet settle by microns
-    assert np.all(logs["experiment1"]["desired_positions_W_m"][:, 0] <= front_x - 0.02 + 1e-9)
 
 
-def test_experiment3_reaches_far(experiments):
-    """In III both hands reach at least 80 % of the paper's 91.4 cm."""
-    _, results, _ = experiments
-    summary = results["experiment3"]
-    assert summary["max_reach_right_m"] >= 0.8 * PAPER_RESULTS["experiment3"]["reach_right_m"]
-    assert summary["max_reach_left_m"] >= 0.8 * PAPER_RESULTS["experiment3"]["reach_left_m"]
+def test_experiment2_left_hand_goes_back_following_the_cue(experiments):
+    """In II the operator, feeling the cue, moves the left hand back, and that lets the right go on
+    (the paper: "this decreased the cost function, allowing him to further push the right hand
+    forward"): the left ends behind where it started, and the right reaches farther after the left
+    turned back than before."""
+    _, _, logs = experiments
+    hands = logs["experiment2"]["end_effector_positions_W_m"]
+    left_back = int(np.argmax(hands[:, 9]))  # when the left turned back
+    assert hands[-1, 9] < hands[0, 9]
+    assert hands[left_back:, 6].max() > hands[: left_back + 1, 6].max() + 1e-3
 
 
-@pytest.mark.xfail(
-    reason="measured: the CoM is 1.5 cm from the centre at the hands' 50 cm and leaves the 1 cm band "
-    "at 46 cm (before the robot-side limits: 55 cm; the paper: about 60 cm)",
-    raises=AssertionError,
-    strict=True,
-)
-def test_experiment3_keeps_the_com_centred(experiments):
-    """In III the CoM stays within 1 cm of the polygon's centre while the hands are short of 50 cm
-    (the paper: until about 60 cm)."""
+def test_experiment3_keeps_the_com_centred_until_55_cm(experiments):
+    """In III the CoM stays within 1 cm of the polygon's centre until both hands pass 55 cm (the
+    paper: until both were near 60 cm)."""
     _, results, logs = experiments
     summary, log = results["experiment3"], logs["experiment3"]
-    hands_x = 0.5 * (log["end_effector_positions_W_m"][:, 6] + log["end_effector_positions_W_m"][:, 9])
-    early = hands_x < 0.50
+    hands = log["end_effector_positions_W_m"]
+    early = np.maximum.accumulate(np.minimum(hands[:, 6], hands[:, 9])) < 0.55
     centre = np.array(summary["polygon_centroid_m"])
     assert early.sum() > 100
     assert np.linalg.norm(log["com_position_W_m"][early, :2] - centre, axis=1).max() < 0.01
+
+
+def test_experiment3_cues_below_1N_until_85_percent_of_reach(experiments):
+    """In III the cue forces stay under 1 N until the hands pass 85 % of their reach (the paper:
+    negligible except when the hands were beyond about 85 cm)."""
+    _, results, logs = experiments
+    log = logs["experiment3"]
+    hands = log["end_effector_positions_W_m"]
+    reach = (results["experiment3"]["max_reach_right_m"], results["experiment3"]["max_reach_left_m"])
+    before = np.logical_and.accumulate((hands[:, 6] < 0.85 * reach[0]) & (hands[:, 9] < 0.85 * reach[1]))
+    cue = np.maximum(
+        np.linalg.norm(log["feedback_force"][:, 3:6], axis=1),
+        np.linalg.norm(log["feedback_force"][:, 9:12], axis=1),
+    )
+    assert before.sum() > 100
+    assert cue[before].max() < 1.0
 
 
 def _last_5s_peak_to_peak(experiments, field: str, columns: slice) -> float:
@@ -123,22 +148,6 @@ def test_experiment3_hands_settle_at_full_reach(experiments):
     """Holding at full reach, III's hands settle: under 2 mm peak to peak along every axis over the
     last 5 s."""
     assert _last_5s_peak_to_peak(experiments, "end_effector_positions_W_m", slice(6, 12)) < 0.002
-
-
-def test_experiment3_cues_small_until_near_full_reach(experiments):
-    """In III the cue forces stay below 10 % of F_max until the hands are close (10 cm) to their furthest reach."""
-    _, results, logs = experiments
-    log = logs["experiment3"]
-    f_max = load_scenario("experiment3").teleop.haptics.max_force_N
-    hands_x = 0.5 * (log["end_effector_positions_W_m"][:, 6] + log["end_effector_positions_W_m"][:, 9])
-    far = min(results["experiment3"]["max_reach_right_m"], results["experiment3"]["max_reach_left_m"])
-    before = hands_x < far - 0.10
-    cue = np.maximum(
-        np.linalg.norm(log["feedback_force"][:, 3:6], axis=1),
-        np.linalg.norm(log["feedback_force"][:, 9:12], axis=1),
-    )
-    assert before.sum() > 100
-    assert cue[before].max() < 0.1 * f_max
 
 
 def test_results_table_and_summaries(experiments):

@@ -243,16 +243,17 @@ def test_activation_on_a_grid(paper_polygon):
     """alpha in [0, 1] everywhere; 0 beyond the activation distances, 1 at (and past) the limits, linear between."""
     cfg = HapticConfig()
     d_p, d_act, d_th = cfg.polygon_activation_distance_m, cfg.hand_activation_distance_m, cfg.hand_limit_m
+    d_l = cfg.polygon_limit_distance_m
     for x in np.linspace(-0.06, 0.1, 17):
         for y in np.linspace(-0.17, 0.17, 9):
             edge_d = signed_distance_to_edges(paper_polygon, np.array([x, y]))
             for dh in np.linspace(0.0, 1.2, 13):
-                alpha, a_poly, a_hands = activation(edge_d, np.array([dh, 0.3]), d_p, d_act, d_th)
+                alpha, a_poly, a_hands = activation(edge_d, np.array([dh, 0.3]), d_p, d_act, d_th, d_l)
                 assert 0.0 <= a_poly <= 1.0 and np.all((0.0 <= a_hands) & (a_hands <= 1.0))
                 assert alpha == max(a_poly, a_hands.max())
                 if edge_d.min() >= d_p:
                     assert a_poly == 0.0
-                if edge_d.min() <= 0.0:
+                if edge_d.min() <= d_l:
                     assert a_poly == 1.0
                 assert a_hands[1] == 0.0
                 if dh <= d_act:
@@ -260,8 +261,8 @@ def test_activation_on_a_grid(paper_polygon):
                 if dh >= d_th:
                     assert a_hands[0] == 1.0
     # Linear in between: half way to either limit gives 0.5.
-    edge_d = signed_distance_to_edges(paper_polygon, np.array([0.07 - d_p / 2, 0.0]))
-    assert activation(edge_d, np.zeros(2), d_p, d_act, d_th)[1] == pytest.approx(0.5)
+    edge_d = signed_distance_to_edges(paper_polygon, np.array([0.07 - (d_p + d_l) / 2, 0.0]))
+    assert activation(edge_d, np.zeros(2), d_p, d_act, d_th, d_l)[1] == pytest.approx(0.5)
     assert activation(np.ones(4), np.array([0.0, (d_act + d_th) / 2]), d_p, d_act, d_th)[2][
         1
     ] == pytest.approx(0.5)
@@ -485,7 +486,11 @@ def _fixed_system(cfg, kin, V, v_m, v_coupled):
 
 def test_system_outputs_equal_pure_functions(kin_forward, paper_polygon):
     """With fixed inputs, every output has its documented size and equals the pure functions' composition."""
-    cfg = HapticConfig(master_to_robot_yaw_rad=0.3)
+    # Activation distances that put this posture's CoM (about 1 cm inside the front edge) where
+    # alpha is strictly between 0 and 1.
+    cfg = HapticConfig(
+        master_to_robot_yaw_rad=0.3, polygon_activation_distance_m=0.02, polygon_limit_distance_m=0.0
+    )
     V = paper_polygon
     nu_des = desired_state_velocity(kin_forward, V, cfg)
     v_tilde = guidance_directions(kin_forward, nu_des)
@@ -517,6 +522,7 @@ def test_system_outputs_equal_pure_functions(kin_forward, paper_polygon):
         cfg.polygon_activation_distance_m,
         cfg.hand_activation_distance_m,
         cfg.hand_limit_m,
+        cfg.polygon_limit_distance_m,
     )[0]
     assert 0.0 < alpha < 1.0  # the scaling is exercised
     expected = {
@@ -551,7 +557,9 @@ def test_system_clutched_arm_and_guidance_off(kin_forward, paper_polygon):
     """A clutched arm (zero coupled twist) gets a zero hand command while its handle is still damped;
     with guidance off the command is R_k v_coupled unscaled and the force is damping only."""
     rng = np.random.default_rng(8)
-    cfg = HapticConfig(master_to_robot_yaw_rad=-0.4)
+    cfg = HapticConfig(
+        master_to_robot_yaw_rad=-0.4, polygon_activation_distance_m=0.02, polygon_limit_distance_m=0.0
+    )
     v_m = rng.normal(size=12)
     coupled = v_m.copy()
     coupled[:6] = 0.0
@@ -591,7 +599,8 @@ def test_default_config_is_valid():
         ({"max_force_N": -1.0}, "max_force_N"),
         ({"damping_sign": "positive"}, "damping_sign"),
         ({"potential_clamp_fraction": 0.0}, "potential_clamp_fraction"),
-        ({"hand_activation_distance_m": 0.96}, "hand_activation_distance_m"),
+        ({"hand_activation_distance_m": 1.05}, "hand_activation_distance_m"),
+        ({"polygon_limit_distance_m": 0.05}, "polygon_limit_distance_m"),
         ({"damping_translational_N_s_per_m": float("nan")}, "damping_translational_N_s_per_m"),
     ],
 )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
@@ -15,6 +17,7 @@ from teleop_drake.nullspace import (
     NullSpaceConfig,
     NullSpaceIntegrator,
     com_velocity_command,
+    first_term_com_velocity,
     integrate_pose,
     null_space_motion,
     stacked_task_jacobian,
@@ -30,6 +33,15 @@ def kin():
     context = plant.CreateDefaultContext()
     set_keyframe(plant, context, load_keyframe())
     return compute_robot_kinematics(plant, context)
+
+
+@pytest.fixture(scope="module")
+def kin_forward_polygon(kin):
+    """The keyframe with a support polygon whose centre is 3 cm behind the CoM (x from -6 to +4 cm,
+    y within +-14 cm, counter-clockwise): the CoM is off centre, toward the front edge."""
+    x0 = kin.p_WCm[0] - 0.03
+    polygon = np.array([[x0 - 0.05, -0.14], [x0 + 0.05, -0.14], [x0 + 0.05, 0.14], [x0 - 0.05, 0.14]])
+    return kin, polygon
 
 
 def test_null_space_term_moves_neither_hands_nor_feet(kin):
@@ -48,16 +60,98 @@ def test_null_space_is_seven_dimensional(kin):
     assert np.linalg.matrix_rank(stacked_task_jacobian(kin)) == 24
 
 
-def test_first_term_realises_the_hand_command_with_feet_fixed(kin):
-    """nu = J^+ (v_h; 0) moves the hands at exactly v_h and the feet not at all."""
+def _null_basis(J: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (31 x 7) of the motions that move neither hands nor feet."""
+    return np.linalg.svd(J)[2][24:].T
+
+
+def _realising_motion(J: np.ndarray, v_c: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """A full motion nu = (v_c, qdot) with J nu = y, given its first six entries (the joints' 24 x 25
+    block has full row rank, so one exists for any v_c)."""
+    qdot = np.linalg.lstsq(J[:, 6:], y - J[:, :6] @ v_c, rcond=None)[0]
+    return np.concatenate([v_c, qdot])
+
+
+@pytest.mark.parametrize("first_term", ["pseudo_inverse", "adjoint", "mass_weighted"])
+def test_first_term_moves_the_com_with_the_hands(kin, first_term):
+    """Every reading of eq. (19)'s first term: both hands commanded forward move the CoM forward
+    (not back, not sideways beyond a tenth), slower than the hands, and twice the command gives
+    twice the motion; a full motion with that v_c realises the hand command with the feet still."""
+    v_h = np.zeros(12)
+    v_h[[3, 9]] = 0.03
+    config = NullSpaceConfig(enabled=False, first_term=first_term)
+    v_c, first, _ = com_velocity_command(kin, v_h, np.zeros(31), config)
+    assert 0.0 < first[3] < 0.03
+    assert abs(first[4]) < 0.1 * first[3]
+    twice = com_velocity_command(
+        kin, 2 * v_h, np.zeros(31), dataclasses.replace(config, max_com_command_speed_m_s=1.0)
+    )
+    np.testing.assert_allclose(twice[1], 2 * first, rtol=1e-9, atol=1e-15)
+    J = stacked_task_jacobian(kin)
+    y = np.concatenate([v_h, np.zeros(12)])
+    np.testing.assert_allclose(J @ _realising_motion(J, first, y), y, atol=1e-10)
+
+
+def test_pseudo_inverse_first_term_is_the_least_norm_motion(kin):
+    """J^+: among all motions that realise the hand command with the feet still, the one whose CoM
+    part the first term gives has the least |nu| (no null-space motion lowers it)."""
+    J = stacked_task_jacobian(kin)
     rng = np.random.default_rng(2)
     v_h = rng.normal(size=12) * 0.1
+    y = np.concatenate([v_h, np.zeros(12)])
+    first = first_term_com_velocity(kin, J, y, "pseudo_inverse")
+    nu = _realising_motion(J, first, y)
+    nu = nu - _null_basis(J) @ (_null_basis(J).T @ nu)  # the least-norm motion with that v_c
+    np.testing.assert_allclose(nu[:6], first, atol=1e-10)  # ...has this v_c: it is the least-norm one
+    for n in _null_basis(J).T:
+        assert np.linalg.norm(nu + 1e-3 * n) > np.linalg.norm(nu)
+
+
+def test_mass_weighted_first_term_is_the_least_kinetic_energy_motion(kin):
+    """J^+_M: the motion with the first term's v_c that realises the command has the least kinetic
+    energy nu^T M nu / 2 of all that do (M in the paper's coordinates)."""
     J = stacked_task_jacobian(kin)
-    nu = J.T @ np.linalg.solve(J @ J.T, np.concatenate([v_h, np.zeros(12)]))
-    np.testing.assert_allclose(J @ nu, np.concatenate([v_h, np.zeros(12)]), atol=1e-10)
-    v_c, first, null = com_velocity_command(kin, v_h, np.zeros(31), NullSpaceConfig())
-    np.testing.assert_allclose(first, nu[:6], atol=1e-12)
-    np.testing.assert_allclose(null, 0.0)
+    M = kin.mass_matrix_nu
+    assert M is not None and np.all(np.linalg.eigvalsh(M) > 0)
+    rng = np.random.default_rng(5)
+    y = np.concatenate([rng.normal(size=12) * 0.1, np.zeros(12)])
+    first = first_term_com_velocity(kin, J, y, "mass_weighted")
+    N = _null_basis(J)
+    nu = _realising_motion(J, first, y)
+    # The least-energy motion with this v_c: minimise over the null-space coordinates.
+    z = np.linalg.solve(N.T @ M @ N, -N.T @ M @ nu)
+    best = nu + N @ z
+    np.testing.assert_allclose(best[:6], first, atol=1e-9)
+    energy = lambda x: 0.5 * x @ M @ x  # noqa: E731
+    for n in N.T:
+        assert energy(best + 1e-3 * n) > energy(best)
+
+
+def test_adjoint_first_term_fits_the_end_effector_motion(kin):
+    """Ad^+: the first term's v_c, moving the whole robot rigidly, fits the end-effector velocities
+    (hands commanded, feet still) best: its residual is orthogonal to every rigid motion Ad w."""
+    J = stacked_task_jacobian(kin)
+    Ad = J[:, :6]
+    y = np.concatenate([np.random.default_rng(6).normal(size=12) * 0.1, np.zeros(12)])
+    first = first_term_com_velocity(kin, J, y, "adjoint")
+    residual = y - Ad @ first
+    np.testing.assert_allclose(Ad.T @ residual, 0.0, atol=1e-10 * np.linalg.norm(y) * np.linalg.norm(Ad))
+
+
+def test_null_space_term_moves_the_com_down_the_balance_potential(kin_forward_polygon):
+    """The null-space term alone (no hand command), with the CoM off the polygon's centre, moves the
+    CoM against the balance potential's gradient: H_b falls along v_c."""
+    from teleop_drake.haptics import HapticConfig, balance_potential, desired_state_velocity
+
+    kin_forward, polygon = kin_forward_polygon
+    nu_des = desired_state_velocity(kin_forward, polygon, HapticConfig())
+    assert np.linalg.norm(nu_des) > 0
+    _, _, null = com_velocity_command(kin_forward, np.zeros(12), nu_des, NullSpaceConfig())
+    cfg = HapticConfig()
+    _, dHb_dxy = balance_potential(
+        kin_forward.p_WCm[:2], polygon, cfg.balance_gain_mu, cfg.potential_clamp_fraction
+    )
+    assert float(dHb_dxy @ null[3:5]) < 0.0
 
 
 def test_switch_off_keeps_only_the_first_term(kin):

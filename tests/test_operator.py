@@ -307,3 +307,164 @@ def test_disturbance_log_has_the_asked_rms_and_pulses():
         random_part.std(axis=0), [0.3] * 3 + [15.0] * 3 + [0.3] * 3 + [15.0] * 3, rtol=1e-9
     )
     assert np.all(log.clutch == 0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# The human operator model (the experiments' operator).
+
+from teleop_drake.operator import (  # noqa: E402
+    HumanOperator,
+    HumanOperatorConfig,
+    advance_human_goals,
+    hands_held,
+    validate_human_operator_config,
+)
+
+_NOT_HELD = np.array([False, False])
+
+
+def test_human_reaches_along_the_instruction_at_its_speed():
+    """With nothing held, both goals advance along reach_direction at reach_speed_m_s (the handles
+    following): after 1 s of 1 ms steps each goal is 3 cm further along x and nowhere else."""
+    config = HumanOperatorConfig()
+    goals, gave_up = P0.copy(), False
+    for _ in range(1000):
+        goals, gave_up = advance_human_goals(goals, gave_up, _NOT_HELD, goals, P0, np.zeros(12), config, 1e-3)
+    np.testing.assert_allclose(goals - P0, [0.03, 0, 0, 0.03, 0, 0], atol=1e-9)
+    assert not gave_up
+
+
+def test_human_pushes_with_a_bounded_lead():
+    """A handle that does not move (a wall): the goal stops max_lead_m ahead of it, so the human
+    pushes with at most K max_lead_m, and that is more than the cue's F_max (15 N)."""
+    config = HumanOperatorConfig()
+    goals = P0.copy()
+    for _ in range(5000):
+        goals, _ = advance_human_goals(goals, False, _NOT_HELD, P0, P0, np.zeros(12), config, 1e-3)
+    lead = np.linalg.norm((goals - P0).reshape(2, 3), axis=1)
+    np.testing.assert_allclose(lead, config.max_lead_m, rtol=1e-9)
+    assert config.arm_stiffness_N_per_m * config.max_lead_m > 15.0
+
+
+def test_held_has_hysteresis():
+    """A hand looks held above held_lag_m and stays held until its lag falls below half of it."""
+    lag = lambda r: np.array([r, 0, 0, 0, 0, 0])  # noqa: E731
+    assert not hands_held(lag(0.019), _NOT_HELD, 0.02)[0]
+    assert hands_held(lag(0.021), _NOT_HELD, 0.02)[0]
+    assert hands_held(lag(0.011), np.array([True, False]), 0.02)[0]
+    assert not hands_held(lag(0.009), np.array([True, False]), 0.02)[0]
+    assert not hands_held(np.full(6, np.nan), np.array([True, True]), 0.02).any()
+
+
+def test_human_gives_up_the_other_hand_only_when_both_are_held():
+    """The human keeps reaching with both hands while at most one looks held; once both do, it gives
+    up the non-dominant one for good (the dominant one keeps reaching)."""
+    config = HumanOperatorConfig(dominant_hand="right")
+    for held in ([True, False], [False, True]):
+        _, gave_up = advance_human_goals(P0, False, np.array(held), P0, P0, np.zeros(12), config, 1e-3)
+        assert not gave_up
+    goals, gave_up = advance_human_goals(
+        P0, False, np.array([True, True]), P0, P0, np.zeros(12), config, 1e-3
+    )
+    assert gave_up
+    assert goals[0] > P0[0]  # the right still reaches
+    assert goals[3] == P0[3]  # the left (held itself) stays
+
+
+def test_given_up_hand_follows_the_cue_but_not_past_the_body():
+    """Given up, the other hand's goal moves along the felt cue while the dominant hand is held and it
+    is not, at yield_gain_m_per_N_s per N; it never goes more than max_retreat_m behind its start;
+    it stays put when the dominant hand is free again, and with no cue nothing moves it."""
+    config = HumanOperatorConfig(dominant_hand="right")
+    cue = np.zeros(12)
+    cue[9:12] = [-10.0, 2.0, 0.0]  # the left arm's force, N
+    start = P0.copy()
+    ahead = P0 + np.array([0, 0, 0, 0.05, 0, 0])
+    held = np.array([True, False])
+    goals, _ = advance_human_goals(ahead, True, held, ahead, start, cue, config, 1e-3)
+    np.testing.assert_allclose(goals[3:6] - ahead[3:6], 1e-3 * config.yield_gain_m_per_N_s * cue[9:12])
+    goals = ahead.copy()
+    for _ in range(10000):  # 10 s at 5 cm/s back: would end 45 cm behind where it started
+        goals, _ = advance_human_goals(goals, True, held, goals, start, cue, config, 1e-3)
+    assert goals[3] == pytest.approx(start[3] - config.max_retreat_m, abs=1e-12)
+    assert goals[4] > start[4]  # the sideways part of the cue is followed
+    free, _ = advance_human_goals(ahead, True, _NOT_HELD, ahead, start, cue, config, 1e-3)
+    np.testing.assert_array_equal(free[3:6], ahead[3:6])
+    no_cue, _ = advance_human_goals(ahead, True, held, ahead, start, np.zeros(12), config, 1e-3)
+    np.testing.assert_array_equal(no_cue[3:6], ahead[3:6])
+
+
+def test_human_operator_pushes_a_blocked_handle():
+    """The system: handles and robot hands held fixed, the human's force on each handle grows along
+    +x to K max_lead_m and no further; no hand lags its (still) handle, so nothing looks held."""
+    config = HumanOperatorConfig(start_s=0.0)
+    operator = HumanOperator(config, POSES)
+    context = operator.CreateDefaultContext()
+    operator.handle_positions_input.FixValue(context, P0)
+    operator.handle_quaternions_input.FixValue(
+        context, np.concatenate([POSES[a].rotation().ToQuaternion().wxyz() for a in ("right", "left")])
+    )
+    operator.handle_twists_input.FixValue(context, np.zeros(12))
+    operator.haptic_force_input.FixValue(context, np.zeros(12))
+    feet_and_hands = np.concatenate([np.zeros(6), P0])
+    operator.end_effector_positions_input.FixValue(context, feet_and_hands)
+    simulator = Simulator(operator, context)
+    simulator.AdvanceTo(3.0)
+    force = operator.operator_force_output.Eval(context)
+    push = config.arm_stiffness_N_per_m * config.max_lead_m
+    np.testing.assert_allclose(force[[3, 9]], push, rtol=1e-6)
+    np.testing.assert_allclose(force[[4, 5, 10, 11]], 0.0, atol=1e-9)
+    # The handles do not move here, so the robot hands cannot lag them: nothing looks held.
+    assert not operator.gave_up(context)
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"reach_speed_m_s": 0.0}, "reach_speed_m_s"),
+        ({"reach_direction": [0.0, 0.0, 0.0]}, "reach_direction"),
+        ({"dominant_hand": "middle"}, "dominant_hand"),
+        ({"yield_gain_m_per_N_s": -1.0}, "yield_gain_m_per_N_s"),
+        ({"held_lag_m": float("nan")}, "held_lag_m"),
+    ],
+)
+def test_validate_human_names_the_field(change, field):
+    """A bad human operator setting is a UserError naming the field and the value."""
+    config = dataclasses.replace(HumanOperatorConfig(), **change)
+    with pytest.raises(UserError, match=field):
+        validate_human_operator_config(config)
+
+
+def test_done_human_holds_its_goals():
+    """Once the human has ended the task, no goal moves, whatever it feels or sees."""
+    config = HumanOperatorConfig()
+    cue = np.full(12, 5.0)
+    for gave_up, held in ((False, _NOT_HELD), (True, np.array([True, False]))):
+        goals, _ = advance_human_goals(P0, gave_up, held, P0, P0, cue, config, 1e-3, done=True)
+        np.testing.assert_array_equal(goals, P0)
+
+
+def test_human_ends_the_task_once_its_hand_gains_no_ground():
+    """The system: the robot's hands stay still while the handles advance (the hands held); after
+    done_after_s without progress the human is done and the goals stop, and it gave up the other
+    hand on the way (both looked held)."""
+    config = HumanOperatorConfig(start_s=0.0, done_after_s=2.0)
+    operator = HumanOperator(config, POSES)
+    context = operator.CreateDefaultContext()
+    quaternions = np.concatenate([POSES[a].rotation().ToQuaternion().wxyz() for a in ("right", "left")])
+    operator.handle_quaternions_input.FixValue(context, quaternions)
+    operator.handle_twists_input.FixValue(context, np.zeros(12))
+    operator.haptic_force_input.FixValue(context, np.zeros(12))
+    operator.end_effector_positions_input.FixValue(context, np.concatenate([np.zeros(6), P0]))
+    simulator = Simulator(operator, context)
+    t = 0.0
+    while t < 4.0 and not operator.done(context):
+        # The handles follow the goals; the robot hands do not move.
+        operator.handle_positions_input.FixValue(context, operator.goal_positions(context).copy())
+        t += 0.01
+        simulator.AdvanceTo(t)
+    assert operator.done(context) and operator.gave_up(context)
+    assert 2.0 <= t < 2.1
+    goals = operator.goal_positions(context).copy()
+    simulator.AdvanceTo(t + 1.0)
+    np.testing.assert_array_equal(operator.goal_positions(context), goals)

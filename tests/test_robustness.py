@@ -178,8 +178,7 @@ def test_experiment3_holds_across_its_settings(tmp_path_factory, field, value):
     0.02-0.2 rad/s and with the operator reaching at 2-5 cm/s."""
     scenario = load_scenario("experiment3")
     if field == "operator_speed":
-        for arm in (scenario.teleop.scripted.right, scenario.teleop.scripted.left):
-            arm[0].goal_velocity_m_s = [value, 0.0, 0.0]
+        scenario.teleop.human.reach_speed_m_s = value
     else:
         scenario.teleop.nullspace.max_com_angular_speed_rad_s = value
     summary, _ = _run(tmp_path_factory, scenario, "experiment3")
