@@ -1,17 +1,18 @@
 """The null-space CoM integrator: the paper's eq. (16)-(19), dimensionally consistent reading.
 
-With the feet held (v_f = 0) and the hands commanded (v_h), the state velocity in
-the paper's coordinates nu = (v_c, qdot) is
+With the feet held (v_f = 0) and the hands commanded (v_h), the CoM frame's twist is
 
-    nu = J^+ (v_h; 0) + (I - J^+ J) k nu_des            (eq. 19, as read in paper-notes.md)
+    v_c = Ad^+ (v_h; 0) + [(I - J^+ J) k nu_des]_(1:6)        (eq. 19)
 
-with J the 24 x 31 stack of the hands' and feet's Jacobians (J_nu), J^+ its
-pseudo-inverse (J^T (J J^T)^-1, one 24 x 24 solve) and nu_des = -grad(H_b + H_d)
-(eq. 16, from teleop_drake.haptics). The first term is the CoM motion that the
-hand commands imply with the feet fixed; the second moves the CoM inside the
-7-D null space of hands and feet to lower the potentials. v_c, the first six
-entries of nu, is integrated into the desired CoM pose and v_h into the
-desired hand poses; the compliance balancer tracks them.
+with J the 24 x 31 stack of the hands' and feet's Jacobians (J_nu) in the paper's
+coordinates nu = (v_c, qdot), Ad its first six columns, J^+ = J^T (J J^T)^-1, and nu_des =
+-grad(H_b + H_d) (eq. 16, from teleop_drake.haptics). The first term is the CoM motion the
+hand commands imply with the feet fixed: the paper's Ad^+ by default; J^+ (paper-notes.md's
+reading) and a mass-weighted, dynamically consistent inverse are the other choices of
+NullSpaceConfig.first_term, compared on experiments I-III in the README. The second term
+moves the CoM inside the 7-D null space of hands and feet to lower the potentials. v_c is
+integrated into the desired CoM pose and v_h into the desired hand poses; the compliance
+balancer tracks them.
 """
 
 import math
