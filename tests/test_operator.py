@@ -32,6 +32,17 @@ POSES = {
 P0 = np.concatenate([POSES["right"].translation(), POSES["left"].translation()])
 
 
+def _hold_handles(operator, context, positions=P0):
+    """Fixes a human source's handle inputs: the handles still at ``positions`` in the initial
+    orientations, and no haptic force."""
+    operator.handle_positions_input.FixValue(context, positions)
+    operator.handle_quaternions_input.FixValue(
+        context, np.concatenate([POSES[a].rotation().ToQuaternion().wxyz() for a in ("right", "left")])
+    )
+    operator.handle_twists_input.FixValue(context, np.zeros(12))
+    operator.haptic_force_input.FixValue(context, np.zeros(12))
+
+
 def closed_loop(operator_config, haptic_force=None, master_config=None):
     """Master + scripted operator wired together, a constant haptic force on the master
     (and fed to the operator as its cue)."""
@@ -235,12 +246,7 @@ def test_meshcat_operator_sliders_move_the_goal():
     operator = MeshcatOperator(meshcat, POSES, MeshcatOperatorConfig())
     simulator = Simulator(operator)
     context = simulator.get_mutable_context()
-    operator.handle_positions_input.FixValue(context, P0)
-    operator.handle_quaternions_input.FixValue(
-        context, np.concatenate([POSES[a].rotation().ToQuaternion().wxyz() for a in ("right", "left")])
-    )
-    operator.handle_twists_input.FixValue(context, np.zeros(12))
-    operator.haptic_force_input.FixValue(context, np.zeros(12))
+    _hold_handles(operator, context)
     simulator.AdvanceTo(0.002)
     np.testing.assert_allclose(operator.goal_positions(context), P0)
     np.testing.assert_allclose(operator.operator_force_output.Eval(context), np.zeros(12), atol=1e-12)
@@ -400,12 +406,7 @@ def test_human_operator_pushes_a_blocked_handle():
     config = HumanOperatorConfig(start_s=0.0)
     operator = HumanOperator(config, POSES)
     context = operator.CreateDefaultContext()
-    operator.handle_positions_input.FixValue(context, P0)
-    operator.handle_quaternions_input.FixValue(
-        context, np.concatenate([POSES[a].rotation().ToQuaternion().wxyz() for a in ("right", "left")])
-    )
-    operator.handle_twists_input.FixValue(context, np.zeros(12))
-    operator.haptic_force_input.FixValue(context, np.zeros(12))
+    _hold_handles(operator, context)
     feet_and_hands = np.concatenate([np.zeros(6), P0])
     operator.end_effector_positions_input.FixValue(context, feet_and_hands)
     simulator = Simulator(operator, context)
@@ -451,10 +452,7 @@ def test_human_ends_the_task_once_its_hand_gains_no_ground():
     config = HumanOperatorConfig(start_s=0.0, done_after_s=2.0)
     operator = HumanOperator(config, POSES)
     context = operator.CreateDefaultContext()
-    quaternions = np.concatenate([POSES[a].rotation().ToQuaternion().wxyz() for a in ("right", "left")])
-    operator.handle_quaternions_input.FixValue(context, quaternions)
-    operator.handle_twists_input.FixValue(context, np.zeros(12))
-    operator.haptic_force_input.FixValue(context, np.zeros(12))
+    _hold_handles(operator, context)
     operator.end_effector_positions_input.FixValue(context, np.concatenate([np.zeros(6), P0]))
     simulator = Simulator(operator, context)
     t = 0.0
