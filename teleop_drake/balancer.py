@@ -584,8 +584,10 @@ class ComplianceBalancer(LeafSystem):
         hand_wrench_scale: 1, the share s in [0, 1] of the hands' compliance wrenches that the feet
             carry and the hands apply (1: all; less when the feet cannot carry them).
 
-    Every desired pose passes the limits of BalancerConfig.limits (the CoM inside the polygon
-    with a margin and near the CoM, the hands on a leash and within reach) before it is tracked.
+    Every desired pose passes the limits of BalancerConfig.limits (the CoM near the CoM and,
+    with limits.keep_com_in_polygon, inside the polygon with a margin; the hands on a leash and
+    within reach) before it is tracked; with keep_com_in_polygon the hands' share of the feet's
+    support also falls to 0 as the CoM nears an edge.
 
     State (discrete, 1 ms period): the last valid desired poses (3 x 12: p and R).
     Parameters: q_posture (25, rad, plant velocity order of the joints).

@@ -37,6 +37,16 @@ def _duration(text: str) -> float:
     return value
 
 
+def _jobs(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--jobs must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"--jobs must be at least 1, got {text!r}")
+    return value
+
+
 def _rate(text: str) -> float:
     try:
         value = float(text)
@@ -92,7 +102,7 @@ def make_parser() -> argparse.ArgumentParser:
         "--duration", type=_duration, default=None, help="simulated seconds per experiment"
     )
     experiments.add_argument(
-        "--jobs", type=int, default=1, help="how many experiments run at once, one process each (default 1)"
+        "--jobs", type=_jobs, default=1, help="how many experiments run at once, one process each (default 1)"
     )
     experiments.add_argument(
         "--compare-first-terms",
@@ -303,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.compare_first_terms:
                 from teleop_drake.experiments import compare_first_terms
 
-                results = compare_first_terms(args.output, jobs=args.jobs)
+                results = compare_first_terms(args.output, jobs=args.jobs, duration_s=args.duration)
                 print(f"wrote {args.output}/first_terms.md ({len(results)} runs)")
                 return 0
             results = run_experiments(args.output, duration_s=args.duration, jobs=args.jobs)

@@ -6,7 +6,8 @@ balancer tracks them, and the null-space integrator applies the same limits to t
 integrates (so that a limited demand does not wind up). The limits, each a physical bound:
 
 - the desired CoM's ground projection stays ``com_margin_m`` inside every edge of the support
-  polygon: a CoM held at the edge leaves no CoP margin to stop it (balance-bounds.md: the
+  polygon (with ``keep_com_in_polygon``, the default; a teleoperation loop with its guidance off
+  drops it, see :func:`effective_limits`): a CoM held at the edge leaves no CoP margin to stop it (balance-bounds.md: the
   capture point must stay inside; with 2 cm and the pendulum's 3.2 rad/s, a CoM moving at up
   to 6 cm/s can still be stopped);
 - the desired CoM is at most ``max_com_position_error_m`` from the actual one (unless the CoM

@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from teleop_drake.haptics import HapticConfig
 
 EXPERIMENTS = ("experiment1", "experiment2", "experiment3")
 
@@ -194,15 +198,16 @@ def balance_loss(summary: dict) -> tuple[bool, str, float | None]:
     return True, how, when
 
 
-def reach_limit(summary: dict) -> str:
+def reach_limit(summary: dict, config: HapticConfig | None = None) -> str:
     """What held the right hand at its furthest reach, in words, from the summary's at_max_reach
-    (the proximity alpha of eq. 20 and its parts, the command limits that acted)."""
+    (the proximity alpha of eq. 20 and its parts, the command limits that acted); config: the
+    run's haptics settings (default: HapticConfig())."""
     from teleop_drake.haptics import HapticConfig
 
     if summary.get("lost_balance"):
         return "the CoM crossed the polygon's edge"
     at = summary.get("at_max_reach") or {}
-    config = HapticConfig()
+    config = config or HapticConfig()
     parts = []
     d = at.get("edge_distance_m")
     if d is not None and d <= config.polygon_activation_distance_m:
@@ -214,13 +219,15 @@ def reach_limit(summary: dict) -> str:
     if len(flags) >= 2 and flags[1]:
         parts.append("the right hand's pose limits")
     if not parts:
-        return "nothing (the operator stopped)"
+        return "none of the loop's constraints or limits"
     alpha = at.get("alpha")
     return " and ".join(parts) + (f", alpha = {alpha:.2f}" if alpha is not None else "")
 
 
 def results_table(results: dict[str, dict]) -> str:
     """A Markdown table of this project's figures beside the paper's."""
+    from teleop_drake.scenario import load_scenario
+
     lines = [
         "| experiment | guidance | null-space | reach right (paper / here) | reach left (paper / here) "
         "| lost balance (paper / here) | closest CoM-edge distance | peak cue force | right hand held by "
@@ -238,7 +245,8 @@ def results_table(results: dict[str, dict]) -> str:
             f"| {_cm(paper['reach_left_m'])} / {_cm(here['max_reach_left_m'])} "
             f"| {'yes' if paper['lost_balance'] else 'no'} / {'yes' if lost else 'no'}"
             f"{f' ({how}, t = {when:.1f} s)' if lost else ''} "
-            f"| {_cm(here['min_edge_distance_m'])} | {here['peak_cue_force_N']:.1f} N | {reach_limit(here)} "
+            f"| {_cm(here['min_edge_distance_m'])} | {here['peak_cue_force_N']:.1f} N "
+            f"| {reach_limit(here, load_scenario(name).teleop.haptics)} "
             f"| {paper['com']} |"
         )
     return "\n".join(lines) + "\n"
@@ -259,7 +267,9 @@ def _run_one(
     return run_scenario(scenario, options, echo=False).summary
 
 
-def compare_first_terms(output_dir: Path | str = "output/first_terms", *, jobs: int = 1) -> dict:
+def compare_first_terms(
+    output_dir: Path | str = "output/first_terms", *, jobs: int = 1, duration_s: float | None = None
+) -> dict:
     """Runs experiments I-III with each reading of eq. (19)'s first term (nullspace.FIRST_TERMS),
     into output_dir/<first_term>/<experiment>/, and writes output_dir/first_terms.md: each one's
     figures beside the paper's claims."""
@@ -275,7 +285,9 @@ def compare_first_terms(output_dir: Path | str = "output/first_terms", *, jobs: 
         max_workers=max(jobs, 1), mp_context=multiprocessing.get_context("spawn")
     ) as pool:
         futures = {
-            case: pool.submit(_run_one, case[1], str(output_dir / case[0] / case[1]), False, None, case[0])
+            case: pool.submit(
+                _run_one, case[1], str(output_dir / case[0] / case[1]), False, duration_s, case[0]
+            )
             for case in cases
         }
         results = {case: future.result() for case, future in futures.items()}

@@ -242,6 +242,11 @@ def validate_human_operator_config(config: HumanOperatorConfig, prefix: str = "o
         value = getattr(config, name)
         if not (_is_number(value) and value > 0):
             raise UserError(f"{prefix}.{name} must be positive, got {value!r}")
+    if config.lag_time_constant_s < config.time_step_s:
+        raise UserError(
+            f"{prefix}.lag_time_constant_s must be at least time_step_s ({config.time_step_s!r} s), "
+            f"got {config.lag_time_constant_s!r}"
+        )
     if not (_is_number(config.yield_gain_m_per_N_s) and config.yield_gain_m_per_N_s >= 0):
         raise UserError(f"{prefix}.yield_gain_m_per_N_s must be >= 0, got {config.yield_gain_m_per_N_s!r}")
     if config.dominant_hand not in ARMS:
@@ -592,7 +597,12 @@ class HumanOperator(_CompliantHumanArm):
             hand positions (what the human sees; the hands are used).
         clutch: 2, always 0 (the human does not clutch).
 
-    State (discrete, period time_step_s): goal positions (6, m); and one vector of 22: whether
+    A step whose handle or hand positions are not finite (a sensor glitch) changes nothing: the
+    human holds its goals and judges again at the next finite sample. The human compares the
+    handles' motion (master frame) with the hands' (world frame), so it assumes the two frames
+    agree (haptics.master_to_robot_yaw_rad = 0, the default).
+
+    State (discrete, period time_step_s): goal positions (6, m); and one vector of 25: whether
     the other hand was given up (1), whether the state below was initialised (1), the
     handles' and the hands' positions at the first update (6 + 6, m), the low-passed
     handle-to-hand offsets (6, m), the held flags (2), the dominant hand's last progress mark
@@ -629,6 +639,8 @@ class HumanOperator(_CompliantHumanArm):
         b = np.array(context.get_discrete_state(self.behaviour_index).get_value())
         handles = np.asarray(self.handle_positions_input.Eval(context), float)
         hands = np.asarray(self.end_effector_positions_input.Eval(context), float)[6:12]
+        if not (np.all(np.isfinite(handles)) and np.all(np.isfinite(hands))):
+            return  # the state stays as it is
         if b[1] < 0.5:
             b[1], b[2:8], b[8:14] = 1.0, handles, hands
             b[23] = max(config.start_s, context.get_time())  # the progress clock starts with the task

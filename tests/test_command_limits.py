@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,6 +11,7 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from teleop_drake.command_limits import (
     CommandLimitsConfig,
+    effective_limits,
     initial_pose_references,
     limit_com_pose,
     limit_desired_poses,
@@ -19,6 +21,7 @@ from teleop_drake.command_limits import (
     validate_command_limits_config,
 )
 from teleop_drake.errors import UserError
+from teleop_drake.scenario import load_scenario
 from teleop_drake.support_polygon import signed_distance_to_edges
 
 RECTANGLE = np.array([[-0.03, -0.13], [0.07, -0.13], [0.07, 0.13], [-0.03, 0.13]])
@@ -75,6 +78,40 @@ def test_com_demand_outside_the_polygon_is_pulled_in_with_margin():
         _pose([0.025, 0.01, 0.945]), np.array([0.02, 0.0, 0.94]), RECTANGLE, X_WC0, config
     )
     assert not flag and np.allclose(same.GetAsMatrix4(), _pose([0.025, 0.01, 0.945]).GetAsMatrix4())
+
+
+def test_without_the_balance_restrictions_the_com_demand_may_cross_the_edge():
+    """With keep_com_in_polygon off (the paper's experiment I) a desired CoM beyond the front edge
+    stays beyond it, on the leash of the CoM: only the polygon limit is dropped."""
+    config = CommandLimitsConfig(keep_com_in_polygon=False)
+    CoM = np.array([0.065, 0.0, 0.94])
+    limited, flag = limit_com_pose(_pose([0.22, 0.0, 0.94]), CoM, RECTANGLE, _pose([0.02, 0.0, 0.94]), config)
+    p = limited.translation()
+    assert flag  # the leash acted
+    assert np.linalg.norm(p - CoM) == pytest.approx(config.max_com_position_error_m)
+    assert signed_distance_to_edges(RECTANGLE, p[:2]).min() < 0.0  # outside the polygon
+
+
+def test_effective_limits_drop_the_balance_restrictions_only_without_guidance():
+    """effective_limits turns keep_com_in_polygon off only for a running teleoperation loop with its
+    guidance off, returns a copy then (the given config is unchanged), and keeps every other limit."""
+    config = CommandLimitsConfig()
+    assert effective_limits(config, teleop_enabled=True, guidance_enabled=True) is config
+    assert effective_limits(config, teleop_enabled=False, guidance_enabled=False) is config
+    loose = effective_limits(config, teleop_enabled=True, guidance_enabled=False)
+    assert loose.keep_com_in_polygon is False and config.keep_com_in_polygon is True
+    assert dataclasses.replace(loose, keep_com_in_polygon=True) == config
+
+
+def test_experiment_files_get_their_limits():
+    """Built from their files, experiment I's balancer and integrator both run without the balance
+    restrictions, experiment II's and III's with them."""
+    from teleop_drake.teleop import build_teleop_diagram
+
+    for name, keep in (("experiment1", False), ("experiment2", True), ("experiment3", True)):
+        _, systems = build_teleop_diagram(load_scenario(name))
+        assert systems.balancing.balancer._config.limits.keep_com_in_polygon is keep
+        assert systems.integrator._limits.keep_com_in_polygon is keep
 
 
 def test_com_height_and_tilt_are_bounded():

@@ -233,3 +233,27 @@ def test_system_caches_until_input_changes(plant, random_states):
     np.testing.assert_array_equal(first.q, q_first)
     np.testing.assert_array_equal(first.end_effectors["right_hand"].J_v, J_first)
     _assert_same_kinematics(first, kin_a)
+
+
+def test_mass_matrix_in_paper_coordinates_gives_the_kinetic_energy():
+    """nu^T M_nu nu / 2, with M_nu = S^-T M S^-1 in the paper's coordinates, equals Drake's kinetic
+    energy of the same motion, for random joint positions and velocities."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from teleop_drake.kinematics import compute_robot_kinematics
+    from teleop_drake.model import add_toro, load_keyframe, set_keyframe
+
+    plant = MultibodyPlant(0.0)
+    add_toro(plant)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    set_keyframe(plant, context, load_keyframe())
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        plant.SetPositions(
+            context, plant.GetPositions(context) + np.concatenate([np.zeros(7), 0.1 * rng.normal(size=25)])
+        )
+        plant.SetVelocities(context, rng.normal(size=31))
+        kin = compute_robot_kinematics(plant, context)
+        energy = 0.5 * kin.nu @ kin.mass_matrix_nu @ kin.nu
+        assert energy == pytest.approx(plant.CalcKineticEnergy(context), rel=1e-9)

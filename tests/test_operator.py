@@ -416,7 +416,43 @@ def test_human_operator_pushes_a_blocked_handle():
     np.testing.assert_allclose(force[[3, 9]], push, rtol=1e-6)
     np.testing.assert_allclose(force[[4, 5, 10, 11]], 0.0, atol=1e-9)
     # The handles do not move here, so the robot hands cannot lag them: nothing looks held.
+    held_flags = context.get_discrete_state(operator.behaviour_index).get_value()[20:22]
+    np.testing.assert_array_equal(held_flags, 0.0)
     assert not operator.gave_up(context)
+
+
+def test_human_operator_waits_out_non_finite_samples():
+    """NaN hand and handle positions for a while change nothing the human keeps (goals, references,
+    lags); after them it goes on as if they had not come: the same goals as a run without them, and
+    its hands, held still while the handles advance, still look held and end the task."""
+
+    def run(glitch: bool):
+        config = HumanOperatorConfig(start_s=0.0, done_after_s=2.0)
+        operator = HumanOperator(config, POSES)
+        context = operator.CreateDefaultContext()
+        _hold_handles(operator, context)
+        hands = np.concatenate([np.zeros(6), P0])
+        simulator = Simulator(operator, context)
+        t = 0.0
+        while t < 3.0:
+            in_glitch = glitch and 0.5 <= t < 0.6
+            handles = operator.goal_positions(context).copy()
+            operator.handle_positions_input.FixValue(context, np.full(6, np.nan) if in_glitch else handles)
+            operator.end_effector_positions_input.FixValue(
+                context, np.full(12, np.nan) if in_glitch else hands
+            )
+            t += 0.01
+            simulator.AdvanceTo(t)
+        return operator, context
+
+    clean_operator, clean = run(False)
+    glitch_operator, glitched = run(True)
+    assert np.all(np.isfinite(glitch_operator.goal_positions(glitched)))
+    assert np.all(np.isfinite(glitched.get_discrete_state(glitch_operator.behaviour_index).get_value()))
+    assert glitch_operator.gave_up(glitched) and glitch_operator.done(glitched)
+    # The glitch cost the human 0.1 s of advancing, no more.
+    lost = clean_operator.goal_positions(clean)[0] - glitch_operator.goal_positions(glitched)[0]
+    assert 0.0 <= lost <= 0.1 * HumanOperatorConfig().reach_speed_m_s + 1e-9
 
 
 @pytest.mark.parametrize(
@@ -427,6 +463,7 @@ def test_human_operator_pushes_a_blocked_handle():
         ({"dominant_hand": "middle"}, "dominant_hand"),
         ({"yield_gain_m_per_N_s": -1.0}, "yield_gain_m_per_N_s"),
         ({"held_lag_m": float("nan")}, "held_lag_m"),
+        ({"lag_time_constant_s": 1e-4}, "lag_time_constant_s"),
     ],
 )
 def test_validate_human_names_the_field(change, field):
