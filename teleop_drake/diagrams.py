@@ -60,7 +60,7 @@ def build_graphviz() -> dict[str, str]:
     """{file stem: normalized Graphviz text} for the whole Diagram and each block."""
     from teleop_drake.teleop import build_teleop_diagram
 
-    diagram, _ = build_teleop_diagram(load_scenario("teleop_reach"))
+    diagram, _ = build_teleop_diagram(load_scenario("experiment3"))  # the experiments' loop
     out = {"teleop_diagram": normalized_graphviz(diagram.GetGraphvizString(max_depth=1))}
     for name in BLOCKS:
         system = diagram.GetSubsystemByName(name)
