@@ -11,6 +11,7 @@ Every run writes, whatever its ending (finished, fell, non-finite state):
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -352,10 +353,11 @@ def summarize(
 
 
 def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) -> RunResult:
-    """Simulates a scenario; see the module docstring for what is written."""
+    """Simulates a scenario; see the module docstring for what is written. ``options.duration_s``
+    overrides the scenario's duration in a copy: ``scenario`` itself is not changed."""
     check_options(options)
     if options.duration_s is not None:
-        scenario.duration_s = float(options.duration_s)
+        scenario = dataclasses.replace(scenario, duration_s=float(options.duration_s))
     validate_scenario(scenario)
     output_dir = prepare_output_dir(options.output_dir)
     events = _Events(echo)

@@ -23,6 +23,7 @@ Exported ports (world frame, right arm then left arm):
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -254,11 +255,12 @@ def build_teleop_diagram(
 ) -> tuple[Diagram, TeleopSystems]:
     """The whole closed loop of the paper's Fig. 2 as one Diagram, from a scenario.
 
-    ``config.teleop.enabled`` is implied. Every block is a named discrete system
-    with the plant's period, so one step of the Diagram is one discrete-time map.
+    ``config.teleop.enabled`` is implied (the Diagram is built from a copy with it set; ``config``
+    itself is not changed). Every block is a named discrete system with the plant's period, so one
+    step of the Diagram is one discrete-time map.
     ``analysis_ports``: export the hand command offset and pelvis force inputs (module docstring).
     """
-    config.teleop.enabled = True
+    config = dataclasses.replace(config, teleop=dataclasses.replace(config.teleop, enabled=True))
     validate_scenario(config)
     builder = DiagramBuilder()
     balancing = add_balancing_systems(builder, config, meshcat=meshcat, scripted_targets=False)

@@ -174,3 +174,22 @@ def test_replaying_a_runs_operator_log_reproduces_the_run(tmp_path_factory):
         replayed["end_effector_positions_W_m"], original["end_effector_positions_W_m"], atol=1e-12
     )
     np.testing.assert_allclose(replayed["com_position_W_m"], original["com_position_W_m"], atol=1e-12)
+
+
+def test_builders_leave_their_scenario_unchanged(tmp_path):
+    """build_teleop_diagram (which implies teleop.enabled) and run_scenario with a duration option
+    build from copies: the scenario the caller passed is equal to its untouched twin afterwards, and
+    the run still used the option's duration."""
+    import copy
+
+    scenario = load_scenario("stand")
+    twin = copy.deepcopy(scenario)
+    build_teleop_diagram(scenario)
+    assert scenario == twin and scenario.teleop.enabled is False
+    result = run_scenario(
+        scenario,
+        RunOptions(output_dir=str(tmp_path / "out"), realtime_rate=0.0, meshcat=False, duration_s=0.01),
+        echo=False,
+    )
+    assert scenario == twin
+    assert result.summary["duration_s"] == pytest.approx(0.01)
