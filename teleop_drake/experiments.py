@@ -267,30 +267,36 @@ def _run_one(
     return run_scenario(scenario, options, echo=False).summary
 
 
+def _run_many(runs: list[tuple], jobs: int) -> list[dict]:
+    """The summaries of _run_one(*run) for each run, in order: here when jobs is 1, else in a pool
+    of that many processes (spawned: each builds its own Drake objects)."""
+    if jobs <= 1:
+        return [_run_one(*run) for run in runs]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(
+        max_workers=min(jobs, len(runs)), mp_context=multiprocessing.get_context("spawn")
+    ) as pool:
+        futures = [pool.submit(_run_one, *run) for run in runs]
+        return [future.result() for future in futures]
+
+
 def compare_first_terms(
     output_dir: Path | str = "output/first_terms", *, jobs: int = 1, duration_s: float | None = None
 ) -> dict:
     """Runs experiments I-III with each reading of eq. (19)'s first term (nullspace.FIRST_TERMS),
     into output_dir/<first_term>/<experiment>/, and writes output_dir/first_terms.md: each one's
     figures beside the paper's claims."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     from teleop_drake.nullspace import FIRST_TERMS
     from teleop_drake.run import prepare_output_dir
 
     output_dir = prepare_output_dir(output_dir)
     cases = [(term, name) for term in FIRST_TERMS for name in EXPERIMENTS]
-    with ProcessPoolExecutor(
-        max_workers=max(jobs, 1), mp_context=multiprocessing.get_context("spawn")
-    ) as pool:
-        futures = {
-            case: pool.submit(
-                _run_one, case[1], str(output_dir / case[0] / case[1]), False, duration_s, case[0]
-            )
-            for case in cases
-        }
-        results = {case: future.result() for case, future in futures.items()}
+    summaries = _run_many(
+        [(name, str(output_dir / term / name), False, duration_s, term) for term, name in cases], jobs
+    )
+    results = dict(zip(cases, summaries, strict=True))
     lines = [
         "| first term | I: reach (52.7 cm), tipped | II: reach (87.6 cm) | II - I (34.9 cm) "
         "| III: reach right, left (91.4 cm) | III: CoM within 1 cm of the centre until (about 60 cm) |",
@@ -327,20 +333,8 @@ def run_experiments(
     for name in EXPERIMENTS:
         load_scenario(name)  # all validated before anything is written
     output_dir = prepare_output_dir(output_dir)
-    if jobs > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(
-            max_workers=min(jobs, len(EXPERIMENTS)), mp_context=multiprocessing.get_context("spawn")
-        ) as pool:
-            futures = {
-                name: pool.submit(_run_one, name, str(output_dir / name), False, duration_s)
-                for name in EXPERIMENTS
-            }
-            results = {name: future.result() for name, future in futures.items()}
-    else:
-        results = {name: _run_one(name, str(output_dir / name), progress, duration_s) for name in EXPERIMENTS}
+    runs = [(name, str(output_dir / name), progress and jobs == 1, duration_s, None) for name in EXPERIMENTS]
+    results = dict(zip(EXPERIMENTS, _run_many(runs, jobs), strict=True))
     table = results_table(results)
     (output_dir / "results.md").write_text(
         "# Experiments I-III: this project beside the paper\n\n"

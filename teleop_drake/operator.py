@@ -140,8 +140,11 @@ class HumanOperatorConfig(HumanArmConfig):
     and the other hand follows, the human lets the other hand follow the cue it feels (its goal
     moves along the felt force at ``yield_gain_m_per_N_s`` m/s per N), but not more than
     ``max_retreat_m`` behind where it started along the instruction (the human's own body);
-    otherwise the other hand stays where it is. With
-    no cue (guidance off) this reaction moves nothing.
+    otherwise the other hand stays where it is. With no cue (guidance off) this reaction moves
+    nothing. And the human ends the task: once the robot's dominant hand has gained less than
+    ``progress_m`` along the instruction in ``done_after_s``, it has reached as far as it can,
+    and it stops moving its goals for the rest of the run (a goal still stays within
+    ``max_lead_m`` of its handle, so a handle pushed far back drags it along).
 
     Fields (units in the names):
         start_s: when the human starts reaching, s (>= 0).
@@ -357,9 +360,11 @@ def advance_human_goals(
     done: bool = False,
 ) -> tuple[np.ndarray, bool]:
     """The human's goals (6,) and whether it has given up reaching with the other hand, after
-    one step. done: the human has ended the task (the goals hold). held: (2,) bool, which robot hands look held (:func:`hands_held`).
-    handle_positions: (6,) m. start_goals: (6,) the goals at the start, m. haptic_force: (12,) the felt F_m [tau; f] per arm. See
-    HumanOperatorConfig for the behaviour.
+    one step. See HumanOperatorConfig for the behaviour.
+
+    held: (2,) bool, which robot hands look held (:func:`hands_held`). handle_positions: (6,) m.
+    start_goals: (6,) the goals at the start, m. haptic_force: (12,) the felt F_m [tau; f] per
+    arm. done: the human has ended the task (no goal advances).
     """
     d = np.asarray(config.reach_direction, float)
     d = d / np.linalg.norm(d)
@@ -379,14 +384,8 @@ def advance_human_goals(
             behind = float((goal - start_goals[part]) @ d) + config.max_retreat_m
             if behind < 0.0:  # not back past the human's body
                 goal = goal - behind * d
-        lead, _ = _clamp(goal - handle_positions[part], config.max_lead_m)
-        out[part] = handle_positions[part] + lead
+        out[part] = handle_positions[part] + _limit_norm(goal - handle_positions[part], config.max_lead_m)
     return out, gave_up
-
-
-def _clamp(x: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
-    norm = float(np.linalg.norm(x))
-    return (x * (limit / norm), True) if norm > limit else (x, False)
 
 
 def _gamepad_axis(value: float, deadzone: float) -> float:
