@@ -20,7 +20,9 @@ from teleop_drake.scenario import load_scenario
 def main() -> None:
     target = REPO_ROOT / "docs" / "images" / "toro_standing.png"
     with tempfile.TemporaryDirectory() as out:
-        run_scenario(load_scenario("stand"), RunOptions(duration_s=0.5, output_dir=out, realtime_rate=0.0), echo=False)
+        run_scenario(
+            load_scenario("stand"), RunOptions(duration_s=0.5, output_dir=out, realtime_rate=0.0), echo=False
+        )
         screenshot_html(Path(out) / "recording.html", target, width=900, height=700)
     print(f"wrote {target}")
 

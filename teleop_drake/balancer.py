@@ -42,6 +42,8 @@ from teleop_drake.kinematics import FEET, HANDS, RobotKinematics
 from teleop_drake.model import actuated_joint_indices
 from teleop_drake.support_polygon import signed_distance_to_edges
 from teleop_drake.wrench_distribution import (
+    PITCH_MOMENT_WEIGHT,
+    ROLL_MOMENT_WEIGHT,
     CopRectangle,
     WrenchDistributionQP,
     foot_wrench_map,  # noqa: F401 (re-exported: the law writes A = [A_r, A_l] out itself)
@@ -76,8 +78,11 @@ class BalancerConfig:
         torsional_friction_m: |tau_z| <= this * f_z per foot.
         qp_solver: "daqp", "osqp" or "clarabel".
         qp_regularization_torque, qp_regularization_force: the QP's Q diagonal relative to
-            the equality weight of a force (1; the tipping moments weigh MOMENT_WEIGHT) (1/(N m)^2,
-            1/N^2).
+            the equality weight of a force (1) (1/(N m)^2, 1/N^2).
+        qp_roll_moment_weight, qp_pitch_moment_weight: the equality's weight on the moment about
+            the feet's forward axis (100: roll first, no foot lifts) and about their lateral axis
+            (0.01: the force first, the body pitches, the hip strategy) at the CoM, relative to a
+            force's 1 (N^2 / (N m)^2; teleop_drake.wrench_distribution).
         limits: the bounds on the desired poses (teleop_drake.command_limits): demands the
             robot cannot meet are limited, not obeyed.
     """
@@ -99,6 +104,8 @@ class BalancerConfig:
     qp_solver: str = "daqp"
     qp_regularization_torque: float = 1e-4
     qp_regularization_force: float = 1e-5
+    qp_roll_moment_weight: float = ROLL_MOMENT_WEIGHT
+    qp_pitch_moment_weight: float = PITCH_MOMENT_WEIGHT
     limits: CommandLimitsConfig = field(default_factory=CommandLimitsConfig)
 
 
@@ -121,7 +128,13 @@ def validate_balancer_config(
             raise UserError(
                 f"{prefix}.{name} must be 3 positive numbers (a positive definite diagonal gain), got {value!r}"
             )
-    for name in ("posture_stiffness_N_m_per_rad", "posture_damping_N_m_s_per_rad", "friction_coefficient"):
+    for name in (
+        "posture_stiffness_N_m_per_rad",
+        "posture_damping_N_m_s_per_rad",
+        "friction_coefficient",
+        "qp_roll_moment_weight",
+        "qp_pitch_moment_weight",
+    ):
         value = getattr(config, name)
         if not (math.isfinite(value) and value > 0):
             raise UserError(f"{prefix}.{name} must be positive, got {value!r}")
@@ -155,6 +168,8 @@ def make_wrench_qp(config: BalancerConfig, cops: list[CopRectangle]) -> WrenchDi
         regularization_torque=config.qp_regularization_torque,
         regularization_force=config.qp_regularization_force,
         solver=config.qp_solver,
+        roll_moment_weight=config.qp_roll_moment_weight,
+        pitch_moment_weight=config.qp_pitch_moment_weight,
     )
 
 

@@ -29,6 +29,7 @@ from teleop_drake.command_limits import (
     clamp_norm,
     initial_pose_references,
     limit_desired_poses,
+    limit_rotation,
 )
 from teleop_drake.errors import UserError
 from teleop_drake.kinematics import FEET, HANDS, RobotKinematics
@@ -201,6 +202,25 @@ def limit_hand_velocity(
     return out, limited
 
 
+def blocked_null_space_fraction(
+    p_commanded: np.ndarray, p_limited: np.ndarray, v_null: np.ndarray, dt: float
+) -> float:
+    """The fraction (0 to 1) of the null-space term's CoM step dt v_null that the limits kept: 1
+    minus the share of it, along v_null, of the step the limits took back (p_commanded - p_limited).
+
+    The null-space term is one coupled motion (the body turns so that the CoM can move with the
+    hands and feet held): its turn is applied in this same fraction, so that a CoM step the limits
+    block does not leave the CoM frame turning on its own, which is no part of any descent of the
+    potentials (experiment III's pelvis kept turning, at 0.3 deg/s, with the CoM held at its
+    height limit)."""
+    step = dt * np.asarray(v_null, float)
+    length_sq = float(step @ step)
+    if length_sq <= 1e-24:
+        return 1.0
+    taken_back = float((np.asarray(p_commanded, float) - np.asarray(p_limited, float)) @ step) / length_sq
+    return min(max(1.0 - taken_back, 0.0), 1.0)
+
+
 def null_space_motion(kin: RobotKinematics, nu_des: np.ndarray) -> np.ndarray:
     """(I - J^+ J) nu_des (31,): the state motion that moves neither hands nor feet."""
     J = stacked_task_jacobian(kin)
@@ -322,7 +342,7 @@ class NullSpaceIntegrator(LeafSystem):
         self._command_cache = self.DeclareCacheEntry(
             description="com velocity command",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make(np.zeros(6)).Clone, calc=self._calc_command
+                allocate=AbstractValue.Make((np.zeros(6), np.zeros(6))).Clone, calc=self._calc_command
             ),
             prerequisites_of_calc=inputs | {self._hand_command_cache.ticket()},
         )
@@ -339,7 +359,7 @@ class NullSpaceIntegrator(LeafSystem):
         self.com_velocity_command_output = self.DeclareVectorOutputPort(
             "com_velocity_command",
             6,
-            lambda context, out: out.SetFromVector(self._command_cache.Eval(context)),
+            lambda context, out: out.SetFromVector(self._command_cache.Eval(context)[0]),
             prerequisites_of_calc={self._command_cache.ticket()},
         )
         self.desired_positions_output = self.DeclareVectorOutputPort(
@@ -369,23 +389,28 @@ class NullSpaceIntegrator(LeafSystem):
     def _calc_command(self, context, value):
         kin = self.robot_kinematics_input.Eval(context)
         if not np.all(np.isfinite(self.hand_velocity_command_input.Eval(context))):
-            value.set_value(np.zeros(6))
+            value.set_value((np.zeros(6), np.zeros(6)))
             return
         v_h = self._hand_command_cache.Eval(context)[0]
         nu_des = self.desired_state_velocity_input.Eval(context)
         if not np.all(np.isfinite(nu_des)):
-            value.set_value(np.zeros(6))
+            value.set_value((np.zeros(6), np.zeros(6)))
             return
-        v_c, _, _ = com_velocity_command(kin, v_h, nu_des, self._config)
-        value.set_value(v_c)
+        v_c, first, null = com_velocity_command(kin, v_h, nu_des, self._config)
+        # The null-space term's part of v_c (after the saturation of the sum, which scales both).
+        total = first + null
+        scale = float(v_c @ total) / float(total @ total) if float(total @ total) > 0.0 else 0.0
+        value.set_value((v_c, scale * null))
 
     def _integrate(self, context, discrete_state):
         x = context.get_discrete_state(self._poses).get_value().copy()
         dt = self._config.time_step_s
-        v_c = self._command_cache.Eval(context).copy()
+        v_c, v_null = self._command_cache.Eval(context)
+        v_c = v_c.copy()
         if not self._config.integrate_com_orientation:
             v_c[:3] = 0.0
         v_h, hands_limited = self._hand_command_cache.Eval(context)
+        com_start = x[0:7].copy()
         twists = (v_c, v_h[:6], v_h[6:])
         for i, twist in enumerate(twists):
             p, q = integrate_pose(x[7 * i : 7 * i + 3], x[7 * i + 3 : 7 * i + 7], twist, dt)
@@ -406,6 +431,22 @@ class NullSpaceIntegrator(LeafSystem):
             self._X_C0,
             self._limits,
         )
+        if pose_limited[0] and self._config.integrate_com_orientation:
+            # The null-space term's turn goes as far as its CoM step was kept.
+            kept = blocked_null_space_fraction(x[0:3], com.translation(), v_null[3:], dt)
+            if kept < 1.0:
+                turn = v_c.copy()
+                turn[:3] -= (1.0 - kept) * v_null[:3]
+                turn[3:] = 0.0
+                _, q = integrate_pose(com_start[0:3], com_start[3:7], turn, dt)
+                com = RigidTransform(
+                    limit_rotation(
+                        _pose(np.concatenate([com.translation(), q])).rotation(),
+                        self._X_C0["com"].rotation(),
+                        self._limits.max_com_tilt_rad,
+                    )[0],
+                    com.translation(),
+                )
         for i, X in enumerate((com, hands["right_hand"], hands["left_hand"])):
             if pose_limited[i]:
                 x[7 * i : 7 * i + 7] = _pose_vector(X)

@@ -4,7 +4,7 @@ Decision variables: F = (F_r, F_l), each foot's contact wrench [tau; f] at its
 sole centre S, in the sole frame (N m, N): 12 entries; and s in [0, 1], the share of
 the hands' wrench the feet carry (balance before the hands). The program
 
-    minimise    |A F - (b_0 + s h)|_W^2 + (F - F_def)^T Q (F - F_def) + (w_h |h|_W^2 + eps) (1 - s)^2
+    minimise    |A F - (b_0 + s h)|_W^2 + (F - F_def)^T P Q P (F - F_def) + (w_h |h|_W^2 + eps) (1 - s)^2
     subject to  0 <= s <= 1
                 per foot k:  f_z >= f_min
                              |f_x|, |f_y| <= mu f_z               (friction pyramid)
@@ -12,26 +12,41 @@ the hands' wrench the feet carry (balance before the hands). The program
                              y_min f_z <=  tau_x <= y_max f_z
                              |tau_z| <= mu_torsion f_z             (torsional friction)
 
-where A F is the wrench the feet apply at the CoM (A_k = Ad_k^T blockdiag(R_WS, R_WS)),
+where P = I - A^+ A projects onto the wrenches that do not change A F (the internal wrenches
+between the feet): the regulariser Q picks among the foot wrenches that meet the demand equally
+well and never trades the demand for staying near F_def (with Q on all of F, a 1e-4 regulariser
+left 0.5 % of a pitch moment unmet at the keyframe once the pitch weight was 0.01). A F is
+the wrench the feet apply at the CoM (A_k = Ad_k^T blockdiag(R_WS, R_WS)),
 b_0 the wrench the balance needs there (gravity compensation + CoM compliance) and h the
 hands' reactions, so that b = b_0 + h is eq. (5)'s demand. The equality of eq. (5) is a
 heavily weighted cost, so that the program is always feasible: when the demanded wrench
 cannot be met, the residual A F - b is non-zero and reported instead of the solve failing.
 
-The equality's weight W = diag(w_tau, w_tau, 1, 1, 1, 1) puts the tipping moments about the
-CoM (roll and pitch) first (w_tau = MOMENT_WEIGHT): when the feet cannot carry the whole
-wrench, what is left unmet is the horizontal force (the CoM then accelerates as the CoP at
-the edge of the foot allows: the ankle strategy at its limit), not the moment, which would
-turn the whole robot about a foot's edge and tip it. The yaw moment keeps weight 1: a feet
-pair can make it only with opposed friction forces, and asking those hard makes the feet slip.
+The equality's weight W puts the tipping moment about the feet's forward axis (roll) first
+(ROLL_MOMENT_WEIGHT) and the horizontal forces before the moment about their lateral axis
+(pitch, PITCH_MOMENT_WEIGHT); W = diag(W_tau, 1, 1, 1, 1) with the 2 x 2 moment block
+W_tau = w_roll u u^T + w_pitch n n^T, u the feet's mean forward direction (their sole x axes) and
+n = z x u (equality_weight_matrix). Across the stance, when the feet cannot carry the whole
+wrench, what is left unmet is the sideways force (the CoM then accelerates as the CoP at the
+edge of a foot allows: the ankle strategy at its limit), not the roll moment, which would roll
+the robot onto one foot's edge and lift the other. Along the stance the force is met first and
+the pitch moment is left: the body then pitches about the CoM, and that turning carries the
+horizontal force the CoP at the toe or heel cannot (the hip strategy). A 0.1 s forward push at
+the pelvis of 160 N tipped the robot with w_pitch = w_roll = 100 and is held with w_pitch = 0.01,
+while roll-first kept the sideways pushes (330 N) that w_roll = 0.01 lost from 280 N. The yaw
+moment keeps weight 1: a feet pair can make it only with opposed friction forces, and asking
+those hard makes the feet slip.
 
 Balance before the hands. While the feet can carry the whole demand, s = 1 and the program
 is the paper's. When they cannot (a hand pulling the robot over), the hands give way (the
-balancer then applies s W_int at the hands): dropping a newton metre of the hands' tipping
-moment costs w_h w_tau = 1 (per (N m)^2), about what the unmet horizontal force that would
-otherwise carry it costs (1 per N^2, a newton of force at the CoM height makes 0.94 N m), so
-the excess is shared between the two and the tipping moment is met. The balancer also caps s
-(hand_share_max) as the CoM nears an edge, so there the hands give way entirely.
+balancer then applies s W_int at the hands). Across the stance, dropping a newton metre of the
+hands' roll moment costs w_h w_roll = 1 (per (N m)^2), about what the unmet sideways force that
+would otherwise carry it costs (1 per N^2, a newton of force at the CoM height makes 0.94 N m),
+so the excess is shared between the two and the roll moment is met. Along it, dropping the
+hands' pitch moment costs w_h w_pitch = 1e-4, less than leaving it unmet (w_pitch = 0.01): a
+sustained pull of the hands is given up by the hands, not carried by the body's pitch, which
+serves only a short push. The balancer also caps s (hand_share_max) as the CoM nears an edge,
+so there the hands give way entirely.
 
 The inequalities are constant in the sole frames: they are built once. Each
 step only updates the quadratic cost in place (``UpdateCoefficients``).
@@ -39,6 +54,7 @@ step only updates the quadratic cost in place (``UpdateCoefficients``).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -57,9 +73,12 @@ from teleop_drake.errors import UserError
 
 _perf_counter = time.perf_counter
 
-#: w_tau: a newton metre of unmet roll or pitch moment about the CoM costs as much as 10 N of unmet force
-#: (the moment arm of a force at the CoM about the feet is about 1 m: this is 10x that).
-MOMENT_WEIGHT = 100.0
+#: w_roll: a newton metre of unmet moment about the feet's forward axis costs as much as 10 N of
+#: unmet force (the moment arm of a force at the CoM about the feet is about 1 m: this is 10x that).
+ROLL_MOMENT_WEIGHT = 100.0
+#: w_pitch: a newton metre of unmet moment about the feet's lateral axis costs as much as 0.1 N of
+#: unmet force (1/10 of the arm's): the horizontal force first, the body pitches (module docstring).
+PITCH_MOMENT_WEIGHT = 0.01
 #: w_h: the cost of the hands' wrench the feet do not carry, relative to the same wrench left
 #: unmet at the CoM (in the weighted norm |.|_W).
 HAND_YIELD_WEIGHT = 0.01
@@ -93,6 +112,25 @@ class WrenchSolution:
     solve_us: float
     solver: str
     hand_wrench_scale: float = 1.0
+
+
+def equality_weight_matrix(
+    forward_W: np.ndarray, roll_weight: float = ROLL_MOMENT_WEIGHT, pitch_weight: float = PITCH_MOMENT_WEIGHT
+) -> np.ndarray:
+    """W (6 x 6), the weight of eq. (5)'s equality on [tau; f] at the CoM (world frame): the moment
+    about the horizontal direction forward_W (its x, y; any length but zero) weighs roll_weight, about
+    the horizontal direction across it pitch_weight, every other entry 1."""
+    c, s = float(forward_W[0]), float(forward_W[1])
+    norm = math.hypot(c, s)
+    if not norm > 0.0:
+        c, s = 1.0, 0.0
+    else:
+        c, s = c / norm, s / norm
+    W = np.eye(6)
+    W[0, 0] = roll_weight * c * c + pitch_weight * s * s
+    W[1, 1] = roll_weight * s * s + pitch_weight * c * c
+    W[0, 1] = W[1, 0] = (roll_weight - pitch_weight) * c * s
+    return W
 
 
 def skew(r: np.ndarray) -> np.ndarray:
@@ -156,6 +194,8 @@ class WrenchDistributionQP:
         regularization_torque, regularization_force: the diagonal of Q for torque
             (1/(N m)^2) and force (1/N^2) entries, relative to the equality weight of 1.
         solver: "daqp" (default), "osqp" or "clarabel".
+        roll_moment_weight, pitch_moment_weight: w_roll and w_pitch of the equality's weight W
+            (equality_weight_matrix), relative to a force's 1 (N^2 / (N m)^2).
     """
 
     def __init__(
@@ -167,6 +207,8 @@ class WrenchDistributionQP:
         regularization_torque: float = 1e-4,
         regularization_force: float = 1e-5,
         solver: str = "daqp",
+        roll_moment_weight: float = ROLL_MOMENT_WEIGHT,
+        pitch_moment_weight: float = PITCH_MOMENT_WEIGHT,
     ):
         self.cops = list(cops)
         self.f_min_N, self.mu, self.mu_torsion_m = f_min_N, mu, mu_torsion_m
@@ -186,7 +228,10 @@ class WrenchDistributionQP:
         self._cost_evaluator = self._cost.evaluator()
         # The variables are the program's only ones, in order: get_x_val() is (F, s).
         assert self.prog.num_vars() == n
-        self._W = np.array([MOMENT_WEIGHT, MOMENT_WEIGHT, 1.0, 1.0, 1.0, 1.0])
+        self.roll_moment_weight, self.pitch_moment_weight = (
+            float(roll_moment_weight),
+            float(pitch_moment_weight),
+        )
         self._H = np.zeros((n, n))
         self._g = np.zeros(n)
         solvers = {"daqp": DaqpSolver, "osqp": OsqpSolver, "clarabel": ClarabelSolver}
@@ -230,21 +275,28 @@ class WrenchDistributionQP:
         b = np.asarray(b, float)
         h = np.zeros(6) if hand_wrench is None else np.asarray(hand_wrench, float)
         # x = (F, s), the residual B x - b with B = [A, -h]; cost 0.5 x^T H x + g^T x with
-        # H = 2 (B^T W B + diag(Q, w)), g = -2 (B^T W b + (Q F_def, w)), w = w_h |h|_W^2 + eps.
+        # H = 2 (B^T W B + diag(P Q P, w)), g = -2 (B^T W b + (P Q P F_def, w)), w = w_h |h|_W^2 + eps.
         n = A.shape[1]
-        WA = A * self._W[:, None]
-        Wh = h * self._W
+        # The feet's mean forward direction: the sum of their sole x axes, A_k's force block R_WS.
+        forward = A[3:5, 3::6].sum(axis=1)
+        W = equality_weight_matrix(forward, self.roll_moment_weight, self.pitch_moment_weight)
+        WA = W @ A
+        Wh = W @ h
         hWh = float(h @ Wh)
         w = HAND_YIELD_WEIGHT * hWh + _HAND_SCALE_REGULARIZATION
         H, g = self._H, self._g
+        # P Q P, the regulariser on A's null space (P = I - A^T (A A^T)^-1 A).
+        P = -A.T @ np.linalg.solve(A @ A.T, A)
+        P[np.diag_indices(n)] += 1.0
+        PQP = P @ self.Q @ P
         H[:n, :n] = A.T @ WA
-        H[:n, :n] += self.Q
+        H[:n, :n] += PQP
         AtWh = A.T @ Wh
         H[:n, n] = -AtWh
         H[n, :n] = -AtWh
         H[n, n] = hWh + w
         H *= 2.0
-        g[:n] = self.Q @ F_def
+        g[:n] = PQP @ F_def
         g[:n] += WA.T @ b
         g[n] = w - float(Wh @ b)
         g *= -2.0

@@ -152,14 +152,6 @@ def test_experiment3_com_settles_at_full_reach(experiments):
     assert _last_5s_peak_to_peak(experiments, "com_position_W_m", slice(0, 3)) < 0.002
 
 
-@pytest.mark.xfail(
-    reason="measured 11.6 mm (the left hand, x; the right 1.3 mm, the CoM 0.9 mm): the left hand, given "
-    "up by the operator, followed the cue 70 cm back (and 14 cm outward) onto its workspace limit (0.7 m "
-    "around its start in the CoM frame), which drags it at about 1 mm/s as the CoM frame still turns, with "
-    "the handle still and no command",
-    raises=AssertionError,
-    strict=True,
-)
 def test_experiment3_hands_settle_at_full_reach(experiments):
     """Holding at full reach, III's hands settle: under 2 mm peak to peak along every axis over the
     last 5 s."""

@@ -10,12 +10,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 
+from teleop_drake.command_limits import CommandLimitsConfig
 from teleop_drake.errors import UserError
 from teleop_drake.kinematics import compute_robot_kinematics
 from teleop_drake.model import add_toro, load_keyframe, set_keyframe
 from teleop_drake.nullspace import (
     NullSpaceConfig,
     NullSpaceIntegrator,
+    blocked_null_space_fraction,
     com_velocity_command,
     first_term_com_velocity,
     integrate_pose,
@@ -263,3 +265,50 @@ def test_hand_velocity_limits_bound_speed_and_acceleration():
     gentle = last + 1e-4
     v, limited = limit_hand_velocity(gentle, last, config)
     assert not limited and np.allclose(v, gentle)
+
+
+def test_blocked_null_space_fraction():
+    """The share of the null-space term's CoM step the limits kept: 1 when nothing was taken back,
+    0 when all of it was, one half for half, and 1 for a step across it (nothing taken back along it)."""
+    v = np.array([0.0, 0.0, 0.01])
+    p = np.array([0.1, 0.2, 0.9])
+    dt = 0.001
+    step = dt * v
+    assert blocked_null_space_fraction(p + step, p + step, v, dt) == 1.0
+    assert blocked_null_space_fraction(p + step, p, v, dt) == pytest.approx(0.0, abs=1e-9)
+    assert blocked_null_space_fraction(p + step, p + 0.5 * step, v, dt) == pytest.approx(0.5)
+    assert blocked_null_space_fraction(p + step, p + step + [1e-5, 0, 0], v, dt) == pytest.approx(1.0)
+    assert blocked_null_space_fraction(p, p, np.zeros(3), dt) == 1.0
+
+
+def test_blocked_null_space_term_does_not_turn_the_com_frame(kin):
+    """With the CoM pinned by its limits (the desired CoM at most 1 nm from the CoM), a null-space
+    command that would move and turn the CoM frame leaves the desired orientation where it was;
+    unpinned, the same command turns it by its angular velocity times the elapsed time."""
+    poses = {
+        "com": kin.X_WC,
+        "right_hand": kin.end_effectors["right_hand"].X_WE,
+        "left_hand": kin.end_effectors["left_hand"].X_WE,
+    }
+    nu_des = np.random.default_rng(4).normal(size=31)
+    config = NullSpaceConfig(gain=1.0)
+    _, _, null = com_velocity_command(kin, np.zeros(12), nu_des, config)
+    assert np.linalg.norm(null[:3]) > 1e-3 and np.linalg.norm(null[3:]) > 1e-3
+    turns = {}
+    for name, limits in (
+        ("free", CommandLimitsConfig(max_com_position_error_m=1.0)),
+        ("pinned", CommandLimitsConfig(max_com_position_error_m=1e-9)),
+    ):
+        system = NullSpaceIntegrator(config, poses, limits)
+        context = system.CreateDefaultContext()
+        system.robot_kinematics_input.FixValue(context, AbstractValue.Make(kin))
+        system.hand_velocity_command_input.FixValue(context, np.zeros(12))
+        system.desired_state_velocity_input.FixValue(context, nu_des)
+        v_c = system.com_velocity_command_output.Eval(context)
+        for _ in range(10):
+            context.get_mutable_discrete_state().SetFrom(system.EvalUniquePeriodicDiscreteUpdate(context))
+        R = system.pose_outputs["com"].Eval(context).rotation()
+        turns[name] = ((R @ kin.X_WC.rotation().inverse()).ToAngleAxis().angle(), v_c)
+    angle, v_c = turns["free"]
+    assert angle == pytest.approx(np.linalg.norm(v_c[:3]) * 10 * config.time_step_s, rel=1e-6)
+    assert turns["pinned"][0] < 1e-3 * angle  # the 1 nm the leash leaves

@@ -242,6 +242,16 @@ def test_push_envelope_bound_is_the_capture_point():
     assert 115.0 < capture_point_bound_N(0.05) < 130.0
 
 
+def test_forward_push_is_survived_short():
+    """The default suite's case of the push envelope: the forward push of 160 N for 0.1 s at the
+    pelvis, which the ankle strategy alone cannot survive (its bound m w d is 123 N with the CoM
+    over the centroid), is survived: the balancer leaves the pitch moment, not the force, unmet."""
+    from teleop_drake.robustness import capture_point_bound_N, run_push
+
+    assert capture_point_bound_N(0.05) < PUSHES_BEFORE_N[0]
+    assert run_push("stand", 0, PUSHES_BEFORE_N[0]).balanced
+
+
 @pytest.mark.acceptance
 @pytest.mark.parametrize("direction_deg", sorted(PUSHES_BEFORE_N))
 def test_pushes_no_worse_than_before(direction_deg):
@@ -249,13 +259,6 @@ def test_pushes_no_worse_than_before(direction_deg):
     directions, is survived."""
     from teleop_drake.robustness import run_push
 
-    if direction_deg == 0:
-        pytest.xfail(
-            "forward: 119 N survived, 160 N not (measured with teleop_drake.robustness). The standing "
-            "keyframe now puts the CoM over the polygon's centroid (5 cm from the front edge, was 7 cm), "
-            "so the ankle strategy's bound m w d fell from 172 N to 123 N; 160 N needs a hip strategy "
-            "the balancer does not have. Backward rose from 90 N to 141 N for the same reason."
-        )
     assert run_push("stand", direction_deg, PUSHES_BEFORE_N[direction_deg]).balanced
 
 

@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 
 from teleop_drake.wrench_distribution import (
-    MOMENT_WEIGHT,
+    PITCH_MOMENT_WEIGHT,
+    ROLL_MOMENT_WEIGHT,
     CopRectangle,
     WrenchDistributionQP,
     constraint_violation,
+    equality_weight_matrix,
     foot_wrench_map,
     gravity_compensation_wrench,
     solve_wrench_distribution,
@@ -34,8 +36,8 @@ MU = 1.0
 MU_TORSION_M = 0.02
 #: Flat feet side by side, right then left; the CoM 0.94 m above their middle.
 P_CMS_W = [np.array([0.0, -0.10, -COM_HEIGHT_M]), np.array([0.0, 0.10, -COM_HEIGHT_M])]
-#: With the default regularisation (1e-4 / 1e-5 relative to the equality's weight 1) the QP
-#: trades a little residual for staying near F_def; a feasible demand is met to this (N, N m).
+#: The regulariser acts only on the foot wrenches that leave the CoM wrench unchanged, so a
+#: feasible demand is met to the solver's precision; this is 1e-4 of the weight (N, N m).
 FEASIBLE_RESIDUAL_N = 1e-4 * WEIGHT_N
 
 
@@ -136,34 +138,66 @@ def test_feasible_demand_is_met():
         _assert_contact_feasible(solution.F_S, COPS, F_MIN_N, MU, MU_TORSION_M, 1e-6 * WEIGHT_N)
 
 
-def test_infeasible_demand_is_best_effort():
-    """A CoM moment that puts the CoP 5 cm beyond the polygon's front edge (x = 0.12 m): the solve
-    succeeds, every inequality holds, and the residual is the least possible in the QP's weighted
-    norm, which puts the tipping moment first (MOMENT_WEIGHT on tau_x, tau_y).
+def test_equality_weight_matrix():
+    """W is symmetric positive definite; along the forward direction u the moment weighs w_roll,
+    across it (n = z x u) w_pitch, the yaw moment and the forces 1; a forward direction's length
+    does not matter."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        yaw = rng.uniform(-np.pi, np.pi)
+        u = np.array([math.cos(yaw), math.sin(yaw)])
+        W = equality_weight_matrix(u * rng.uniform(0.1, 3.0), 100.0, 0.01)
+        np.testing.assert_allclose(W, W.T, atol=0.0)
+        assert np.linalg.eigvalsh(W).min() > 0.0
+        np.testing.assert_allclose(u @ W[:2, :2] @ u, 100.0, rtol=1e-12)
+        n = np.array([-u[1], u[0]])
+        np.testing.assert_allclose(n @ W[:2, :2] @ n, 0.01, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(W[2:, 2:], np.eye(4), atol=0.0)
+        np.testing.assert_allclose(W[:2, 2:], 0.0, atol=0.0)
 
-    Lower bound: the feet can give at the CoM tau_y >= -x_max f_z - h f_x (CoPs at most x_max ahead,
-    horizontal force at the CoM height h), so with residuals (a, c_x, c_z) of (tau_y, f_x, f_z),
-    a + h c_x + x_max c_z >= D = (0.12 - x_max) m g; the least w a^2 + c_x^2 + c_z^2 under it is
-    D^2 / (1 / w + h^2 + x_max^2), at a = D / (w (1 / w + h^2 + x_max^2)), c_x = h w a: the unmet
-    moment is 1 / (w h) of the unmet force's.
-    """
-    b = _cop_demand(COP.x_max_m + 0.05, 0.0)
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 30.0])
+@pytest.mark.parametrize("axis", ["forward", "sideways"])
+def test_infeasible_demand_is_best_effort(axis, yaw_deg):
+    """A CoM moment that puts the CoP 5 cm beyond the polygon's front edge, or beyond its side edge,
+    with the stance turned by yaw_deg: the solve succeeds, every inequality holds, and the residual
+    splits between the unmet moment a and the unmet horizontal force c as the weights ask.
+
+    The feet give at most a moment D short of the demand about the edge, made of the moment itself
+    and of the horizontal force at the CoM height h: a + h c = D along the edge (the normal force's
+    share is small), and the least w a^2 + c^2 under it has c = h w a. Across the stance (forward,
+    the pitch moment, w_pitch = 0.01) that leaves the moment unmet (the body pitches: the hip
+    strategy), along it (sideways, the roll moment, w_roll = 100) the force (the moment is met).
+    Forward, the residual is also the least possible: D^2 / (1 / w + h^2 + x_max^2) in the
+    weighted norm, D = 0.05 m g."""
+    R = _R_z(math.radians(yaw_deg))
+    R_WS = [R, R]
+    p_CmS_W = [R @ p for p in P_CMS_W]
+    local = (COP.x_max_m + 0.05, 0.0) if axis == "forward" else (0.0, 0.10 + COP.y_max_m + 0.05)
+    p_cop = R[:2, :2] @ np.array(local)
+    b = _cop_demand(*p_cop)
     solution = solve_wrench_distribution(
-        [np.eye(3)] * 2, P_CMS_W, COPS, b, WEIGHT_N, f_min_N=F_MIN_N, mu=MU, mu_torsion_m=MU_TORSION_M
+        R_WS, p_CmS_W, COPS, b, WEIGHT_N, f_min_N=F_MIN_N, mu=MU, mu_torsion_m=MU_TORSION_M
     )
     assert solution.status == 0
     assert np.all(np.isfinite(solution.F_S))
     _assert_contact_feasible(solution.F_S, COPS, F_MIN_N, MU, MU_TORSION_M, 1e-6 * WEIGHT_N)
     assert constraint_violation(solution.F_S, COPS, F_MIN_N, MU, MU_TORSION_M) <= 1e-6 * WEIGHT_N
-    w = MOMENT_WEIGHT
-    bound = 0.05 * WEIGHT_N / math.sqrt(1.0 / w + COM_HEIGHT_M**2 + COP.x_max_m**2)
-    r = solution.residual
-    residual = math.sqrt(w * (r[0] ** 2 + r[1] ** 2) + float(r[2:] @ r[2:]))
-    assert residual >= bound * (1.0 - 1e-6)
-    assert residual <= bound * 1.01  # and the QP gets (nearly) that close
-    assert abs(r[1]) <= 1.01 * abs(r[3]) / (w * COM_HEIGHT_M)  # the moment is met first
-    # Both feet push their CoP to the front edge.
-    np.testing.assert_allclose(-solution.F_S[1::6][:2] / solution.F_S[5::6], COP.x_max_m, atol=1e-6)
+    # The residual in the stance frame: moment about the lateral (forward case) or forward axis.
+    tau = R.T @ solution.residual[:3]
+    force = R.T @ solution.residual[3:]
+    if axis == "forward":
+        w, a, c = PITCH_MOMENT_WEIGHT, abs(tau[1]), abs(force[0])
+        bound = 0.05 * WEIGHT_N / math.sqrt(1.0 / w + COM_HEIGHT_M**2 + COP.x_max_m**2)
+        residual = math.sqrt(float(solution.residual @ equality_weight_matrix(R[:2, 0]) @ solution.residual))
+        assert residual >= bound * (1.0 - 1e-6)
+        assert residual <= bound * 1.01
+        assert a > 10.0 * c  # the moment is what is left
+    else:
+        w, a, c = ROLL_MOMENT_WEIGHT, abs(tau[0]), abs(force[1])
+        assert c > 10.0 * a  # the force is what is left
+    assert c == pytest.approx(COM_HEIGHT_M * w * a, rel=0.02)
+    assert a + COM_HEIGHT_M * c > 0.5 * 0.05 * WEIGHT_N  # most of the excess is unmet, not hidden
 
 
 def test_f_min_holds_for_asymmetric_demand():
@@ -247,7 +281,7 @@ def test_solvers_agree_on_foot_wrenches(solver, case):
 @pytest.mark.parametrize("case", sorted(DEMANDS))
 def test_daqp_solution_is_the_optimum(case):
     """DAQP's solution satisfies the KKT conditions of min (F - F_def)^T Q (F - F_def) + |A F - b|_W^2
-    (Q the documented default diagonal, W = diag(MOMENT_WEIGHT, MOMENT_WEIGHT, 1, 1, 1, 1); no hands,
+    (Q the documented default diagonal, W = equality_weight_matrix for feet facing +x; no hands,
     so the hands' share plays no part) on its active set: stationarity and multipliers of the right
     sign. This makes it the reference the other solvers are compared with."""
     b = DEMANDS[case]
@@ -256,8 +290,10 @@ def test_daqp_solution_is_the_optimum(case):
     Q = np.diag([1e-4] * 3 + [1e-5] * 3 + [1e-4] * 3 + [1e-5] * 3)
     F_def = np.array([0, 0, 0, 0, 0, WEIGHT_N / 2] * 2)
     F = solution.F_S
-    W = np.diag([MOMENT_WEIGHT, MOMENT_WEIGHT, 1.0, 1.0, 1.0, 1.0])
-    gradient = 2.0 * Q @ (F - F_def) + 2.0 * A.T @ W @ (A @ F - b)
+    W = equality_weight_matrix(np.array([1.0, 0.0]))
+    np.testing.assert_allclose(W, np.diag([ROLL_MOMENT_WEIGHT, PITCH_MOMENT_WEIGHT, 1, 1, 1, 1]), atol=1e-15)
+    P = np.eye(12) - np.linalg.pinv(A) @ A  # the regulariser acts on A's null space
+    gradient = 2.0 * P @ Q @ P @ (F - F_def) + 2.0 * A.T @ W @ (A @ F - b)
     # The active contact inequalities, as outward normals n_i (n_i . F <= 0 at the boundary).
     normals = []
     for k in range(2):
@@ -342,12 +378,17 @@ def test_constraint_violation_detects_violations():
     assert constraint_violation(twisting, COPS, F_MIN_N, MU, MU_TORSION_M) == pytest.approx(2.0)
 
 
-def test_hands_give_way_before_the_balance():
+@pytest.mark.parametrize("axis", ["pitch", "roll"])
+def test_hands_give_way_before_the_balance(axis):
     """With a hand reaction the feet can carry, the share s is 1 and the whole demand is met. When the
-    hands pull the CoM moment past what the CoPs allow (a 60 N m pitch moment: the CoP would have to
-    go 8 cm further forward), the hands give way (s < 1) and the tipping moment is met: what is left
-    unmet is horizontal force, at most what the moment excess asks (22.5 N m over the CoM height). With
-    hand_share_max 0.3, s is at most 0.3."""
+    hands pull the CoM moment past what the CoPs allow, the hands give way (s < 0.9):
+    - pitch, a 60 N m moment (the CoP would have to go 8 cm further forward, an excess E of 22.5 N m
+      over the front edge): what is left unmet, moment and force at the CoM height, is under 5 % of
+      E (the hands, not the body's pitch, take it up);
+    - roll, a 150 N m moment (the CoP 5 cm beyond the left foot's outer edge, E = 37.6 N m): the
+      roll moment is met (under 2 % of E unmet) and what is unmet is sideways force, at most E over
+      the CoM height.
+    With hand_share_max 0.3, s is at most 0.3."""
     A = _flat_A()
     qp = WrenchDistributionQP(COPS, f_min_N=F_MIN_N, mu=MU, mu_torsion_m=MU_TORSION_M)
     F_def = qp.default_wrenches(WEIGHT_N)
@@ -356,11 +397,19 @@ def test_hands_give_way_before_the_balance():
     solution = qp.solve(A, b0, F_def, small)
     assert solution.hand_wrench_scale == pytest.approx(1.0, abs=1e-3)
     assert np.abs(solution.residual).max() < 1e-3 * WEIGHT_N
-    large = np.array([0.0, -60.0, 0.0, 0.0, 0.0, 0.0])
-    solution = qp.solve(A, b0, F_def, large)
-    excess = 60.0 - (COP.x_max_m - 0.02) * WEIGHT_N  # N m beyond the front edge
-    assert solution.hand_wrench_scale < 0.9
-    assert np.abs(solution.residual[:2]).max() < 0.02 * excess  # the tipping moment is met
-    assert np.abs(solution.residual[3]) <= excess / COM_HEIGHT_M  # what is unmet is force
+    if axis == "pitch":
+        large = np.array([0.0, -60.0, 0.0, 0.0, 0.0, 0.0])
+        excess = 60.0 - (COP.x_max_m - 0.02) * WEIGHT_N  # N m beyond the front edge
+        solution = qp.solve(A, b0, F_def, large)
+        assert solution.hand_wrench_scale < 0.9
+        r = solution.residual
+        assert abs(r[1]) + COM_HEIGHT_M * abs(r[3]) < 0.05 * excess
+    else:
+        large = np.array([150.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        excess = 150.0 - (0.10 + COP.y_max_m) * WEIGHT_N  # N m beyond the left edge
+        solution = qp.solve(A, b0, F_def, large)
+        assert solution.hand_wrench_scale < 0.9
+        assert abs(solution.residual[0]) < 0.02 * excess  # the roll moment is met
+        assert abs(solution.residual[4]) <= excess / COM_HEIGHT_M  # what is unmet is force
     capped = qp.solve(A, b0, F_def, small, hand_share_max=0.3)
     assert capped.hand_wrench_scale <= 0.3 + 1e-9
