@@ -12,6 +12,6 @@ teleop:
   nullspace:
     enabled: true
 # The plant advanced by a discrete (not unrestricted) update, so that one step of the
-# whole Diagram is one EvalUniquePeriodicDiscreteUpdate (teleop_drake.linearize).
+# whole Diagram is one EvalUniquePeriodicDiscreteUpdate (teleop_drake.analysis.linearize).
 plant:
   use_sampled_output_ports: false

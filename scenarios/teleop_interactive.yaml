@@ -1,6 +1,6 @@
 # Interactive teleoperation from the browser: Meshcat sliders move the two hand
 # goals of a compliant human arm model (and a gamepad connected to the browser,
-# see teleop_drake/operator.py for its mapping); clutch sliders per arm.
+# see teleop_drake/blocks/operator.py for its mapping); clutch sliders per arm.
 # Run live: teleop-drake run teleop_interactive   (then open the printed URL)
 name: teleop_interactive
 duration_s: 600.0

@@ -11,10 +11,10 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from teleop_drake.browser import screenshot_html
-from teleop_drake.model import REPO_ROOT
-from teleop_drake.run import RunOptions, run_scenario
-from teleop_drake.scenario import load_scenario
+from teleop_drake.apps.browser import screenshot_html
+from teleop_drake.robot.model import REPO_ROOT
+from teleop_drake.simulation.run import RunOptions, run_scenario
+from teleop_drake.builders.scenario import load_scenario
 
 
 def main() -> None:

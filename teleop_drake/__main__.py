@@ -1,5 +1,5 @@
 import sys
 
-from teleop_drake.cli import main
+from teleop_drake.apps.cli import main
 
 sys.exit(main())

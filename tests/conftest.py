@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import os
 
-# As the command line does (teleop_drake/cli.py): no OpenBLAS threads contending with the loops.
+# As the command line does (teleop_drake/apps/cli.py): no OpenBLAS threads contending with the loops.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from teleop_drake.diagram import build_standing_diagram
-from teleop_drake.monitors import contact_force_on_robot_W
+from teleop_drake.blocks.contact_force_monitor import contact_force_on_robot_W
+from teleop_drake.builders.plant import build_standing_diagram
 
 
 @pytest.fixture(scope="session")

@@ -21,7 +21,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
-from teleop_drake.balance_visualizer import (
+from teleop_drake.blocks.balance_visualizer import (
     COM_PROJECTION_Z,
     BalanceVisualizer,
     balance_colour,

@@ -1,4 +1,4 @@
-"""Tests of the compliance balancer (teleop_drake.balancer).
+"""Tests of the compliance balancer (teleop_drake.blocks.compliance_balancer).
 
 The physical check is static equilibrium in Drake's own coordinates: with the
 balancer's joint torques and the QP's foot wrenches, gravity is balanced in all
@@ -17,7 +17,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 
-from teleop_drake.balancer import (
+from teleop_drake.blocks.compliance_balancer import (
     BalancerConfig,
     ComplianceBalancer,
     compliance_wrench,
@@ -27,10 +27,10 @@ from teleop_drake.balancer import (
     rotation_error_W,
     validate_balancer_config,
 )
-from teleop_drake.errors import UserError
-from teleop_drake.kinematics import FEET, HANDS, compute_robot_kinematics
-from teleop_drake.model import actuated_joint_indices, add_toro, load_keyframe, set_keyframe
-from teleop_drake.wrench_distribution import CopRectangle, WrenchDistributionQP
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.wrench_distribution import CopRectangle, WrenchDistributionQP
+from teleop_drake.robot.kinematics import FEET, HANDS, compute_robot_kinematics
+from teleop_drake.robot.model import actuated_joint_indices, add_toro, load_keyframe, set_keyframe
 
 G = 9.81
 PAPER_COPS = [CopRectangle(-0.03, 0.07, -0.05, 0.05), CopRectangle(-0.03, 0.07, -0.05, 0.05)]
@@ -373,7 +373,7 @@ def test_validate_rejects_f_min_above_half_weight(robot):
 def test_hand_share_limit_falls_to_zero_at_the_edge():
     """The hands' share is 1 with the CoM at least the margin inside every edge, falls linearly to 0
     at the edge, and is 0 outside."""
-    from teleop_drake.balancer import hand_share_limit
+    from teleop_drake.blocks.compliance_balancer import hand_share_limit
 
     polygon = np.array([[-0.03, -0.13], [0.07, -0.13], [0.07, 0.13], [-0.03, 0.13]])
     assert hand_share_limit(np.array([0.02, 0.0]), polygon, 0.02) == 1.0

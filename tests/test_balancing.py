@@ -1,4 +1,4 @@
-"""The robot under the compliance balancer, simulated (teleop_drake.balancing, teleop_drake.run).
+"""The robot under the compliance balancer, simulated (teleop_drake.builders.balancing, teleop_drake.simulation.run).
 
 Each fixture runs one scenario once; the tests read its log.
 """
@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teleop_drake.run import RunOptions, run_scenario
-from teleop_drake.scenario import PushConfig, Scenario, TargetMove, load_scenario
-from teleop_drake.support_polygon import signed_distance_to_edges
-from teleop_drake.wrench_distribution import constraint_violation
+from teleop_drake.builders.scenario import PushConfig, Scenario, TargetMove, load_scenario
+from teleop_drake.maths.polygon import signed_distance_to_edges
+from teleop_drake.maths.wrench_distribution import constraint_violation
+from teleop_drake.simulation.run import RunOptions, run_scenario
 
 
 def _run(tmp_path_factory, scenario: Scenario, log_period_s: float = 0.01):
@@ -77,7 +77,7 @@ def test_standing_each_foot_carries_f_min(stand_20s):
 def test_every_qp_solution_satisfies_the_inequalities(stand_20s):
     """Every logged (every step's) QP solution satisfies friction, CoP and f_min to 1e-6 of m g."""
     scenario, summary, log = stand_20s
-    from teleop_drake.balancing import stance_cops
+    from teleop_drake.builders.balancing import stance_cops
 
     cops = stance_cops(scenario.stance)
     cfg = scenario.balancer

@@ -1,4 +1,4 @@
-"""Headless rendering of a page (teleop_drake.browser): a hung browser is killed and retried."""
+"""Headless rendering of a page (teleop_drake.apps.browser): a hung browser is killed and retried."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from teleop_drake import browser
+from teleop_drake.apps import browser
 
 
 def _fake_chromium(tmp_path, hangs: int) -> str:

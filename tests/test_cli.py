@@ -1,4 +1,4 @@
-"""The command line (teleop_drake.cli): bad input is one line and exit 2; the README's main command runs."""
+"""The command line (teleop_drake.apps.cli): bad input is one line and exit 2; the README's main command runs."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import sys
 
 import pytest
 
-from teleop_drake.cli import main
-from teleop_drake.model import REPO_ROOT
+from teleop_drake.apps.cli import main
+from teleop_drake.robot.model import REPO_ROOT
 
 
 def _run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -227,7 +227,7 @@ def test_analyze_passivity_writes_summary(tmp_path):
 def test_analyze_frequency_sweeps_at_standing_only_when_it_is_analysed():
     """By default the sweep runs at standing; asked for the reaching point alone, the options sweep
     nowhere (no error), and an explicit --sweep-at is kept."""
-    from teleop_drake.cli import frequency_options, make_parser
+    from teleop_drake.apps.cli import frequency_options, make_parser
 
     def options(*args):
         return frequency_options(make_parser().parse_args(["analyze", "frequency", *args]))

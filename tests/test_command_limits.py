@@ -1,4 +1,4 @@
-"""Tests of the robot-side limits on the desired poses (teleop_drake.command_limits)."""
+"""Tests of the robot-side limits on the desired poses (teleop_drake.maths.command_limits)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from teleop_drake.command_limits import (
+from teleop_drake.builders.scenario import load_scenario
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.command_limits import (
     CommandLimitsConfig,
     effective_limits,
     initial_pose_references,
@@ -20,9 +22,7 @@ from teleop_drake.command_limits import (
     shrink_polygon,
     validate_command_limits_config,
 )
-from teleop_drake.errors import UserError
-from teleop_drake.scenario import load_scenario
-from teleop_drake.support_polygon import signed_distance_to_edges
+from teleop_drake.maths.polygon import signed_distance_to_edges
 
 RECTANGLE = np.array([[-0.03, -0.13], [0.07, -0.13], [0.07, 0.13], [-0.03, 0.13]])
 #: The same polygon as a hull with a short cut corner (what a settling foot can leave).
@@ -106,7 +106,7 @@ def test_effective_limits_drop_the_balance_restrictions_only_without_guidance():
 def test_experiment_files_get_their_limits():
     """Built from their files, experiment I's balancer and integrator both run without the balance
     restrictions, experiment II's and III's with them."""
-    from teleop_drake.teleop import build_teleop_diagram
+    from teleop_drake.builders.teleop import build_teleop_diagram
 
     for name, keep in (("experiment1", False), ("experiment2", True), ("experiment3", True)):
         _, systems = build_teleop_diagram(load_scenario(name))

@@ -1,4 +1,4 @@
-"""The simulation Diagram (teleop_drake.diagram): structure, and the uncontrolled fall."""
+"""The simulation Diagram (teleop_drake.builders.plant): structure, and the uncontrolled fall."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from teleop_drake.diagram import build_standing_diagram
+from teleop_drake.builders.plant import build_standing_diagram
 
 
 def test_plant_configuration():
@@ -20,8 +20,8 @@ def test_plant_configuration():
     context = plant.CreateDefaultContext()
     p_WCm = plant.CalcCenterOfMassPositionInWorld(context)
     assert abs(p_WCm[0] - 0.02) < 1e-3 and abs(p_WCm[1]) < 1e-3
-    names = [setup.diagram.GetSubsystemByName(n).get_name() for n in ("stand_in_standing_controller",)]
-    assert names == ["stand_in_standing_controller"]
+    names = [setup.diagram.GetSubsystemByName(n).get_name() for n in ("stand_in_controller",)]
+    assert names == ["stand_in_controller"]
 
 
 def test_unknown_controller_raises():

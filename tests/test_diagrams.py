@@ -1,8 +1,14 @@
-"""The committed block diagrams (diagrams/, teleop_drake.diagrams) match what the code builds."""
+"""The committed block diagrams (diagrams/, teleop_drake.apps.diagram_export) match what the code builds."""
 
 from __future__ import annotations
 
-from teleop_drake.diagrams import ANALYSIS_BLOCKS, BLOCKS, DIAGRAM_DIR, build_graphviz, normalized_graphviz
+from teleop_drake.apps.diagram_export import (
+    ANALYSIS_BLOCKS,
+    BLOCKS,
+    DIAGRAM_DIR,
+    build_graphviz,
+    normalized_graphviz,
+)
 
 
 def test_committed_diagrams_match_the_code():

@@ -1,4 +1,4 @@
-"""The paper's experiments I-III (teleop_drake.experiments), run in full once per session."""
+"""The paper's experiments I-III (teleop_drake.analysis.experiments), run in full once per session."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from teleop_drake.errors import UserError
-from teleop_drake.experiments import PAPER_RESULTS, run_experiments
-from teleop_drake.scenario import load_scenario
+from teleop_drake.analysis.experiments import PAPER_RESULTS, run_experiments
+from teleop_drake.builders.scenario import load_scenario
+from teleop_drake.common.errors import UserError
 
 
 @pytest.fixture(scope="module")
@@ -185,7 +185,7 @@ def test_unknown_experiment_lists_the_known_ones():
 
 def test_bad_scenario_field_writes_nothing(tmp_path):
     """A scenario file with a mistyped field is refused before anything is written to the output folder."""
-    from teleop_drake.cli import main
+    from teleop_drake.apps.cli import main
 
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nteleop:\n  haptics:\n    max_force_N: strong\n")

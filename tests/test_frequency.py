@@ -1,4 +1,4 @@
-"""Frequency response of the closed loop (teleop_drake.frequency): linear model against sine sweeps."""
+"""Frequency response of the closed loop (teleop_drake.analysis.frequency): linear model against sine sweeps."""
 
 from __future__ import annotations
 
@@ -7,8 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from teleop_drake.errors import UserError
-from teleop_drake.frequency import (
+from teleop_drake.analysis.frequency import (
     DEFAULT_SWEEP_AXIS,
     PATHS,
     FrequencyOptions,
@@ -25,7 +24,8 @@ from teleop_drake.frequency import (
     standing_point,
     sweep_point,
 )
-from teleop_drake.linearize import DiscreteLinearModel, get_discrete_state
+from teleop_drake.analysis.linearize import DiscreteLinearModel, get_discrete_state
+from teleop_drake.common.errors import UserError
 
 DT = 0.001
 

@@ -1,4 +1,4 @@
-"""Tests of the haptic shared control (teleop_drake.haptics): potentials, guidance, scaling, cues.
+"""Tests of the haptic shared control (teleop_drake.blocks.haptic_feedback): potentials, guidance, scaling, cues.
 
 The independent references are finite differences of the potentials, the robot's
 own forward kinematics after a small motion (does the guidance lower the
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
-from teleop_drake.errors import UserError
-from teleop_drake.haptics import (
+from teleop_drake.apps.keyframe import compute_standing_keyframe
+from teleop_drake.blocks.haptic_feedback import (
     HapticConfig,
     HapticFeedback,
     activation,
@@ -28,16 +28,16 @@ from teleop_drake.haptics import (
     validate_haptic_config,
     workspace_potential,
 )
-from teleop_drake.keyframe import compute_standing_keyframe
-from teleop_drake.kinematics import FEET, HANDS, compute_robot_kinematics
-from teleop_drake.model import add_toro, set_keyframe
-from teleop_drake.support_polygon import (
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.polygon import (
     FootContact,
     polygon_centroid,
     polygon_edges,
     signed_distance_to_edges,
     support_polygon,
 )
+from teleop_drake.robot.kinematics import FEET, HANDS, compute_robot_kinematics
+from teleop_drake.robot.model import add_toro, set_keyframe
 
 WEIGHT_N = 76.4 * 9.81
 CLAMP = 0.02

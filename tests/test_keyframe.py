@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
-from teleop_drake.errors import UserError
-from teleop_drake.keyframe import compute_standing_keyframe
-from teleop_drake.model import DEFAULT_KEYFRAME, add_toro, load_keyframe, set_keyframe
-from teleop_drake.support_polygon import convex_hull_2d, is_inside
+from teleop_drake.apps.keyframe import compute_standing_keyframe
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.polygon import convex_hull_2d, is_inside
+from teleop_drake.robot.model import DEFAULT_KEYFRAME, add_toro, load_keyframe, set_keyframe
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def test_committed_keyframe_matches_solver():
 def test_paper_keyframe_centres_the_com_over_the_paper_polygon():
     """The experiments' keyframe: feet flat at the same places, CoM projection at x = +2 cm (the centre
     of the paper's polygon from -3 to +7 cm), and it is what the solver gives."""
-    from teleop_drake.keyframe import PAPER_COM_X_M, PAPER_KEYFRAME
+    from teleop_drake.apps.keyframe import PAPER_COM_X_M, PAPER_KEYFRAME
 
     plant = MultibodyPlant(0.0)
     add_toro(plant)
@@ -133,9 +133,9 @@ def test_joint_outside_limits_in_keyframe(plant_at_keyframe, tmp_path):
 def test_standing_keyframe_puts_the_com_over_the_default_polygon_centroid(plant_at_keyframe):
     """The default keyframe's CoM projects onto the centroid of the default stance's support polygon
     (the same margin to the front and back edges), within 1 mm."""
-    from teleop_drake.balancer import GRAVITY_M_S2
-    from teleop_drake.scenario import StanceConfig
-    from teleop_drake.support_polygon import FootContact, polygon_centroid, support_polygon
+    from teleop_drake.blocks.compliance_balancer import GRAVITY_M_S2
+    from teleop_drake.builders.scenario import StanceConfig
+    from teleop_drake.maths.polygon import FootContact, polygon_centroid, support_polygon
 
     plant, context = plant_at_keyframe
     stance = StanceConfig()

@@ -1,4 +1,4 @@
-"""Tests of the shared kinematics (teleop_drake.kinematics).
+"""Tests of the shared kinematics (teleop_drake.robot.kinematics).
 
 The independent references are Drake's own multibody computations: the CoM
 velocity, the bodies' spatial velocities, the gravity generalized forces and
@@ -14,14 +14,14 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from teleop_drake.kinematics import (
+from teleop_drake.blocks.robot_kinematics import RobotKinematics
+from teleop_drake.robot.kinematics import (
     END_EFFECTOR_FRAMES,
-    RobotKinematicsSystem,
     compute_robot_kinematics,
     jacobian_in_paper_coordinates,
     paper_coordinates,
 )
-from teleop_drake.model import JOINT_NAMES, add_toro, load_keyframe, set_keyframe
+from teleop_drake.robot.model import JOINT_NAMES, add_toro, load_keyframe, set_keyframe
 
 N_RANDOM_STATES = 5
 #: Sole and hand frames, in the documented order of the end_effector_positions_W port.
@@ -56,7 +56,7 @@ def _random_state(plant: MultibodyPlant, context, rng: np.random.Generator) -> N
 
 @pytest.fixture(scope="module")
 def random_states(plant):
-    """(plant context, RobotKinematics) at a few random states."""
+    """(plant context, KinematicsResults) at a few random states."""
     rng = np.random.default_rng(20160501)
     states = []
     for _ in range(N_RANDOM_STATES):
@@ -192,7 +192,7 @@ def _assert_same_kinematics(a, b):
 def test_system_outputs_match_plant(plant, random_states):
     """With robot_state fixed, the system's outputs are the kinematics of that state: the CoM and
     the sole and hand positions in the documented order (r_sole, l_sole, r_hand_point, l_hand_point)."""
-    system = RobotKinematicsSystem(plant)
+    system = RobotKinematics(plant)
     context = system.CreateDefaultContext()
     world = plant.world_frame()
     for plant_context, kin in random_states[:2]:
@@ -215,7 +215,7 @@ def test_system_outputs_match_plant(plant, random_states):
 def test_system_caches_until_input_changes(plant, random_states):
     """Evaluating twice returns the same cached object; a new robot_state gives a new, recomputed one,
     and leaves the earlier object untouched (no aliasing of the scratch context)."""
-    system = RobotKinematicsSystem(plant)
+    system = RobotKinematics(plant)
     context = system.CreateDefaultContext()
     (ctx_a, kin_a), (ctx_b, kin_b) = random_states[0], random_states[1]
     system.robot_state_input.FixValue(context, plant.GetPositionsAndVelocities(ctx_a))
@@ -240,8 +240,8 @@ def test_mass_matrix_in_paper_coordinates_gives_the_kinetic_energy():
     energy of the same motion, for random joint positions and velocities."""
     from pydrake.multibody.plant import MultibodyPlant
 
-    from teleop_drake.kinematics import compute_robot_kinematics
-    from teleop_drake.model import add_toro, load_keyframe, set_keyframe
+    from teleop_drake.robot.kinematics import compute_robot_kinematics
+    from teleop_drake.robot.model import add_toro, load_keyframe, set_keyframe
 
     plant = MultibodyPlant(0.0)
     add_toro(plant)

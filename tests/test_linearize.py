@@ -1,21 +1,21 @@
-"""Finite-difference linearisation of one step of the closed loop (teleop_drake.linearize)."""
+"""Finite-difference linearisation of one step of the closed loop (teleop_drake.analysis.linearize)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from teleop_drake.errors import UserError
-from teleop_drake.frequency import STATE_EPS, make_analysis_loop, standing_point
-from teleop_drake.linearize import (
+from teleop_drake.analysis.frequency import STATE_EPS, make_analysis_loop, standing_point
+from teleop_drake.analysis.linearize import (
     check_equilibrium,
     get_discrete_state,
     linearize_one_step,
     set_discrete_state,
     state_blocks,
 )
-from teleop_drake.scenario import load_scenario
-from teleop_drake.teleop import build_teleop_diagram
+from teleop_drake.builders.scenario import load_scenario
+from teleop_drake.builders.teleop import build_teleop_diagram
+from teleop_drake.common.errors import UserError
 
 
 @pytest.fixture(scope="module")

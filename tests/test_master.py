@@ -9,13 +9,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from teleop_drake.errors import UserError
-from teleop_drake.master import (
+from teleop_drake.blocks.hug_master import (
     FAULT_NON_FINITE_FORCE,
     FAULT_NONE,
     FAULT_OPERATOR_TIMEOUT,
     FAULT_POSE_JUMP,
-    HugMasterDevice,
+    HugMaster,
     MasterConfig,
     handle_twists,
     initial_master_state,
@@ -24,6 +23,7 @@ from teleop_drake.master import (
     quaternion_multiply,
     validate_master_config,
 )
+from teleop_drake.common.errors import UserError
 
 POSES = {
     "right": RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.4, -0.25, 1.0]),
@@ -43,7 +43,7 @@ def run_steps(state, F, config, n):
 
 def fixed_device(config=None, operator_force=None, haptic_force=None, clutch=(0.0, 0.0), sample_time=0.0):
     """A device in a Simulator with its inputs fixed in its context."""
-    device = HugMasterDevice(config or MasterConfig(), POSES)
+    device = HugMaster(config or MasterConfig(), POSES)
     simulator = Simulator(device)
     context = simulator.get_mutable_context()
     device.operator_force_input.FixValue(context, np.zeros(12) if operator_force is None else operator_force)
@@ -259,7 +259,7 @@ def test_system_in_simulator_matches_master_step():
     master_step applied N times, and its outputs are read from that state."""
     config = MasterConfig()
     builder = DiagramBuilder()
-    device = builder.AddSystem(HugMasterDevice(config, POSES))
+    device = builder.AddSystem(HugMaster(config, POSES))
     F_m = arm_wrench([0.01, 0, 0, 1.0, 0, -2.0], [0, 0.02, 0, 0, -1.0, 0])
     F_h = arm_wrench([0, 0.01, 0, 3.0, 1.0, 0], [0.01, 0, 0, 0, 2.0, 1.0])
     sources = {
@@ -288,7 +288,7 @@ def test_system_in_simulator_matches_master_step():
 
 def test_no_direct_feedthrough_from_forces():
     """The handle outputs depend on the state only: no algebraic loop through the forces."""
-    device = HugMasterDevice(MasterConfig(), POSES)
+    device = HugMaster(MasterConfig(), POSES)
     for port in (device.haptic_force_input, device.operator_force_input, device.operator_sample_time_input):
         for out in range(device.num_output_ports()):
             assert not device.HasDirectFeedthrough(port.get_index(), out)

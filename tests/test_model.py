@@ -1,4 +1,4 @@
-"""The TORO-like model: counts, totals, limits, drives, geometry (teleop_drake.model, models/toro)."""
+"""The TORO-like model: counts, totals, limits, drives, geometry (teleop_drake.robot.model, models/toro)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 
-from teleop_drake.model import DEFAULT_URDF, JOINT_NAMES, MODEL_DIR, add_toro
+from teleop_drake.robot.model import DEFAULT_URDF, JOINT_NAMES, MODEL_DIR, add_toro
 
 
 @pytest.fixture(scope="module")

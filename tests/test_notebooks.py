@@ -2,7 +2,7 @@
 
 Every ``notebooks/*.ipynb`` is collected (a new notebook is picked up without
 editing this file) and executed headless with nbclient, in quick mode
-(``TELEOP_DRAKE_NOTEBOOK_QUICK=1``, see ``teleop_drake.notebook_support``) so the
+(``TELEOP_DRAKE_NOTEBOOK_QUICK=1``, see ``teleop_drake.apps.notebook_support``) so the
 simulations are short. The notebook is executed in memory; nothing is written
 back into the repository.
 """
@@ -17,8 +17,8 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from teleop_drake.model import REPO_ROOT
-from teleop_drake.notebook_support import QUICK_ENV_VAR
+from teleop_drake.apps.notebook_support import QUICK_ENV_VAR
+from teleop_drake.robot.model import REPO_ROOT
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))

@@ -10,9 +10,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from teleop_drake.errors import UserError
-from teleop_drake.master import FAULT_NONE, FAULT_OPERATOR_TIMEOUT, HugMasterDevice, MasterConfig
-from teleop_drake.operator import (
+from teleop_drake.blocks.hug_master import FAULT_NONE, FAULT_OPERATOR_TIMEOUT, HugMaster, MasterConfig
+from teleop_drake.blocks.operator import (
     ArmScriptSegment,
     MeshcatOperator,
     MeshcatOperatorConfig,
@@ -24,6 +23,7 @@ from teleop_drake.operator import (
     save_operator_log,
     validate_scripted_operator_config,
 )
+from teleop_drake.common.errors import UserError
 
 POSES = {
     "right": RigidTransform(RollPitchYaw(0.0, 0.1, 0.0), [0.4, -0.25, 1.0]),
@@ -47,7 +47,7 @@ def closed_loop(operator_config, haptic_force=None, master_config=None):
     """Master + scripted operator wired together, a constant haptic force on the master
     (and fed to the operator as its cue)."""
     builder = DiagramBuilder()
-    master = builder.AddSystem(HugMasterDevice(master_config or MasterConfig(), POSES))
+    master = builder.AddSystem(HugMaster(master_config or MasterConfig(), POSES))
     operator = builder.AddSystem(ScriptedOperator(operator_config, POSES))
     haptic = builder.AddSystem(
         ConstantVectorSource(np.zeros(12) if haptic_force is None else np.asarray(haptic_force, float))
@@ -205,7 +205,7 @@ def test_replay_is_zero_order_hold_and_times_out(tmp_path):
     assert replay.operator_sample_time_output.Eval(context)[0] == time_s[-1]
 
     builder = DiagramBuilder()
-    master = builder.AddSystem(HugMasterDevice(MasterConfig(), POSES))
+    master = builder.AddSystem(HugMaster(MasterConfig(), POSES))
     replay = builder.AddSystem(ReplayOperator(path))
     builder.Connect(replay.operator_force_output, master.operator_force_input)
     builder.Connect(replay.clutch_output, master.clutch_input)
@@ -294,7 +294,7 @@ def test_validate_names_the_field(change, field):
 def test_disturbance_log_has_the_asked_rms_and_pulses():
     """operator_disturbance_log: random forces of the asked rms per axis from random_start_s, zero
     before; a pulse adds its wrench over exactly its duration; no clutch."""
-    from teleop_drake.operator import ForcePulse, OperatorDisturbanceConfig, operator_disturbance_log
+    from teleop_drake.blocks.operator import ForcePulse, OperatorDisturbanceConfig, operator_disturbance_log
 
     config = OperatorDisturbanceConfig(
         random_force_rms_N=15.0,
@@ -318,7 +318,7 @@ def test_disturbance_log_has_the_asked_rms_and_pulses():
 # ----------------------------------------------------------------------------------------------
 # The human operator model (the experiments' operator).
 
-from teleop_drake.operator import (  # noqa: E402
+from teleop_drake.blocks.operator import (  # noqa: E402
     HumanOperator,
     HumanOperatorConfig,
     advance_human_goals,

@@ -7,17 +7,16 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from teleop_drake import passivity_analysis
-from teleop_drake.errors import UserError
-from teleop_drake.haptics import HapticConfig, cue_forces
-from teleop_drake.master import (
-    HugMasterDevice,
+from teleop_drake.analysis import passivity_analysis
+from teleop_drake.blocks.haptic_feedback import HapticConfig, cue_forces
+from teleop_drake.blocks.hug_master import (
+    HugMaster,
     MasterConfig,
     handle_twists,
     initial_master_state,
     master_step,
 )
-from teleop_drake.passivity import (
+from teleop_drake.blocks.passivity_observer import (
     PassivityController,
     PassivityObserver,
     energy_audit,
@@ -25,6 +24,7 @@ from teleop_drake.passivity import (
     passivity_observer_step,
     port_power,
 )
+from teleop_drake.common.errors import UserError
 
 POSES = {
     "right": RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.4, -0.25, 1.0]),
@@ -291,13 +291,13 @@ def test_controller_removes_the_energy_deficit_in_one_step():
 
 
 def test_observer_in_a_diagram_sees_the_loop_samples():
-    """Wired to a HugMasterDevice in a Diagram (operator force F_h in, handle twists out), the observer
+    """Wired to a HugMaster in a Diagram (operator force F_h in, handle twists out), the observer
     reports sum dt F_h,k-1 . v_k over the device's own steps (the held force's work): the same
     number as the plain loop over master_step, with the 1 ms periods of both systems aligned."""
     master_config = MasterConfig()
     F_h = np.array([0.1, 0.0, -0.05, 6.0, -3.0, 2.0, 0.0, 0.08, 0.0, -4.0, 1.0, 5.0])
     builder = DiagramBuilder()
-    device = builder.AddSystem(HugMasterDevice(master_config, POSES))
+    device = builder.AddSystem(HugMaster(master_config, POSES))
     observer = builder.AddSystem(PassivityObserver())
     operator = builder.AddSystem(ConstantVectorSource(F_h))
     builder.Connect(operator.get_output_port(), device.operator_force_input)

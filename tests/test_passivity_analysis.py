@@ -1,4 +1,4 @@
-"""``teleop-drake analyze passivity`` on the whole loop (teleop_drake.passivity_analysis)."""
+"""``teleop-drake analyze passivity`` on the whole loop (teleop_drake.analysis.passivity_analysis)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from teleop_drake.errors import UserError
-from teleop_drake.master import MasterConfig
-from teleop_drake.passivity_analysis import (
+from teleop_drake.analysis.passivity_analysis import (
     PassivityOptions,
     analyze_passivity,
     band_limited_force,
@@ -17,6 +15,8 @@ from teleop_drake.passivity_analysis import (
     master_energy_terms,
     scripted_force,
 )
+from teleop_drake.blocks.hug_master import MasterConfig
+from teleop_drake.common.errors import UserError
 
 
 @pytest.fixture(scope="module")

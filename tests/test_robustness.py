@@ -15,11 +15,11 @@ import math
 import numpy as np
 import pytest
 
-from teleop_drake.keyframe import PAPER_KEYFRAME, write_keyframe
-from teleop_drake.model import load_keyframe
-from teleop_drake.operator import ForcePulse
-from teleop_drake.run import RunOptions, run_scenario
-from teleop_drake.scenario import TargetMove, load_scenario
+from teleop_drake.apps.keyframe import PAPER_KEYFRAME, write_keyframe
+from teleop_drake.blocks.operator import ForcePulse
+from teleop_drake.builders.scenario import TargetMove, load_scenario
+from teleop_drake.robot.model import load_keyframe
+from teleop_drake.simulation.run import RunOptions, run_scenario
 
 
 def _run(tmp_path_factory, scenario, name: str | None = None) -> tuple[dict, dict]:
@@ -229,14 +229,14 @@ def test_round_off_changes_no_experiment(tmp_path_factory, name):
 # Pushes on stand (0.1 s at the pelvis).
 
 #: The pushes the loop survived before this issue (the issue's figures; 135 deg measured on that
-#: code with teleop_drake.robustness), N. Left and right are mirror images.
+#: code with teleop_drake.analysis.robustness), N. Left and right are mirror images.
 PUSHES_BEFORE_N = {0: 160.0, 45: 150.0, 90: 240.0, 135: 79.0, 180: 90.0, 225: 79.0, 270: 240.0, 315: 150.0}
 
 
 def test_push_envelope_bound_is_the_capture_point():
     """The ankle strategy's bound m w d: with the CoM over the centroid (5 cm from the front and
     back edges) about 12 N s, 120-125 N for 0.1 s (balance-bounds.md)."""
-    from teleop_drake.robustness import capture_point_bound_N
+    from teleop_drake.analysis.robustness import capture_point_bound_N
 
     assert capture_point_bound_N(0.05) == pytest.approx(76.4 * math.sqrt(9.81 / 0.94) * 0.05 / 0.1)
     assert 115.0 < capture_point_bound_N(0.05) < 130.0
@@ -246,7 +246,7 @@ def test_forward_push_is_survived_short():
     """The default suite's case of the push envelope: the forward push of 160 N for 0.1 s at the
     pelvis, which the ankle strategy alone cannot survive (its bound m w d is 123 N with the CoM
     over the centroid), is survived: the balancer leaves the pitch moment, not the force, unmet."""
-    from teleop_drake.robustness import capture_point_bound_N, run_push
+    from teleop_drake.analysis.robustness import capture_point_bound_N, run_push
 
     assert capture_point_bound_N(0.05) < PUSHES_BEFORE_N[0]
     assert run_push("stand", 0, PUSHES_BEFORE_N[0]).balanced
@@ -257,7 +257,7 @@ def test_forward_push_is_survived_short():
 def test_pushes_no_worse_than_before(direction_deg):
     """A 0.1 s pelvis push of the force the loop survived before this issue, in each of 8
     directions, is survived."""
-    from teleop_drake.robustness import run_push
+    from teleop_drake.analysis.robustness import run_push
 
     assert run_push("stand", direction_deg, PUSHES_BEFORE_N[direction_deg]).balanced
 

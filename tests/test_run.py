@@ -1,4 +1,4 @@
-"""``run``: what a run writes, and that its recording replays offline (teleop_drake.run)."""
+"""``run``: what a run writes, and that its recording replays offline (teleop_drake.simulation.run)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from teleop_drake.browser import find_chromium, screenshot_html
-from teleop_drake.run import RunOptions, run_scenario
-from teleop_drake.scenario import load_scenario
+from teleop_drake.apps.browser import find_chromium, screenshot_html
+from teleop_drake.builders.scenario import load_scenario
+from teleop_drake.simulation.run import RunOptions, run_scenario
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +74,7 @@ def test_run_stops_cleanly_on_a_fall_and_still_writes(tmp_path):
 def test_balance_events_tell_each_ending_with_its_time():
     """BalanceEvents reports the CoM leaving the polygon, a foot unloaded for more than 50 ms
     (not a shorter flicker), and the pelvis dropping 0.3 m, each once, at the first time."""
-    from teleop_drake.run import BalanceEvents
+    from teleop_drake.simulation.run import BalanceEvents
 
     square = np.array([[-0.03, -0.15], [0.07, -0.15], [0.07, 0.15], [-0.03, 0.15]])
     events = BalanceEvents(initial_pelvis_height_m=0.9)

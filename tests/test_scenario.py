@@ -1,4 +1,4 @@
-"""Tests of scenario files (teleop_drake.scenario) and the scripted schedules (teleop_drake.sources)."""
+"""Tests of scenario files (teleop_drake.builders.scenario) and the scripted schedules (teleop_drake.blocks.scripted_targets)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop_drake.balancer import BalancerConfig
-from teleop_drake.errors import UserError
-from teleop_drake.model import REPO_ROOT
-from teleop_drake.scenario import Scenario, TargetMove, load_scenario, validate_scenario
-from teleop_drake.sources import minimum_jerk, scheduled_offset
+from teleop_drake.blocks.compliance_balancer import BalancerConfig
+from teleop_drake.blocks.scripted_targets import minimum_jerk, scheduled_offset
+from teleop_drake.builders.scenario import Scenario, TargetMove, load_scenario, validate_scenario
+from teleop_drake.common.errors import UserError
+from teleop_drake.robot.model import REPO_ROOT
 
 SCENARIO_FILES = sorted((REPO_ROOT / "scenarios").glob("*.yaml"))
 

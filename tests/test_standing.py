@@ -1,4 +1,4 @@
-"""The stand-in standing controller: its static feedforward, and 5 s of standing (teleop_drake.standing)."""
+"""The stand-in standing controller: its static feedforward, and 5 s of standing (teleop_drake.blocks.stand_in_controller)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from teleop_drake.model import actuated_joint_indices, add_toro, load_keyframe, set_keyframe
-from teleop_drake.standing import StandInStandingController, static_standing_torques
+from teleop_drake.blocks.stand_in_controller import StandInController, static_standing_torques
+from teleop_drake.robot.model import actuated_joint_indices, add_toro, load_keyframe, set_keyframe
 
 
 def test_static_feedforward_balances_gravity():
@@ -45,9 +45,7 @@ def test_controller_output_pd_and_clipping():
     plant.Finalize()
     n = plant.num_actuators()
     q_idx, v_idx = actuated_joint_indices(plant)
-    controller = StandInStandingController(
-        plant, np.zeros(n), np.full(n, 1.0), np.full(n, 10.0), np.full(n, 2.0)
-    )
+    controller = StandInController(plant, np.zeros(n), np.full(n, 1.0), np.full(n, 10.0), np.full(n, 2.0))
     context = controller.CreateDefaultContext()
     x = np.zeros(plant.num_positions() + plant.num_velocities())
     x[0] = 1.0

@@ -1,4 +1,4 @@
-"""Tests of the static support polygon (teleop_drake.support_polygon).
+"""Tests of the static support polygon (teleop_drake.maths.polygon).
 
 The independent check is a linear-programming feasibility test of static
 equilibrium in the variables (f_k, y_k = f_k p_WPk), solved with Drake's CLP
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from pydrake.solvers import ClpSolver, MathematicalProgram
 
-from teleop_drake.errors import UserError
-from teleop_drake.support_polygon import (
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.polygon import (
     FootContact,
     convex_hull_2d,
     is_inside,
@@ -318,7 +318,7 @@ def test_f_min_above_half_the_weight_raises_naming_f_min():
 def test_simplify_keeps_the_corners_and_drops_what_is_no_corner():
     """simplify_convex_polygon drops repeated vertices and points within 0.1 mm of the line through
     their neighbours (whatever their distance from the origin), and keeps every true corner."""
-    from teleop_drake.support_polygon import simplify_convex_polygon
+    from teleop_drake.maths.polygon import simplify_convex_polygon
 
     square = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]])
     for offset in (np.zeros(2), np.array([100.0, -50.0])):

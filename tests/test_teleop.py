@@ -1,15 +1,15 @@
-"""The teleoperation Diagram (teleop_drake.teleop): structure, closed loop, determinism, dead-man."""
+"""The teleoperation Diagram (teleop_drake.builders.teleop): structure, closed loop, determinism, dead-man."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from teleop_drake.operator import ArmScriptSegment, save_operator_log
-from teleop_drake.run import RunOptions, run_scenario
-from teleop_drake.scenario import Scenario, load_scenario
-from teleop_drake.support_polygon import signed_distance_to_edges
-from teleop_drake.teleop import build_teleop_diagram
+from teleop_drake.blocks.operator import ArmScriptSegment, save_operator_log
+from teleop_drake.builders.scenario import Scenario, load_scenario
+from teleop_drake.builders.teleop import build_teleop_diagram
+from teleop_drake.maths.polygon import signed_distance_to_edges
+from teleop_drake.simulation.run import RunOptions, run_scenario
 
 
 def _run(tmp_path_factory, scenario: Scenario, name: str):

@@ -1,4 +1,4 @@
-"""Tests of the foot-wrench distribution QP (teleop_drake.wrench_distribution).
+"""Tests of the foot-wrench distribution QP (teleop_drake.maths.wrench_distribution).
 
 The feet's wrenches are mapped to the CoM here by an independent construction
 (rotate [tau; f] into the world, then tau_Cm = tau + r x f, f_Cm = f), and the
@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from teleop_drake.wrench_distribution import (
+from teleop_drake.maths.wrench_distribution import (
     PITCH_MOMENT_WEIGHT,
     ROLL_MOMENT_WEIGHT,
     CopRectangle,

@@ -1,0 +1,270 @@
+"""``teleop-drake bench``: real-time factors of the simulation loops, measured in one run.
+
+Each figure is simulated time divided by wall time (higher is faster; 1.0 is
+real time), for the robot standing over the same simulated duration, without
+Meshcat. The baseline, "plant alone", is the plant with a joint PD made of
+Drake's C++ systems (no Python in the loop); later loops are compared with it.
+The foot-wrench QP's solve times are measured inside the balancer's loop and,
+per solver, on one fixed set of random demands.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.controllers import PidController
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, MatrixGain, Saturation
+
+from teleop_drake.blocks.stand_in_controller import default_standing_gains, static_standing_torques
+from teleop_drake.builders.plant import add_standing_systems
+from teleop_drake.robot.model import actuated_joint_indices
+
+
+def _build_plant_alone():
+    """The plant standing under a joint PD built from Drake's C++ primitives."""
+    builder = DiagramBuilder()
+    systems = add_standing_systems(builder, controller="external")
+    plant = systems.plant
+    context = plant.CreateDefaultContext()
+    q_idx, v_idx = actuated_joint_indices(plant)
+    n, nq = len(q_idx), plant.num_positions()
+    select = np.zeros((2 * n, nq + plant.num_velocities()))
+    select[np.arange(n), q_idx] = 1.0
+    select[n + np.arange(n), nq + v_idx] = 1.0
+    names = [plant.get_joint_actuator(i).joint().name() for i in plant.GetJointActuatorIndices()]
+    kp, kd = default_standing_gains(names)
+    selector = builder.AddSystem(MatrixGain(select))
+    pid = builder.AddSystem(PidController(kp, np.zeros(n), kd))
+    desired = builder.AddSystem(
+        ConstantVectorSource(np.concatenate([plant.GetPositions(context)[q_idx], np.zeros(n)]))
+    )
+    feedforward = builder.AddSystem(
+        ConstantVectorSource(
+            static_standing_torques(plant, context, [plant.GetFrameByName(f"{s}_sole") for s in "rl"])
+        )
+    )
+    adder = builder.AddSystem(Adder(2, n))
+    limits = np.array([plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()])
+    saturation = builder.AddSystem(Saturation(-limits, limits))
+    builder.Connect(plant.get_state_output_port(), selector.get_input_port())
+    builder.Connect(selector.get_output_port(), pid.get_input_port_estimated_state())
+    builder.Connect(desired.get_output_port(), pid.get_input_port_desired_state())
+    builder.Connect(pid.get_output_port_control(), adder.get_input_port(0))
+    builder.Connect(feedforward.get_output_port(), adder.get_input_port(1))
+    builder.Connect(adder.get_output_port(), saturation.get_input_port())
+    builder.Connect(saturation.get_output_port(), plant.get_actuation_input_port())
+    return builder.Build(), plant
+
+
+def _build_stand_in():
+    builder = DiagramBuilder()
+    systems = add_standing_systems(builder, controller="stand_in")
+    return builder.Build(), systems.plant
+
+
+def _build_balancer():
+    from teleop_drake.builders.balancing import add_balancing_systems
+    from teleop_drake.builders.scenario import load_scenario
+
+    builder = DiagramBuilder()
+    systems = add_balancing_systems(builder, load_scenario("stand"))
+    qp_log = LogVectorOutput(systems.balancer.qp_status_output, builder, 0.001)
+    diagram = builder.Build()
+    return diagram, systems.plant, qp_log
+
+
+class BlockTimer:
+    """Wall time per step spent in each Python block's own callbacks (exclusive: when one
+    block's callback evaluates another block's output, that time goes to the other block).
+
+    Patches the callback methods of the given classes while active; build the diagram
+    inside the ``with`` block so that the systems bind the patched methods.
+    """
+
+    def __init__(self, classes):
+        self._classes = list(classes)
+        self.seconds: dict[str, float] = {}
+        self._children: list[float] = []
+        self._saved = []
+
+    def __enter__(self):
+        for cls in self._classes:
+            for name, function in list(vars(cls).items()):
+                if callable(function) and name.startswith(("_calc", "_update", "_integrate")):
+                    self._saved.append((cls, name, function))
+                    setattr(cls, name, self._wrap(cls.__name__, function))
+        return self
+
+    def __exit__(self, *exc):
+        for cls, name, function in self._saved:
+            setattr(cls, name, function)
+
+    def _wrap(self, label, function):
+        def timed(*args, **kwargs):
+            self._children.append(0.0)
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - start
+                nested = self._children.pop()
+                self.seconds[label] = self.seconds.get(label, 0.0) + elapsed - nested
+                if self._children:
+                    self._children[-1] += elapsed
+
+        return timed
+
+
+def _teleop_classes():
+    from teleop_drake.blocks.compliance_balancer import ComplianceBalancer
+    from teleop_drake.blocks.haptic_feedback import HapticFeedback
+    from teleop_drake.blocks.hug_master import HugMaster
+    from teleop_drake.blocks.null_space_integrator import NullSpaceIntegrator
+    from teleop_drake.blocks.operator import HumanOperator
+    from teleop_drake.blocks.passivity_observer import PassivityObserver
+    from teleop_drake.blocks.robot_kinematics import RobotKinematics
+    from teleop_drake.blocks.support_polygon import SupportPolygon
+
+    return [
+        RobotKinematics,
+        ComplianceBalancer,
+        SupportPolygon,
+        HapticFeedback,
+        NullSpaceIntegrator,
+        HugMaster,
+        HumanOperator,
+        PassivityObserver,
+    ]
+
+
+def _build_teleop():
+    from teleop_drake.builders.scenario import load_scenario
+    from teleop_drake.builders.teleop import build_teleop_diagram
+
+    diagram, systems = build_teleop_diagram(load_scenario("experiment3"))
+    return diagram, systems.balancing.plant
+
+
+def qp_solve_times(num_problems: int = 2000, seed: int = 0) -> dict[str, tuple[float, float]]:
+    """Median and 99th percentile solve time (us) of the foot-wrench QP per solver, on the
+    same random demands around standing (some beyond what the feet can give)."""
+    from teleop_drake.maths.wrench_distribution import (
+        CopRectangle,
+        WrenchDistributionQP,
+        foot_wrench_map,
+        gravity_compensation_wrench,
+    )
+
+    rng = np.random.default_rng(seed)
+    cops = [CopRectangle(-0.03, 0.07, -0.05, 0.05)] * 2
+    A = np.hstack([foot_wrench_map(np.eye(3), np.array([0.0, y, -0.94])) for y in (-0.1, 0.1)])
+    weight = 76.4 * 9.81
+    demands = [
+        gravity_compensation_wrench(76.4) + rng.normal(0, 1, 6) * np.array([20, 20, 5, 30, 30, 50])
+        for _ in range(num_problems)
+    ]
+    out = {}
+    for solver in ("daqp", "osqp", "clarabel"):
+        qp = WrenchDistributionQP(cops, solver=solver)
+        F_def = qp.default_wrenches(weight)
+        times = [qp.solve(A, b, F_def).solve_us for b in demands]
+        out[solver] = (float(np.median(times)), float(np.percentile(times, 99)))
+    return out
+
+
+def real_time_factor(diagram, plant, duration_s: float):
+    """(real-time factor, final pelvis height in m, final context) of simulating ``duration_s``."""
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration_s)
+    wall = time.perf_counter() - start
+    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
+    return duration_s / wall, float(plant.GetPositions(plant_context)[6]), simulator.get_context()
+
+
+def analysis_costs(full_loop_rtf: float | None = None) -> dict[str, float]:
+    """Wall time of one linearisation of the full loop and of one sine-sweep point (admittance, 8 Hz,
+    2 s settle + 1 s fit), printed with ratios measured in this run."""
+    from teleop_drake.analysis.frequency import (
+        DEFAULT_SWEEP_AXIS,
+        PATHS,
+        linearize_loop,
+        standing_point,
+        sweep_point,
+    )
+
+    loop = standing_point()
+    model, linearize_s = linearize_loop(loop)
+    point = sweep_point(loop, model, PATHS["admittance"], DEFAULT_SWEEP_AXIS["admittance"], 8.0)
+    print(f"analysis of the full loop ({model.A.shape[0]} discrete states, {model.B.shape[1]} inputs):")
+    line = f"  one linearisation (central differences, {2 * (model.A.shape[0] + model.B.shape[1]) + 1} steps)"
+    print(f"{line:58s} {linearize_s:6.2f} s wall")
+    print(
+        f"  {'one sine-sweep point (' + f'{point.simulated_s:g} s simulated)':56s} {point.wall_s:6.2f} s wall, "
+        f"{point.simulated_s / point.wall_s:.2f}x real time"
+    )
+    if full_loop_rtf:
+        print(
+            f"  one linearisation costs as much as {linearize_s * full_loop_rtf:.2f} s of simulating the loop "
+            "(measured in this run)"
+        )
+    return {
+        "linearization_wall_s": linearize_s,
+        "sweep_point_wall_s": point.wall_s,
+        "sweep_point_simulated_s": point.simulated_s,
+    }
+
+
+def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, float]:
+    """Prints and returns the real-time factors of the loops, measured in this one run; with
+    ``analysis`` also the cost of a linearisation and of a sine-sweep point (analysis_costs)."""
+    loops = {
+        "plant alone (C++ joint PD)": _build_plant_alone,
+        "plant + stand-in controller (Python)": _build_stand_in,
+        "plant + kinematics + balancer QP": _build_balancer,
+        "full teleoperation loop (experiment3)": _build_teleop,
+    }
+    results: dict[str, float] = {}
+    print(f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster)")
+    in_loop_qp = None
+    block_us: dict[str, float] = {}
+    for name, build in loops.items():
+        timer = BlockTimer(_teleop_classes()) if name.startswith("full") else None
+        if timer is not None:
+            with timer:
+                built = build()
+                rtf, pelvis_z, context = real_time_factor(built[0], built[1], duration_s)
+            steps = duration_s / 0.001
+            block_us = {label: seconds / steps * 1e6 for label, seconds in timer.seconds.items()}
+        else:
+            built = build()
+            rtf, pelvis_z, context = real_time_factor(built[0], built[1], duration_s)
+        if len(built) > 2:
+            in_loop_qp = built[2].FindLog(context).data()[2]
+        results[name] = rtf
+        print(f"  {name:40s} {rtf:6.2f}x real time   (pelvis at {pelvis_z:.3f} m at the end)")
+    base = results["plant alone (C++ joint PD)"]
+    for name, rtf in results.items():
+        print(f"  {name:40s} {rtf / base:6.2f} of plant alone")
+    if block_us:
+        step_us = 1e6 * 0.001 / results["full teleoperation loop (experiment3)"]
+        print(f"cost per 1 ms step in the full loop ({step_us:.0f} us in all), by block:")
+        for label, us in sorted(block_us.items(), key=lambda item: -item[1]):
+            print(f"  {label:28s} {us:7.1f} us")
+        rest = step_us - sum(block_us.values())
+        print(f"  {'plant, framework and rest':28s} {rest:7.1f} us")
+    if in_loop_qp is not None:
+        print(
+            f"foot-wrench QP inside the balancer loop ({len(in_loop_qp)} solves): "
+            f"median {np.median(in_loop_qp):.1f} us, 99th percentile {np.percentile(in_loop_qp, 99):.1f} us"
+        )
+    print("foot-wrench QP on 2000 random demands around standing, per solver (same problems):")
+    for solver, (median, p99) in qp_solve_times().items():
+        print(f"  {solver:10s} median {median:7.1f} us   99th percentile {p99:7.1f} us")
+    if analysis:
+        results.update(analysis_costs(results.get("full teleoperation loop (experiment3)")))
+    return results

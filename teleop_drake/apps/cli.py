@@ -1,0 +1,342 @@
+"""The ``teleop-drake`` command line.
+
+    teleop-drake run [SCENARIO] [--duration S] [--output DIR] [--realtime R] [--no-meshcat]
+    teleop-drake experiments [--output DIR] [--duration S]
+    teleop-drake diagram [--output DIR] [--no-svg]
+    teleop-drake bench [--duration S]
+
+A user's mistake (a bad file, field or value) is printed on one line, with
+exit code 2 and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import TYPE_CHECKING
+
+# The loops are single-threaded and the linear algebra is small (150 x 150 at most): OpenBLAS's
+# threads only contend with the simulation (a frequency response took 17 s with them under load,
+# 0.24 s without). Set before numpy is imported; an explicit setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from teleop_drake.common.errors import UserError
+
+if TYPE_CHECKING:
+    from teleop_drake.analysis.frequency import FrequencyOptions
+
+
+def _duration(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--duration must be a number of seconds, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"--duration must be positive and finite, got {text!r}")
+    return value
+
+
+def _jobs(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--jobs must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"--jobs must be at least 1, got {text!r}")
+    return value
+
+
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--realtime must be a number, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"--realtime must be >= 0 and finite, got {text!r}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, as argparse does, without the usage block
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="teleop-drake",
+        description="Task-relevant haptic shared control for humanoid teleoperation, simulated in Drake.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    run = sub.add_parser("run", help="simulate a scenario, live in Meshcat, and write its recording and log")
+    run.add_argument(
+        "scenario",
+        nargs="?",
+        default="stand",
+        help="a scenario name (scenarios/NAME.yaml: stand, fall, push_forward, ...) or a YAML file (default stand)",
+    )
+    run.add_argument(
+        "--duration", type=_duration, default=None, help="simulated seconds (default: the scenario's)"
+    )
+    run.add_argument("--output", default=None, help="output folder (default output/<scenario>)")
+    run.add_argument(
+        "--realtime",
+        type=_rate,
+        default=1.0,
+        help="target real-time rate; 0 runs as fast as possible (default 1)",
+    )
+    run.add_argument("--no-meshcat", action="store_true", help="no live view and no recording.html")
+    run.add_argument("--model", default=None, help="robot model file (URDF)")
+    run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
+
+    experiments = sub.add_parser(
+        "experiments",
+        help="run the paper's experiments I-III and write results.md beside the paper's numbers",
+    )
+    experiments.add_argument(
+        "--output", default="output/experiments", help="folder (default output/experiments)"
+    )
+    experiments.add_argument(
+        "--duration", type=_duration, default=None, help="simulated seconds per experiment"
+    )
+    experiments.add_argument(
+        "--jobs", type=_jobs, default=1, help="how many experiments run at once, one process each (default 1)"
+    )
+    experiments.add_argument(
+        "--compare-first-terms",
+        action="store_true",
+        help="run I-III with each reading of eq. (19)'s first term and write first_terms.md instead",
+    )
+
+    diagram = sub.add_parser(
+        "diagram", help="write the block diagrams (Graphviz source and SVG) to diagrams/"
+    )
+    diagram.add_argument("--output", default=None, help="folder (default diagrams/ in the repository)")
+    diagram.add_argument("--no-svg", action="store_true", help="only the Graphviz sources")
+
+    bench = sub.add_parser("bench", help="print real-time factors and QP solve times, measured in one run")
+    bench.add_argument(
+        "--duration", type=_duration, default=5.0, help="simulated seconds per loop (default 5)"
+    )
+    bench.add_argument("--no-analysis", action="store_true", help="skip the linearisation and sweep timings")
+
+    analyze = sub.add_parser("analyze", help="frequency response or passivity of the closed loop")
+    kinds = analyze.add_subparsers(dest="analysis", metavar="ANALYSIS", parser_class=_Parser)
+    kinds.required = True
+    frequency = kinds.add_parser(
+        "frequency", help="linearise the loop, write Bode plots and check them with sine sweeps"
+    )
+    frequency.add_argument("--output", default="output/analysis/frequency", help="folder")
+    frequency.add_argument("--scenario", default="analysis", help="analysis scenario (default analysis)")
+    frequency.add_argument(
+        "--operating-points",
+        type=_names,
+        default=["standing", "reaching"],
+        help="comma list: standing,reaching",
+    )
+    frequency.add_argument(
+        "--frequency-range",
+        type=_floats,
+        default=[0.05, 200.0],
+        help="MIN,MAX Hz of the Bode plots (default 0.05,200)",
+    )
+    frequency.add_argument(
+        "--points", type=int, default=120, help="frequencies in the Bode plots (default 120)"
+    )
+    frequency.add_argument(
+        "--sweep",
+        action="append",
+        default=None,
+        metavar="PATH=F1,F2,...",
+        help="sine-sweep frequencies of a path (admittance, hand_tracking, pelvis_push); repeatable; "
+        "PATH= for none (default: three per path)",
+    )
+    frequency.add_argument("--no-sweep", action="store_true", help="no sine sweeps (linear model only)")
+    frequency.add_argument(
+        "--sweep-at",
+        type=_names,
+        default=None,
+        help="operating points to sweep at (default: standing, when it is analysed)",
+    )
+    frequency.add_argument(
+        "--sweep-settle", type=float, default=2.0, help="simulated s before the fit (default 2)"
+    )
+    frequency.add_argument("--reach", type=float, default=0.12, help="the reaching point's hand travel, m")
+    passivity = kinds.add_parser(
+        "passivity",
+        help="energy audit, passivity observer and controller, positive-real test of the admittance",
+    )
+    passivity.add_argument("--output", default="output/analysis/passivity", help="folder")
+    passivity.add_argument("--scenario", default="analysis", help="analysis scenario (default analysis)")
+    passivity.add_argument("--duration", type=_duration, default=3.0, help="simulated s per run (default 3)")
+    passivity.add_argument(
+        "--inputs", type=_names, default=["scripted", "random"], help="comma list: scripted,random"
+    )
+    passivity.add_argument(
+        "--no-controller", action="store_true", help="skip the runs with the passivity controller"
+    )
+    passivity.add_argument(
+        "--guidance", action="store_true", help="also run the corrected loop with the guidance cue"
+    )
+    passivity.add_argument(
+        "--frequency-range", type=_floats, default=[0.05, 400.0], help="MIN,MAX Hz of the positive-real test"
+    )
+    passivity.add_argument(
+        "--points", type=int, default=150, help="frequencies of the positive-real test (default 150)"
+    )
+    passivity.add_argument("--seed", type=int, default=7, help="seed of the random intent (default 7)")
+    passivity.add_argument(
+        "--settle", type=float, default=0.5, help="simulated s of standing before each run"
+    )
+    return parser
+
+
+def _names(text: str) -> list[str]:
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}") from None
+    return values
+
+
+def _range(values: list[float], name: str) -> tuple[float, float]:
+    if len(values) != 2:
+        raise UserError(f"{name}: give MIN,MAX in Hz, got {values!r}")
+    return values[0], values[1]
+
+
+def frequency_options(args: argparse.Namespace) -> FrequencyOptions:
+    """The FrequencyOptions of parsed ``analyze frequency`` arguments (UserError for a bad --sweep)."""
+    from teleop_drake.analysis.frequency import FrequencyOptions
+
+    low, high = _range(args.frequency_range, "--frequency-range")
+    options = FrequencyOptions(
+        output_dir=args.output,
+        scenario=args.scenario,
+        operating_points=args.operating_points,
+        min_frequency_hz=low,
+        max_frequency_hz=high,
+        points=args.points,
+        sweep_settle_s=args.sweep_settle,
+        sweep_operating_points=(
+            args.sweep_at
+            if args.sweep_at is not None
+            else [p for p in ("standing",) if p in args.operating_points]
+        ),
+        reach_m=args.reach,
+    )
+    if args.no_sweep:
+        options.sweep_frequencies_hz = {}
+    for item in args.sweep or []:
+        path, separator, values = item.partition("=")
+        if not separator:
+            raise UserError(f"--sweep: expected PATH=F1,F2,..., got {item!r}")
+        try:
+            options.sweep_frequencies_hz[path.strip()] = _floats(values)
+        except argparse.ArgumentTypeError as e:
+            raise UserError(f"--sweep {path}: {e}") from None
+    return options
+
+
+def _analyze(args) -> int:
+    if args.analysis == "frequency":
+        from teleop_drake.analysis.frequency import analyze_frequency
+
+        summary = analyze_frequency(frequency_options(args))
+        failed = [
+            f"{point}/{path}"
+            for point, record in summary["operating_points"].items()
+            for path, result in record["paths"].items()
+            if result["sweep_within_tolerance"] is False
+        ]
+        if failed:
+            print(f"sweep and linear model disagree beyond 10 % / 10 deg on: {', '.join(failed)}")
+        return 0
+    from teleop_drake.analysis.passivity_analysis import PassivityOptions, analyze_passivity
+
+    low, high = _range(args.frequency_range, "--frequency-range")
+    analyze_passivity(
+        PassivityOptions(
+            output_dir=args.output,
+            scenario=args.scenario,
+            duration_s=args.duration,
+            inputs=args.inputs,
+            controller=not args.no_controller,
+            guidance=args.guidance,
+            min_frequency_hz=low,
+            max_frequency_hz=high,
+            points=args.points,
+            random_seed=args.seed,
+            settle_s=args.settle,
+        )
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            from pathlib import Path
+
+            from teleop_drake.builders.scenario import load_scenario
+            from teleop_drake.simulation.run import RunOptions, run_scenario
+
+            scenario = load_scenario(args.scenario)
+            if args.model:
+                scenario.model = args.model
+            if args.keyframe:
+                scenario.keyframe = args.keyframe
+            options = RunOptions(
+                duration_s=args.duration,
+                output_dir=args.output or f"output/{Path(args.scenario).stem}",
+                realtime_rate=args.realtime,
+                meshcat=not args.no_meshcat,
+                progress=True,
+            )
+            result = run_scenario(scenario, options)
+            return (
+                0
+                if result.summary["ending"]
+                in ("finished", "fell", "lost_balance", "contact_lost", "operator_fault")
+                else 1
+            )
+        if args.command == "experiments":
+            from teleop_drake.analysis.experiments import run_experiments
+
+            if args.compare_first_terms:
+                from teleop_drake.analysis.experiments import compare_first_terms
+
+                results = compare_first_terms(args.output, jobs=args.jobs, duration_s=args.duration)
+                print(f"wrote {args.output}/first_terms.md ({len(results)} runs)")
+                return 0
+            results = run_experiments(args.output, duration_s=args.duration, jobs=args.jobs)
+            print(f"wrote {args.output}/results.md ({len(results)} experiments)")
+            return 0
+        if args.command == "diagram":
+            from teleop_drake.apps.diagram_export import DIAGRAM_DIR, export_diagrams
+
+            paths = export_diagrams(args.output or DIAGRAM_DIR, svg=not args.no_svg)
+            print(f"wrote {len(paths)} files to {paths[0].parent}/")
+            return 0
+        if args.command == "bench":
+            from teleop_drake.apps.bench import run_benchmarks
+
+            run_benchmarks(duration_s=args.duration, analysis=not args.no_analysis)
+            return 0
+        if args.command == "analyze":
+            return _analyze(args)
+    except UserError as e:
+        print(f"teleop-drake: error: {e}", file=sys.stderr)
+        return 2
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""RobotKinematics: the robot's kinematics block, one KinematicsResults per step for every other block."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import LeafSystem, ValueProducer
+
+from teleop_drake.robot.kinematics import (
+    END_EFFECTOR_FRAMES,
+    KinematicsResults,
+    compute_robot_kinematics_prepared,
+)
+
+
+class RobotKinematics(LeafSystem):
+    """Reads the plant state once per step; outputs every controller's kinematics.
+
+    .. pydrake_system::
+
+        name: RobotKinematics
+        input_ports:
+        - robot_state
+        output_ports:
+        - robot_kinematics
+        - end_effector_positions_W
+        - com_position_W
+
+    Ports:
+        robot_state: 63, the plant's [q; v] (m, rad, m/s, rad/s).
+        robot_kinematics: abstract KinematicsResults (see teleop_drake.robot.kinematics):
+            CoM, end-effector poses, velocities and Jacobians in Drake's and
+            the paper's coordinates. No other block recomputes Jacobians.
+        end_effector_positions_W: 12, positions (world, m) of the right sole, left sole,
+            right hand point and left hand point.
+        com_position_W: 3, p_WCm, m.
+
+    The plant context used for the computation is a scratch value in a cache
+    entry; the output is cached and depends only on ``robot_state``.
+    """
+
+    def __init__(self, plant: MultibodyPlant):
+        super().__init__()
+        self._plant = plant
+        self._frames = {name: plant.GetFrameByName(f) for name, f in END_EFFECTOR_FRAMES.items()}
+        self._mass_kg = plant.CalcTotalMass(plant.CreateDefaultContext())
+        self.robot_state_input = self.DeclareVectorInputPort(
+            "robot_state", plant.num_positions() + plant.num_velocities()
+        )
+        scratch_model = AbstractValue.Make(plant.CreateDefaultContext())
+        self._scratch_plant_context = self.DeclareCacheEntry(
+            description="scratch plant context",
+            value_producer=ValueProducer(allocate=scratch_model.Clone, calc=lambda context, value: None),
+            prerequisites_of_calc={self.nothing_ticket()},
+        )
+        self._names = tuple(self._frames)
+        self._frame_list = tuple(self._frames.values())
+        self._pelvis = plant.GetBodyByName("pelvis")
+        self._world = plant.world_frame()
+        self._nq = plant.num_positions()
+        self._check_base = True  # the base block's check is state-independent: once is enough
+        self._com_from_mass_matrix = False  # decided on the first computation
+        state_ticket = {self.input_port_ticket(self.robot_state_input.get_index())}
+        # The output port's own cache holds the kinematics (no separate cache entry: one
+        # Python call per step fewer); the other outputs evaluate this port.
+        self.robot_kinematics_output = self.DeclareAbstractOutputPort(
+            "robot_kinematics",
+            alloc=lambda: AbstractValue.Make(_placeholder()),
+            calc=self._calc_kinematics,
+            prerequisites_of_calc=state_ticket,
+        )
+        after = {self.robot_kinematics_output.cache_entry().ticket()}
+        self.end_effector_positions_output = self.DeclareVectorOutputPort(
+            "end_effector_positions_W",
+            12,
+            lambda context, output: output.SetFromVector(
+                np.concatenate(
+                    [
+                        self.robot_kinematics_output.Eval(context).end_effectors[n].X_WE.translation()
+                        for n in END_EFFECTOR_FRAMES
+                    ]
+                )
+            ),
+            prerequisites_of_calc=after,
+        )
+        self.com_position_output = self.DeclareVectorOutputPort(
+            "com_position_W",
+            3,
+            lambda context, output: output.SetFromVector(self.robot_kinematics_output.Eval(context).p_WCm),
+            prerequisites_of_calc=after,
+        )
+
+    def _calc_kinematics(self, context, value):
+        plant = self._plant
+        plant_context = self._scratch_plant_context.get_mutable_cache_entry_value(
+            context
+        ).GetMutableValueOrThrow()
+        # A copy of the input (value() is a view of it), so q and v may be views of this.
+        x = self.robot_state_input.EvalBasicVector(context).value().copy()
+        plant.SetPositionsAndVelocities(plant_context, x)
+        # The CoM Jacobian from the mass matrix once that is known to give it
+        # (see _mass_matrix_gives_com_jacobian).
+        M = plant.CalcMassMatrix(plant_context)
+        J_Cm_v = M[3:6] / self._mass_kg if self._com_from_mass_matrix else None
+        nq = self._nq
+        kin = compute_robot_kinematics_prepared(
+            plant,
+            plant_context,
+            self._names,
+            self._frame_list,
+            self._mass_kg,
+            self._pelvis,
+            x[:nq],
+            x[nq:],
+            context.get_time(),
+            self._check_base,
+            self._world,
+            J_Cm_v,
+        )
+        if self._check_base:
+            self._check_base = False
+            self._com_from_mass_matrix = _mass_matrix_gives_com_jacobian(plant, plant_context, kin)
+        kin.mass_matrix_v = M
+        value.set_value(kin)
+
+
+def _mass_matrix_gives_com_jacobian(plant: MultibodyPlant, plant_context, kin: KinematicsResults) -> bool:
+    """Whether the CoM Jacobian is rows 3-5 of the mass matrix over the mass, as for TORO.
+
+    With Drake's floating base (v[3:6] the pelvis origin's velocity in the world, which moves
+    every body one for one), the momentum conjugate to v[3:6] is the robot's linear momentum,
+    m v_WCm = m J_Cm v: rows 3-5 of M(q) are m J_Cm. CalcMassMatrix (composite bodies) costs a
+    sixth of CalcJacobianCenterOfMassTranslationalVelocity (a Jacobian per body). This checks
+    the identity on the first state (it is structural, not state-dependent) against Drake's.
+    """
+    J_mm = plant.CalcMassMatrix(plant_context)[3:6] / kin.mass_kg
+    return bool(np.abs(J_mm - kin.J_Cm_v).max() <= 1e-12 * max(1.0, np.abs(kin.J_Cm_v).max()))
+
+
+def _placeholder() -> KinematicsResults:
+    z = np.zeros(0)
+    return KinematicsResults(
+        0.0, z, z, z, 0.0, np.zeros(3), np.zeros(3), z, RigidTransform(), np.zeros(6), {}
+    )

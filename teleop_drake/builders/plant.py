@@ -1,0 +1,195 @@
+"""Builds the simulation Diagram: plant, scene graph, ground, robot, controller, Meshcat."""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import (
+    AddContactMaterial,
+    Box,
+    Meshcat,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    ProximityProperties,
+    Role,
+    SceneGraph,
+)
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import (
+    AddMultibodyPlant,
+    CoulombFriction,
+    MultibodyPlant,
+    MultibodyPlantConfig,
+)
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from teleop_drake.blocks.stand_in_controller import (
+    StandInController,
+    default_standing_gains,
+    static_standing_torques,
+)
+from teleop_drake.robot.model import (
+    DEFAULT_KEYFRAME,
+    DEFAULT_URDF,
+    Keyframe,
+    actuated_joint_indices,
+    add_toro,
+    load_keyframe,
+    set_keyframe,
+)
+
+GROUND_STIFFNESS_N_PER_M = 1.0e6
+GROUND_FRICTION = 1.0
+
+
+@dataclass
+class PlantConfig:
+    """The simulated plant.
+
+    Fields:
+        time_step_s: discrete period of the plant and of every controller, s (1 ms: 1 kHz as TORO).
+        contact_model: Drake's contact model name ("point").
+        discrete_contact_approximation: "sap", "lagged" or "similar".
+        use_sampled_output_ports: Drake's default (true): the plant's state is advanced by a
+            periodic *unrestricted* update that also samples its output ports (contact results
+            are those of the last step). False: a periodic *discrete* update, outputs computed
+            from the current state; then one step of the whole Diagram is
+            ``EvalUniquePeriodicDiscreteUpdate``, which linearisation (teleop_drake.analysis.linearize)
+            needs. The two agree closely, not bit for bit (about 2e-6 m/s in the pelvis
+            velocity after 0.3 s of standing).
+    """
+
+    time_step_s: float = 0.001
+    contact_model: str = "point"
+    discrete_contact_approximation: str = "sap"
+    use_sampled_output_ports: bool = True
+
+
+def add_ground(plant: MultibodyPlant) -> None:
+    """A flat ground: a half space z <= 0, with mu = 1 and the robot's contact stiffness."""
+    props = ProximityProperties()
+    AddContactMaterial(
+        dissipation=20.0,
+        point_stiffness=GROUND_STIFFNESS_N_PER_M,
+        friction=CoulombFriction(GROUND_FRICTION, GROUND_FRICTION),
+        properties=props,
+    )
+    props.AddProperty("material", "relaxation_time", 0.002)
+    # A thick box rather than a HalfSpace: Drake 1.58 warns that half spaces
+    # cannot take part in deformable contact.
+    plant.RegisterCollisionGeometry(
+        plant.world_body(), RigidTransform([0.0, 0.0, -0.5]), Box(20.0, 20.0, 1.0), "ground", props
+    )
+    plant.RegisterVisualGeometry(
+        plant.world_body(),
+        RigidTransform([0.0, 0.0, -0.005]),
+        Box(4.0, 4.0, 0.01),
+        "ground_visual",
+        np.array([0.55, 0.58, 0.55, 1.0]),
+    )
+
+
+def make_plant(
+    builder: DiagramBuilder, config: PlantConfig, urdf: Path | str
+) -> tuple[MultibodyPlant, SceneGraph]:
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(
+            time_step=config.time_step_s,
+            contact_model=config.contact_model,
+            discrete_contact_approximation=config.discrete_contact_approximation,
+            use_sampled_output_ports=config.use_sampled_output_ports,
+        ),
+        builder,
+    )
+    add_toro(plant, urdf)
+    add_ground(plant)
+    plant.Finalize()
+    return plant, scene_graph
+
+
+@dataclass
+class StandingSystems:
+    """Handles to the systems :func:`add_standing_systems` adds to a builder."""
+
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    controller: StandInController | None
+    visualizer: MeshcatVisualizer | None
+    keyframe: Keyframe
+
+
+def add_standing_systems(
+    builder: DiagramBuilder,
+    *,
+    controller: str = "stand_in",
+    plant_config: PlantConfig | None = None,
+    urdf: Path | str = DEFAULT_URDF,
+    keyframe: Keyframe | Path | str = DEFAULT_KEYFRAME,
+    meshcat: Meshcat | None = None,
+    visualizer_period_s: float = 1.0 / 30.0,
+) -> StandingSystems:
+    """Adds the robot standing on the ground at its keyframe to ``builder``.
+
+    Args:
+        controller: "stand_in" (joint PD + static feedforward, until the
+            compliance balancer lands), "none" (zero torques: the robot falls)
+            or "external" (the caller connects the actuation input).
+        meshcat: when given, a MeshcatVisualizer draws the illustration geometry.
+
+    The plant's default state is the keyframe, so a fresh context starts there.
+    """
+    plant_config = plant_config or PlantConfig()
+    if not isinstance(keyframe, Keyframe):
+        keyframe = load_keyframe(keyframe)
+    plant, scene_graph = make_plant(builder, plant_config, urdf)
+    plant_context = plant.CreateDefaultContext()
+    set_keyframe(plant, plant_context, keyframe)
+    plant.SetDefaultPositions(plant.GetPositions(plant_context))
+
+    stand_in = None
+    if controller == "stand_in":
+        q_idx, _ = actuated_joint_indices(plant)
+        sole_frames = [plant.GetFrameByName("r_sole"), plant.GetFrameByName("l_sole")]
+        tau_ff = static_standing_torques(plant, plant_context, sole_frames)
+        names = [plant.get_joint_actuator(i).joint().name() for i in plant.GetJointActuatorIndices()]
+        kp, kd = default_standing_gains(names)
+        stand_in = builder.AddNamedSystem(
+            "stand_in_controller",
+            StandInController(plant, plant.GetPositions(plant_context)[q_idx], tau_ff, kp, kd),
+        )
+        builder.Connect(plant.get_state_output_port(), stand_in.robot_state_input)
+        builder.Connect(stand_in.joint_torques_output, plant.get_actuation_input_port())
+    elif controller == "external":
+        pass  # the caller connects the plant's actuation input
+    elif controller == "none":
+        zero = builder.AddNamedSystem("zero_torques", ConstantVectorSource(np.zeros(plant.num_actuators())))
+        builder.Connect(zero.get_output_port(), plant.get_actuation_input_port())
+    else:
+        raise ValueError(f"controller must be 'stand_in', 'none' or 'external', got {controller!r}")
+
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder,
+            scene_graph,
+            meshcat,
+            MeshcatVisualizerParams(publish_period=visualizer_period_s, role=Role.kIllustration),
+        )
+    return StandingSystems(plant, scene_graph, stand_in, visualizer, keyframe)
+
+
+@dataclass
+class StandingSetup(StandingSystems):
+    """What :func:`build_standing_diagram` returns: the handles to the parts, and the diagram."""
+
+    diagram: Diagram
+
+
+def build_standing_diagram(**kwargs) -> StandingSetup:
+    """The robot standing at its keyframe, as a built Diagram (see :func:`add_standing_systems`)."""
+    builder = DiagramBuilder()
+    systems = add_standing_systems(builder, **kwargs)
+    diagram = builder.Build()
+    diagram.set_name("teleop_drake_standing")
+    return StandingSetup(**vars(systems), diagram=diagram)

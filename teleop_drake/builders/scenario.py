@@ -1,0 +1,319 @@
+"""Scenarios as files: documented dataclasses with units, loaded from YAML.
+
+A scenario file (``scenarios/*.yaml``) holds a :class:`Scenario`. Every field
+has a default, so a file need only say what differs; an unknown or mistyped
+field is an error that names it. Load with :func:`load_scenario`.
+"""
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+
+from teleop_drake.blocks.compliance_balancer import BalancerConfig, validate_balancer_config
+from teleop_drake.blocks.haptic_feedback import HapticConfig, validate_haptic_config
+from teleop_drake.blocks.hug_master import MasterConfig, validate_master_config
+from teleop_drake.blocks.null_space_integrator import NullSpaceConfig, validate_nullspace_config
+from teleop_drake.blocks.operator import (
+    HumanOperatorConfig,
+    MeshcatOperatorConfig,
+    OperatorDisturbanceConfig,
+    ScriptedOperatorConfig,
+    validate_human_operator_config,
+    validate_meshcat_operator_config,
+    validate_operator_disturbance_config,
+    validate_scripted_operator_config,
+)
+from teleop_drake.blocks.passivity_observer import PassivityConfig, validate_passivity_config
+from teleop_drake.builders.plant import PlantConfig
+from teleop_drake.common.errors import UserError
+from teleop_drake.robot.model import REPO_ROOT
+
+SCENARIO_DIR = REPO_ROOT / "scenarios"
+
+
+@dataclass
+class FootConfig:
+    """One foot of the stance.
+
+    Fields:
+        x_m, y_m, yaw_rad: the sole centre's planar pose in the world (m, rad). The
+            simulated robot starts from its keyframe; these must match where the
+            keyframe puts the feet (checked when the diagram is built).
+        cop_x_min_m, cop_x_max_m, cop_y_min_m, cop_y_max_m: the CoP rectangle S_k
+            in the sole frame (m): where the balancer lets the CoP go. x: the paper's
+            (the polygon from -3 to +7 cm). y: +-4 cm, 1 cm inside the 10 cm wide sole (the
+            paper gives no y extent): a CoP at the sole's edge leaves the foot on the verge
+            of rolling over that edge, with no moment left to stop it.
+    """
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_rad: float = 0.0
+    cop_x_min_m: float = -0.03
+    cop_x_max_m: float = 0.07
+    cop_y_min_m: float = -0.04
+    cop_y_max_m: float = 0.04
+
+
+@dataclass
+class StanceConfig:
+    """Both feet flat on the ground. The default is the paper's stance: CoP rectangles
+    that make the support polygon span x = -3 cm to +7 cm."""
+
+    right_foot: FootConfig = field(default_factory=lambda: FootConfig(y_m=-0.10))
+    left_foot: FootConfig = field(default_factory=lambda: FootConfig(y_m=0.10))
+
+
+@dataclass
+class TargetMove:
+    """A move of a desired pose's position by ``offset_m`` (world, m), a smooth
+    (minimum-jerk) ramp from ``start_s`` over ``duration_s`` (0: a step).
+
+    target: "com", "right_hand" or "left_hand".
+    """
+
+    target: str = "com"
+    start_s: float = 0.0
+    duration_s: float = 0.0
+    offset_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@dataclass
+class PushConfig:
+    """An external push: ``force_N`` (world, N) at the origin of ``body`` from
+    ``start_s`` for ``duration_s``."""
+
+    body: str = "pelvis"
+    force_N: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    start_s: float = 1.0
+    duration_s: float = 0.1
+
+
+@dataclass
+class TeleopConfig:
+    """The teleoperation loop (paper Fig. 2, upper block).
+
+    Fields:
+        enabled: run the loop (False: the balancer's targets follow target_moves).
+        operator: "human" (the paper's user: one model of a person told to reach as far as
+            possible along x, reacting to what it feels and sees; the experiments' operator),
+            "scripted" (a compliant human arm following a script), "interactive"
+            (Meshcat sliders and gamepad), "replay" (an operator log of an earlier run)
+            "external" (the diagram exports an operator_force input port) or "disturbance"
+            (forces straight on the handles, no human: random, constant, spikes, NaN).
+        human: the human operator model (HumanOperatorConfig; its defaults are the experiments').
+        scripted: the scripted human. interactive: the browser controls. disturbance: the
+            forces of operator "disturbance".
+        replay_file: the operator log (operator_log.npz of an earlier run) for "replay".
+        master: the HUG master device. haptics: cues and command scaling (eq. 20-23).
+        nullspace: the null-space CoM law (eq. 19).
+        passivity: the passivity observer (always on) and controller (off by default) on
+            the operator port.
+    """
+
+    enabled: bool = False
+    operator: str = "scripted"
+    human: HumanOperatorConfig = field(default_factory=HumanOperatorConfig)
+    scripted: ScriptedOperatorConfig = field(default_factory=ScriptedOperatorConfig)
+    interactive: MeshcatOperatorConfig = field(default_factory=MeshcatOperatorConfig)
+    disturbance: OperatorDisturbanceConfig = field(default_factory=OperatorDisturbanceConfig)
+    replay_file: str = ""
+    master: MasterConfig = field(default_factory=MasterConfig)
+    haptics: HapticConfig = field(default_factory=HapticConfig)
+    nullspace: NullSpaceConfig = field(default_factory=NullSpaceConfig)
+    passivity: PassivityConfig = field(default_factory=PassivityConfig)
+
+
+@dataclass
+class Scenario:
+    """One simulated scenario.
+
+    Fields:
+        name: a label for logs.
+        duration_s: simulated time, s.
+        controller: "balancer" (the compliance balancer), "stand_in" (joint PD) or "none".
+        stance: feet and CoP rectangles.
+        balancer: the balancer's gains and contact model.
+        target_moves: scripted moves of the desired CoM and hand positions.
+        pushes: external pushes.
+        plant: the simulated plant.
+        model, keyframe: files (empty: the defaults in models/toro/).
+        stop_on_fall: end the run when the robot falls.
+        stop_on_lost_balance: end the run when the CoM's ground projection leaves the
+            support polygon or a foot loses contact (as the paper's experiment I did).
+        teleop: the teleoperation loop.
+    """
+
+    name: str = "stand"
+    duration_s: float = 5.0
+    controller: str = "balancer"
+    stance: StanceConfig = field(default_factory=StanceConfig)
+    balancer: BalancerConfig = field(default_factory=BalancerConfig)
+    target_moves: list[TargetMove] = field(default_factory=list)
+    pushes: list[PushConfig] = field(default_factory=list)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    model: str = ""
+    keyframe: str = ""
+    stop_on_fall: bool = True
+    stop_on_lost_balance: bool = False
+    teleop: TeleopConfig = field(default_factory=TeleopConfig)
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def known_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """A scenario name (``stand``) or a path to a YAML file."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise UserError(f"scenario file not found: {path}")
+        return path
+    candidate = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if not candidate.is_file():
+        raise UserError(f"unknown scenario {name_or_path!r} (known: {', '.join(known_scenarios())})")
+    return candidate
+
+
+def _type_name(annotation) -> str:
+    origin = typing.get_origin(annotation)
+    if origin is list:
+        return f"a list of {_type_name(typing.get_args(annotation)[0])}"
+    if dataclasses.is_dataclass(annotation):
+        return f"a mapping ({annotation.__name__})"
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
+        annotation, str(annotation)
+    )
+
+
+def check_yaml_types(data, schema, path: str = "") -> None:
+    """Walks parsed YAML against a dataclass schema; raises UserError naming the first field that
+    is unknown or of the wrong type (with the expected type and the known fields)."""
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(data, dict):
+            raise UserError(f"{path or 'the file'} must be {_type_name(schema)}, got {data!r}")
+        hints = typing.get_type_hints(schema)
+        for key, value in data.items():
+            where = f"{path}.{key}" if path else str(key)
+            if key not in hints:
+                raise UserError(f"unknown field {where!r} (known: {', '.join(hints)})")
+            check_yaml_types(value, hints[key], where)
+        return
+    origin = typing.get_origin(schema)
+    if origin is list:
+        if not isinstance(data, list):
+            raise UserError(f"field {path!r} must be {_type_name(schema)}, got {data!r}")
+        (item,) = typing.get_args(schema)
+        for i, value in enumerate(data):
+            check_yaml_types(value, item, f"{path}[{i}]")
+        return
+    if schema is float:
+        ok = isinstance(data, (int, float)) and not isinstance(data, bool)
+    elif schema is int:
+        ok = isinstance(data, int) and not isinstance(data, bool)
+    elif schema is bool:
+        ok = isinstance(data, bool)
+    elif schema is str:
+        ok = isinstance(data, str)
+    else:
+        ok = True
+    if not ok:
+        raise UserError(f"field {path!r} must be {_type_name(schema)}, got {data!r}")
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """Loads and validates a scenario; errors name the file and the field."""
+    path = resolve_scenario_path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise UserError(f"scenario file {path}: not valid YAML: {_first_line(e)}") from None
+    try:
+        check_yaml_types(data if data is not None else {}, Scenario)
+    except UserError as e:
+        raise UserError(f"scenario file {path}: {e}") from None
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
+    except Exception as e:
+        raise UserError(f"scenario file {path}: {_first_line(e)}") from None
+    validate_scenario(scenario, source=str(path))
+    return scenario
+
+
+def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
+    """Checks values the types cannot: signs, sizes, names, rectangles."""
+    if not (math.isfinite(scenario.duration_s) and scenario.duration_s > 0):
+        raise UserError(f"{source}: duration_s must be positive, got {scenario.duration_s!r}")
+    if scenario.controller not in ("balancer", "stand_in", "none"):
+        raise UserError(
+            f"{source}: controller must be balancer, stand_in or none, got {scenario.controller!r}"
+        )
+    for side in ("right_foot", "left_foot"):
+        foot = getattr(scenario.stance, side)
+        for axis in ("x", "y"):
+            lo, hi = getattr(foot, f"cop_{axis}_min_m"), getattr(foot, f"cop_{axis}_max_m")
+            if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+                raise UserError(
+                    f"{source}: stance.{side}.cop_{axis}_max_m ({hi}) must exceed cop_{axis}_min_m ({lo}): "
+                    "the CoP rectangle has zero area"
+                )
+    validate_balancer_config(scenario.balancer, weight_N=None, prefix=f"{source}: balancer")
+    for i, move in enumerate(scenario.target_moves):
+        if move.target not in ("com", "right_hand", "left_hand"):
+            raise UserError(
+                f"{source}: target_moves[{i}].target must be com, right_hand or left_hand, got {move.target!r}"
+            )
+        if len(move.offset_m) != 3 or not all(math.isfinite(v) for v in move.offset_m):
+            raise UserError(
+                f"{source}: target_moves[{i}].offset_m must be 3 finite numbers, got {move.offset_m!r}"
+            )
+        if move.duration_s < 0 or move.start_s < 0:
+            raise UserError(f"{source}: target_moves[{i}] start_s and duration_s must be >= 0")
+    teleop = scenario.teleop
+    if teleop.operator not in ("human", "scripted", "interactive", "replay", "external", "disturbance"):
+        raise UserError(
+            f"{source}: teleop.operator must be human, scripted, interactive, replay, external or disturbance, "
+            f"got {teleop.operator!r}"
+        )
+    if teleop.enabled:
+        if scenario.controller != "balancer":
+            raise UserError(
+                f"{source}: teleop.enabled needs controller: balancer, got {scenario.controller!r}"
+            )
+        if teleop.operator == "replay" and not teleop.replay_file:
+            raise UserError(f"{source}: teleop.replay_file must name an operator log for operator: replay")
+        validate_human_operator_config(teleop.human, prefix=f"{source}: teleop.human")
+        validate_scripted_operator_config(teleop.scripted, prefix=f"{source}: teleop.scripted")
+        validate_meshcat_operator_config(teleop.interactive, prefix=f"{source}: teleop.interactive")
+        validate_operator_disturbance_config(teleop.disturbance, prefix=f"{source}: teleop.disturbance")
+        validate_master_config(teleop.master, prefix=f"{source}: teleop.master")
+        validate_haptic_config(teleop.haptics, prefix=f"{source}: teleop.haptics")
+        validate_nullspace_config(teleop.nullspace, prefix=f"{source}: teleop.nullspace")
+        validate_passivity_config(teleop.passivity, prefix=f"{source}: teleop.passivity")
+        for name, step in (
+            ("teleop.master.time_step_s", teleop.master.time_step_s),
+            ("teleop.human.time_step_s", teleop.human.time_step_s),
+            ("teleop.scripted.time_step_s", teleop.scripted.time_step_s),
+            ("teleop.interactive.time_step_s", teleop.interactive.time_step_s),
+        ):
+            if step != scenario.plant.time_step_s:
+                raise UserError(
+                    f"{source}: {name} must equal plant.time_step_s ({scenario.plant.time_step_s!r}): every block "
+                    f"steps with the plant, got {step!r}"
+                )
+    for i, push in enumerate(scenario.pushes):
+        if len(push.force_N) != 3 or not all(math.isfinite(v) for v in push.force_N):
+            raise UserError(f"{source}: pushes[{i}].force_N must be 3 finite numbers, got {push.force_N!r}")
+        if push.duration_s <= 0:
+            raise UserError(f"{source}: pushes[{i}].duration_s must be positive, got {push.duration_s!r}")

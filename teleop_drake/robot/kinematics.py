@@ -1,0 +1,233 @@
+"""Shared kinematics: everything the controllers need, computed once per step.
+
+Coordinates. Drake's MultibodyPlant uses v = (w_WP, v_WPo, qdot): the pelvis
+P's angular velocity and origin velocity in the world W, then the 25 joint
+rates. The paper (and Henze et al. 2016) use nu = (v_c, qdot), with v_c the
+spatial velocity (w_WC, v_WCm) of the CoM frame C: origin at the CoM Cm,
+orientation of the pelvis. The change of coordinates is nu = S v with
+
+    S = [[I3, 0,   0 ],
+         [Jw, Jv,  Jq],      (J_Cm = [Jw Jv Jq], the CoM's translational Jacobian)
+         [0,  0,   I ]]
+
+so that a Jacobian in the paper's coordinates is J_nu = J_v S^-1. In these
+coordinates gravity acts on the first six rows only, which is why the
+balancer's joint torques need no gravity term (paper eq. 7). Joint torques are
+the same in both coordinate systems (S^-T maps [0; tau] to [0; tau]).
+
+Spatial vectors follow Drake's order: velocities [w; v], forces [tau; f].
+End-effector names: ``right_foot``, ``left_foot`` (sole centres S),
+``right_hand``, ``left_hand`` (hand points H).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
+
+END_EFFECTOR_FRAMES = {
+    "right_foot": "r_sole",
+    "left_foot": "l_sole",
+    "right_hand": "r_hand_point",
+    "left_hand": "l_hand_point",
+}
+FEET = ("right_foot", "left_foot")
+_I3 = np.eye(3)
+HANDS = ("right_hand", "left_hand")
+
+
+@dataclass
+class EndEffectorState:
+    """One end-effector frame E.
+
+    X_WE: pose in the world. V_WE: spatial velocity [w; v] of E's origin in W
+    (rad/s, m/s). J_v: 6 x 31 Jacobian of V_WE w.r.t. Drake's v.
+    J_nu: 6 x 31 Jacobian w.r.t. the paper's nu; its first six columns are the
+    adjoint Ad (CoM-frame motion to E motion), the rest Jbar (joint rates).
+    """
+
+    X_WE: RigidTransform
+    V_WE: np.ndarray
+    J_v: np.ndarray
+    J_nu: np.ndarray
+
+    @property
+    def Ad(self) -> np.ndarray:
+        return self.J_nu[:, :6]
+
+    @property
+    def Jbar(self) -> np.ndarray:
+        return self.J_nu[:, 6:]
+
+
+@dataclass
+class KinematicsResults:
+    """The robot's kinematics at one instant (see the module docstring for frames).
+
+    Fields: time_s; q (32), v (31), nu (31); mass_kg; p_WCm, v_WCm (m, m/s);
+    J_Cm_v (3 x 31); X_WC (CoM frame pose), V_WC (6, [w; v] at Cm); end_effectors
+    by name; S, S_inv (31 x 31, nu = S v) computed on request; mass_matrix_v (31 x 31, Drake's
+    M(q) in v, kg and kg m^2) when the producer computed it, else None; mass_matrix_nu, M in the
+    paper's nu (S^-T M S^-1), on request.
+    """
+
+    time_s: float
+    q: np.ndarray
+    v: np.ndarray
+    nu: np.ndarray
+    mass_kg: float
+    p_WCm: np.ndarray
+    v_WCm: np.ndarray
+    J_Cm_v: np.ndarray
+    X_WC: RigidTransform
+    V_WC: np.ndarray
+    end_effectors: dict[str, EndEffectorState] = field(default_factory=dict)
+    mass_matrix_v: np.ndarray | None = None
+
+    @property
+    def mass_matrix_nu(self) -> np.ndarray | None:
+        """M in the paper's coordinates (31 x 31): the kinetic energy is nu^T M_nu nu / 2."""
+        if self.mass_matrix_v is None:
+            return None
+        S_inv = self.S_inv
+        return S_inv.T @ self.mass_matrix_v @ S_inv
+
+    @property
+    def S(self) -> np.ndarray:
+        """nu = S v (31 x 31)."""
+        return paper_coordinates(self.J_Cm_v)[0]
+
+    @property
+    def S_inv(self) -> np.ndarray:
+        """v = S^-1 nu (31 x 31)."""
+        return paper_coordinates(self.J_Cm_v)[1]
+
+    @property
+    def qdot_joints(self) -> np.ndarray:
+        """The 25 joint rates, in plant velocity order (v[6:])."""
+        return self.v[6:]
+
+
+def jacobian_in_paper_coordinates(J_v: np.ndarray, J_Cm_v: np.ndarray) -> np.ndarray:
+    """J_nu = J_v S^-1 without forming S^-1, for a base whose translational block of J_Cm is I.
+
+    With Jv = I (Drake's floating base: v_WPo moves the CoM one for one),
+    S^-1 = [[I, 0, 0], [-Jw, I, -Jq], [0, 0, I]], so J_nu differs from J_v only
+    in its angular and joint columns.
+    """
+    J_nu = J_v.copy()
+    J_lin = J_v[:, 3:6]
+    J_nu[:, 0:3] -= J_lin @ J_Cm_v[:, 0:3]
+    J_nu[:, 6:] -= J_lin @ J_Cm_v[:, 6:]
+    return J_nu
+
+
+def paper_coordinates(J_Cm_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """S and S^-1 of nu = S v, from the CoM's translational Jacobian (3 x nv) in Drake's v."""
+    nv = J_Cm_v.shape[1]
+    S = np.eye(nv)
+    S[3:6, :] = J_Cm_v
+    Jv_inv = np.linalg.inv(J_Cm_v[:, 3:6])
+    S_inv = np.eye(nv)
+    # v_lin = Jv^-1 (nu_lin - Jw nu_ang - Jq nu_q)
+    S_inv[3:6, :] = 0.0
+    S_inv[3:6, 3:6] = Jv_inv
+    S_inv[3:6, 0:3] = -Jv_inv @ J_Cm_v[:, 0:3]
+    S_inv[3:6, 6:] = -Jv_inv @ J_Cm_v[:, 6:]
+    return S, S_inv
+
+
+_KV = JacobianWrtVariable.kV
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
+
+def compute_robot_kinematics(
+    plant: MultibodyPlant, plant_context, frames: dict | None = None, mass_kg: float | None = None
+) -> KinematicsResults:
+    """Computes a KinematicsResults from a plant context whose state is already set.
+
+    Requires Drake's floating base convention (the CoM Jacobian's block for the
+    pelvis's translational velocity is the identity), which is checked.
+    """
+    frames = frames or {name: plant.GetFrameByName(f) for name, f in END_EFFECTOR_FRAMES.items()}
+    kin = compute_robot_kinematics_prepared(
+        plant,
+        plant_context,
+        tuple(frames),
+        tuple(frames.values()),
+        plant.CalcTotalMass(plant_context) if mass_kg is None else mass_kg,
+        plant.GetBodyByName("pelvis"),
+        plant.GetPositions(plant_context),
+        plant.GetVelocities(plant_context),
+        plant_context.get_time(),
+        True,
+    )
+    kin.mass_matrix_v = plant.CalcMassMatrix(plant_context)
+    return kin
+
+
+def compute_robot_kinematics_prepared(
+    plant: MultibodyPlant,
+    plant_context,
+    names: tuple,
+    frames: tuple,
+    mass_kg: float,
+    pelvis,
+    q,
+    v,
+    time_s,
+    check,
+    world=None,
+    J_Cm_v=None,
+) -> KinematicsResults:
+    """compute_robot_kinematics with everything looked up beforehand (the per-step path).
+
+    J_Cm_v: the CoM Jacobian when the caller has it (see RobotKinematics), else Drake's.
+    The end effectors' Jacobians and velocities are computed as one stack
+    (6 rows per end effector, in ``names`` order); each EndEffectorState holds
+    views of it, and the stacks are kept on the result as ``_ee_stack`` =
+    (names, J_v, J_nu, V) for the balancer.
+    """
+    if world is None:
+        world = plant.world_frame()
+    p_WCm = plant.CalcCenterOfMassPositionInWorld(plant_context)
+    if J_Cm_v is None:
+        J_Cm_v = plant.CalcJacobianCenterOfMassTranslationalVelocity(plant_context, _KV, world, world)
+    if check and np.abs(J_Cm_v[:, 3:6] - _I3).max() > 1e-9:
+        raise ValueError("the CoM Jacobian's translational base block is not the identity")
+    X_WC = RigidTransform(plant.EvalBodyPoseInWorld(plant_context, pelvis).rotation(), p_WCm)
+    # One stack [J_Cm; J_v of each end effector], so that one product gives v_WCm and every V_WE.
+    J_all = np.concatenate(
+        [J_Cm_v]
+        + [
+            plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, _ZERO3, world, world)
+            for frame in frames
+        ]
+    )
+    J_v = J_all[3:]
+    V_all = J_all @ v
+    V = V_all[3:]
+    nu = v.copy()
+    nu[3:6] = V_all[:3]
+    # jacobian_in_paper_coordinates in one product: J_nu = J_v - J_lin J_Cm, then the
+    # translational base columns (where J_Cm is I) set back to J_v's.
+    J_lin = J_v[:, 3:6]
+    J_nu = J_v - J_lin @ J_Cm_v
+    J_nu[:, 3:6] = J_lin
+    end_effectors = {}
+    for k, name in enumerate(names):
+        rows = slice(6 * k, 6 * k + 6)
+        end_effectors[name] = EndEffectorState(
+            plant.CalcRelativeTransform(plant_context, world, frames[k]), V[rows], J_v[rows], J_nu[rows]
+        )
+    # v_WCm: the CoM velocity row of the product (the same numbers as nu[3:6], not a view of nu).
+    kin = KinematicsResults(
+        time_s, q, v, nu, mass_kg, p_WCm, V_all[:3], J_Cm_v, X_WC, nu[:6].copy(), end_effectors
+    )
+    kin._ee_stack = (names, J_v, J_nu, V)
+    return kin
