@@ -14,15 +14,17 @@ from teleop_drake.analysis.frequency import (
     bandwidth_hz,
     check_frequencies,
     check_frequency_options,
-    compare_gain,
-    fit_sinusoid,
     frequency_grid,
-    frequency_response,
-    hermitian_min_eigenvalues,
     linearize_loop,
     path_response,
     standing_point,
     sweep_point,
+)
+from teleop_drake.analysis.frequency_response import (
+    compare_gain,
+    fit_sinusoid,
+    frequency_response,
+    hermitian_min_eigenvalues,
 )
 from teleop_drake.analysis.linearize import DiscreteLinearModel, get_discrete_state
 from teleop_drake.common.errors import UserError

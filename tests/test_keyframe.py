@@ -133,8 +133,8 @@ def test_joint_outside_limits_in_keyframe(plant_at_keyframe, tmp_path):
 def test_standing_keyframe_puts_the_com_over_the_default_polygon_centroid(plant_at_keyframe):
     """The default keyframe's CoM projects onto the centroid of the default stance's support polygon
     (the same margin to the front and back edges), within 1 mm."""
-    from teleop_drake.blocks.compliance_balancer import GRAVITY_M_S2
     from teleop_drake.builders.scenario import StanceConfig
+    from teleop_drake.maths.compliance import GRAVITY_M_S2
     from teleop_drake.maths.polygon import FootContact, polygon_centroid, support_polygon
 
     plant, context = plant_at_keyframe

@@ -10,20 +10,22 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from teleop_drake.blocks.hug_master import FAULT_NONE, FAULT_OPERATOR_TIMEOUT, HugMaster, MasterConfig
-from teleop_drake.blocks.operator import (
+from teleop_drake.blocks.hug_master import HugMaster
+from teleop_drake.blocks.operator import HumanOperator, MeshcatOperator, ReplayOperator, ScriptedOperator
+from teleop_drake.common.errors import UserError
+from teleop_drake.common.operator_log import load_operator_log, save_operator_log
+from teleop_drake.maths.human_arm import (
     ArmScriptSegment,
-    MeshcatOperator,
+    HumanOperatorConfig,
     MeshcatOperatorConfig,
-    ReplayOperator,
-    ScriptedOperator,
     ScriptedOperatorConfig,
+    advance_human_goals,
     gamepad_goal_velocities,
-    load_operator_log,
-    save_operator_log,
+    hands_held,
+    validate_human_operator_config,
     validate_scripted_operator_config,
 )
-from teleop_drake.common.errors import UserError
+from teleop_drake.maths.master import FAULT_NONE, FAULT_OPERATOR_TIMEOUT, MasterConfig
 
 POSES = {
     "right": RigidTransform(RollPitchYaw(0.0, 0.1, 0.0), [0.4, -0.25, 1.0]),
@@ -294,7 +296,11 @@ def test_validate_names_the_field(change, field):
 def test_disturbance_log_has_the_asked_rms_and_pulses():
     """operator_disturbance_log: random forces of the asked rms per axis from random_start_s, zero
     before; a pulse adds its wrench over exactly its duration; no clutch."""
-    from teleop_drake.blocks.operator import ForcePulse, OperatorDisturbanceConfig, operator_disturbance_log
+    from teleop_drake.maths.operator_disturbance import (
+        ForcePulse,
+        OperatorDisturbanceConfig,
+        operator_disturbance_log,
+    )
 
     config = OperatorDisturbanceConfig(
         random_force_rms_N=15.0,
@@ -318,13 +324,6 @@ def test_disturbance_log_has_the_asked_rms_and_pulses():
 # ----------------------------------------------------------------------------------------------
 # The human operator model (the experiments' operator).
 
-from teleop_drake.blocks.operator import (  # noqa: E402
-    HumanOperator,
-    HumanOperatorConfig,
-    advance_human_goals,
-    hands_held,
-    validate_human_operator_config,
-)
 
 _NOT_HELD = np.array([False, False])
 

@@ -8,23 +8,18 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from teleop_drake.analysis import passivity_analysis
-from teleop_drake.blocks.haptic_feedback import HapticConfig, cue_forces
-from teleop_drake.blocks.hug_master import (
-    HugMaster,
-    MasterConfig,
-    handle_twists,
-    initial_master_state,
-    master_step,
-)
-from teleop_drake.blocks.passivity_observer import (
-    PassivityController,
-    PassivityObserver,
+from teleop_drake.blocks.hug_master import HugMaster
+from teleop_drake.blocks.passivity_controller import PassivityController
+from teleop_drake.blocks.passivity_observer import PassivityObserver
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.haptics import HapticConfig, cue_forces
+from teleop_drake.maths.master import MasterConfig, handle_twists, initial_master_state, master_step
+from teleop_drake.maths.passivity import (
     energy_audit,
     passivity_controller_damping,
     passivity_observer_step,
     port_power,
 )
-from teleop_drake.common.errors import UserError
 
 POSES = {
     "right": RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.4, -0.25, 1.0]),

@@ -10,13 +10,13 @@ import pytest
 from teleop_drake.analysis.passivity_analysis import (
     PassivityOptions,
     analyze_passivity,
-    band_limited_force,
     check_passivity_options,
     master_energy_terms,
     scripted_force,
 )
-from teleop_drake.blocks.hug_master import MasterConfig
 from teleop_drake.common.errors import UserError
+from teleop_drake.maths.master import MasterConfig
+from teleop_drake.maths.operator_disturbance import band_limited_force
 
 
 @pytest.fixture(scope="module")

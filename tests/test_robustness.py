@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from teleop_drake.apps.keyframe import PAPER_KEYFRAME, write_keyframe
-from teleop_drake.blocks.operator import ForcePulse
 from teleop_drake.builders.scenario import TargetMove, load_scenario
+from teleop_drake.maths.operator_disturbance import ForcePulse
 from teleop_drake.robot.model import load_keyframe
 from teleop_drake.simulation.run import RunOptions, run_scenario
 

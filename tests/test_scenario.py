@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop_drake.blocks.compliance_balancer import BalancerConfig
 from teleop_drake.blocks.scripted_targets import minimum_jerk, scheduled_offset
 from teleop_drake.builders.scenario import Scenario, TargetMove, load_scenario, validate_scenario
 from teleop_drake.common.errors import UserError
+from teleop_drake.maths.compliance import BalancerConfig
 from teleop_drake.robot.model import REPO_ROOT
 
 SCENARIO_FILES = sorted((REPO_ROOT / "scenarios").glob("*.yaml"))

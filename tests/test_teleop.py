@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teleop_drake.blocks.operator import ArmScriptSegment, save_operator_log
 from teleop_drake.builders.scenario import Scenario, load_scenario
 from teleop_drake.builders.teleop import build_teleop_diagram
+from teleop_drake.common.operator_log import save_operator_log
+from teleop_drake.maths.human_arm import ArmScriptSegment
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.simulation.run import RunOptions, run_scenario
 

@@ -30,21 +30,21 @@ import numpy as np
 
 from teleop_drake.analysis.frequency import (
     PATHS,
-    AnalysisLoop,
     admittance_unstable_modes,
     frequency_grid,
-    hermitian_min_eigenvalues,
     linearize_loop,
     loop_spectral_radius,
-    make_analysis_loop,
     path_response,
     standing_point,
 )
-from teleop_drake.blocks.hug_master import MasterConfig
-from teleop_drake.blocks.operator import band_limited_force  # noqa: F401 (the analysis's random intent; re-exported)
-from teleop_drake.blocks.passivity_observer import energy_audit
+from teleop_drake.analysis.frequency_response import hermitian_min_eigenvalues
+from teleop_drake.analysis.operating_points import AnalysisLoop, make_analysis_loop
 from teleop_drake.builders.scenario import Scenario, load_scenario
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.figures import default_colors, new_figure
+from teleop_drake.maths.master import MasterConfig
+from teleop_drake.maths.operator_disturbance import band_limited_force
+from teleop_drake.maths.passivity import energy_audit
 from teleop_drake.simulation.run import FALL_PELVIS_HEIGHT_M
 
 #: The relaxed grip's damping, per arm [rotational (N m s/rad) x 3, translational (N s/m) x 3].
@@ -385,26 +385,12 @@ def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
     return summary
 
 
-def _figure(**kwargs):
-    """A matplotlib Figure not attached to pyplot: drawing files this way changes no backend (a
-    notebook's inline plots keep working)."""
-    from matplotlib.figure import Figure
-
-    return Figure(**kwargs)
-
-
-def _colors() -> list[str]:
-    import matplotlib
-
-    return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
-
-
 def _plot_observer(logs: dict, filename: Path) -> None:
     """One panel per operator input, one curve per loop variant."""
     inputs = list(dict.fromkeys(label.split("/")[0] for label in logs))
-    fig = _figure(figsize=(8, 3.2 * len(inputs)))
+    fig = new_figure(figsize=(8, 3.2 * len(inputs)))
     axes = fig.subplots(len(inputs), 1, sharex=True, squeeze=False)
-    colors = _colors()
+    colors = default_colors()
     variants = list(dict.fromkeys(label.split("/")[1] for label in logs))
     for ax, input_name in zip(axes[:, 0], inputs, strict=True):
         for label, run in logs.items():
@@ -433,7 +419,7 @@ def _plot_observer(logs: dict, filename: Path) -> None:
 
 
 def _plot_hermitian(frequencies: np.ndarray, curves: dict, filename: Path) -> None:
-    fig = _figure(figsize=(8, 4.5))
+    fig = new_figure(figsize=(8, 4.5))
     ax = fig.subplots()
     for sign, (held, sampled) in curves.items():
         ax.semilogx(frequencies, held, label=f"{sign} damping sign, held pairing (F_k with v_k+1)")

@@ -101,10 +101,10 @@ def polygon_margin_m(direction_deg: float, polygon_W: np.ndarray, p_WCm_xy: np.n
 
 
 if __name__ == "__main__":
-    from teleop_drake.blocks.compliance_balancer import GRAVITY_M_S2
     from teleop_drake.blocks.support_polygon import foot_contacts_from_kinematics
     from teleop_drake.builders.balancing import build_balancing_diagram
     from teleop_drake.builders.scenario import load_scenario
+    from teleop_drake.maths.compliance import GRAVITY_M_S2
     from teleop_drake.maths.polygon import support_polygon
 
     scenario = load_scenario("stand")

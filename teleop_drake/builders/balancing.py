@@ -14,7 +14,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from teleop_drake.blocks.balance_visualizer import BalanceVisualizer
-from teleop_drake.blocks.compliance_balancer import GRAVITY_M_S2, ComplianceBalancer
+from teleop_drake.blocks.compliance_balancer import ComplianceBalancer
 from teleop_drake.blocks.push_source import PushSource
 from teleop_drake.blocks.robot_kinematics import RobotKinematics
 from teleop_drake.blocks.scripted_targets import ScriptedTargets
@@ -23,6 +23,7 @@ from teleop_drake.builders.plant import add_standing_systems
 from teleop_drake.builders.scenario import Scenario, StanceConfig
 from teleop_drake.common.errors import UserError
 from teleop_drake.maths.command_limits import CommandLimitsConfig, effective_limits
+from teleop_drake.maths.compliance import GRAVITY_M_S2
 from teleop_drake.maths.wrench_distribution import CopRectangle
 from teleop_drake.robot.kinematics import FEET, KinematicsResults, compute_robot_kinematics
 from teleop_drake.robot.model import DEFAULT_KEYFRAME, DEFAULT_URDF, REPO_ROOT, Keyframe

@@ -14,23 +14,25 @@ from pathlib import Path
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
-from teleop_drake.blocks.compliance_balancer import BalancerConfig, validate_balancer_config
-from teleop_drake.blocks.haptic_feedback import HapticConfig, validate_haptic_config
-from teleop_drake.blocks.hug_master import MasterConfig, validate_master_config
-from teleop_drake.blocks.null_space_integrator import NullSpaceConfig, validate_nullspace_config
-from teleop_drake.blocks.operator import (
+from teleop_drake.builders.plant import PlantConfig
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.compliance import BalancerConfig, validate_balancer_config
+from teleop_drake.maths.haptics import HapticConfig, validate_haptic_config
+from teleop_drake.maths.human_arm import (
     HumanOperatorConfig,
     MeshcatOperatorConfig,
-    OperatorDisturbanceConfig,
     ScriptedOperatorConfig,
     validate_human_operator_config,
     validate_meshcat_operator_config,
-    validate_operator_disturbance_config,
     validate_scripted_operator_config,
 )
-from teleop_drake.blocks.passivity_observer import PassivityConfig, validate_passivity_config
-from teleop_drake.builders.plant import PlantConfig
-from teleop_drake.common.errors import UserError
+from teleop_drake.maths.master import MasterConfig, validate_master_config
+from teleop_drake.maths.null_space import NullSpaceConfig, validate_nullspace_config
+from teleop_drake.maths.operator_disturbance import (
+    OperatorDisturbanceConfig,
+    validate_operator_disturbance_config,
+)
+from teleop_drake.maths.passivity import PassivityConfig, validate_passivity_config
 from teleop_drake.robot.model import REPO_ROOT
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"

@@ -35,15 +35,10 @@ from teleop_drake.blocks.hand_command_offset import HandCommandOffset
 from teleop_drake.blocks.haptic_feedback import HapticFeedback
 from teleop_drake.blocks.hug_master import HugMaster
 from teleop_drake.blocks.null_space_integrator import NullSpaceIntegrator
-from teleop_drake.blocks.operator import (
-    HumanOperator,
-    MeshcatOperator,
-    ReplayOperator,
-    ScriptedOperator,
-    operator_disturbance_log,
-)
+from teleop_drake.blocks.operator import HumanOperator, MeshcatOperator, ReplayOperator, ScriptedOperator
 from teleop_drake.blocks.operator_clock import OperatorClock
-from teleop_drake.blocks.passivity_observer import PassivityController, PassivityObserver
+from teleop_drake.blocks.passivity_controller import PassivityController
+from teleop_drake.blocks.passivity_observer import PassivityObserver
 from teleop_drake.blocks.pelvis_push import PelvisPush
 from teleop_drake.blocks.teleop_visualizer import TeleopVisualizer
 from teleop_drake.builders.balancing import (
@@ -55,6 +50,7 @@ from teleop_drake.builders.balancing import (
 )
 from teleop_drake.builders.scenario import Scenario, validate_scenario
 from teleop_drake.common.errors import UserError
+from teleop_drake.maths.operator_disturbance import operator_disturbance_log
 
 
 @dataclass

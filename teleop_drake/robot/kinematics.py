@@ -65,6 +65,18 @@ class EndEffectorState:
 
 
 @dataclass
+class EndEffectorStack:
+    """The end effectors' Jacobians and velocities as one stack, 6 rows each in ``names`` order:
+    J_v and J_nu (6 n x 31), V_WE (6 n, [w; v] per end effector). Each EndEffectorState holds
+    views of these."""
+
+    names: tuple[str, ...]
+    J_v: np.ndarray
+    J_nu: np.ndarray
+    V_WE: np.ndarray
+
+
+@dataclass
 class KinematicsResults:
     """The robot's kinematics at one instant (see the module docstring for frames).
 
@@ -72,7 +84,8 @@ class KinematicsResults:
     J_Cm_v (3 x 31); X_WC (CoM frame pose), V_WC (6, [w; v] at Cm); end_effectors
     by name; S, S_inv (31 x 31, nu = S v) computed on request; mass_matrix_v (31 x 31, Drake's
     M(q) in v, kg and kg m^2) when the producer computed it, else None; mass_matrix_nu, M in the
-    paper's nu (S^-T M S^-1), on request.
+    paper's nu (S^-T M S^-1), on request; stack, the end effectors' Jacobians and velocities as
+    one EndEffectorStack when the producer made them so (None otherwise).
     """
 
     time_s: float
@@ -87,6 +100,7 @@ class KinematicsResults:
     V_WC: np.ndarray
     end_effectors: dict[str, EndEffectorState] = field(default_factory=dict)
     mass_matrix_v: np.ndarray | None = None
+    stack: EndEffectorStack | None = None
 
     @property
     def mass_matrix_nu(self) -> np.ndarray | None:
@@ -190,8 +204,7 @@ def compute_robot_kinematics_prepared(
     J_Cm_v: the CoM Jacobian when the caller has it (see RobotKinematics), else Drake's.
     The end effectors' Jacobians and velocities are computed as one stack
     (6 rows per end effector, in ``names`` order); each EndEffectorState holds
-    views of it, and the stacks are kept on the result as ``_ee_stack`` =
-    (names, J_v, J_nu, V) for the balancer.
+    views of it, and the stack is the result's ``stack`` (for the balancer).
     """
     if world is None:
         world = plant.world_frame()
@@ -226,8 +239,17 @@ def compute_robot_kinematics_prepared(
             plant.CalcRelativeTransform(plant_context, world, frames[k]), V[rows], J_v[rows], J_nu[rows]
         )
     # v_WCm: the CoM velocity row of the product (the same numbers as nu[3:6], not a view of nu).
-    kin = KinematicsResults(
-        time_s, q, v, nu, mass_kg, p_WCm, V_all[:3], J_Cm_v, X_WC, nu[:6].copy(), end_effectors
+    return KinematicsResults(
+        time_s,
+        q,
+        v,
+        nu,
+        mass_kg,
+        p_WCm,
+        V_all[:3],
+        J_Cm_v,
+        X_WC,
+        nu[:6].copy(),
+        end_effectors,
+        stack=EndEffectorStack(tuple(names), J_v, J_nu, V),
     )
-    kin._ee_stack = (names, J_v, J_nu, V)
-    return kin

@@ -564,7 +564,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         )
     summary = summarize(scenario, systems, arrays, ending, wall, t_end, balance)
     if teleop is not None and len(arrays["time_s"]) > 1:
-        from teleop_drake.analysis.experiments import experiment_metrics, write_figures
+        from teleop_drake.simulation.teleop_metrics import experiment_metrics, write_figures
 
         summary.update(experiment_metrics(arrays, summary.get("lost_balance_time_s")))
         try:

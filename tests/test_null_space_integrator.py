@@ -10,9 +10,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 
-from teleop_drake.blocks.null_space_integrator import (
+from teleop_drake.blocks.null_space_integrator import NullSpaceIntegrator
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.command_limits import CommandLimitsConfig
+from teleop_drake.maths.null_space import (
     NullSpaceConfig,
-    NullSpaceIntegrator,
     blocked_null_space_fraction,
     com_velocity_command,
     first_term_com_velocity,
@@ -21,8 +23,6 @@ from teleop_drake.blocks.null_space_integrator import (
     stacked_task_jacobian,
     validate_nullspace_config,
 )
-from teleop_drake.common.errors import UserError
-from teleop_drake.maths.command_limits import CommandLimitsConfig
 from teleop_drake.robot.kinematics import compute_robot_kinematics
 from teleop_drake.robot.model import add_toro, load_keyframe, set_keyframe
 
@@ -135,7 +135,7 @@ def test_adjoint_first_term_fits_the_end_effector_motion(kin):
 def test_null_space_term_moves_the_com_down_the_balance_potential(kin_forward_polygon):
     """The null-space term alone (no hand command), with the CoM off the polygon's centre, moves the
     CoM against the balance potential's gradient: H_b falls along v_c."""
-    from teleop_drake.blocks.haptic_feedback import HapticConfig, balance_potential, desired_state_velocity
+    from teleop_drake.maths.haptics import HapticConfig, balance_potential, desired_state_velocity
 
     kin_forward, polygon = kin_forward_polygon
     nu_des = desired_state_velocity(kin_forward, polygon, HapticConfig())
@@ -239,7 +239,7 @@ def test_config_validation():
 def test_hand_velocity_limits_bound_speed_and_acceleration():
     """limit_hand_velocity keeps each hand's linear and angular speed within the limits and changes
     them per step by at most the acceleration limits times the step; a command within both passes."""
-    from teleop_drake.blocks.null_space_integrator import limit_hand_velocity
+    from teleop_drake.maths.null_space import limit_hand_velocity
 
     config = NullSpaceConfig()
     dt = config.time_step_s

@@ -17,9 +17,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 
-from teleop_drake.blocks.compliance_balancer import (
+from teleop_drake.blocks.compliance_balancer import ComplianceBalancer
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.compliance import (
     BalancerConfig,
-    ComplianceBalancer,
     compliance_wrench,
     compute_balancer_command,
     make_wrench_qp,
@@ -27,7 +28,6 @@ from teleop_drake.blocks.compliance_balancer import (
     rotation_error_W,
     validate_balancer_config,
 )
-from teleop_drake.common.errors import UserError
 from teleop_drake.maths.wrench_distribution import CopRectangle, WrenchDistributionQP
 from teleop_drake.robot.kinematics import FEET, HANDS, compute_robot_kinematics
 from teleop_drake.robot.model import actuated_joint_indices, add_toro, load_keyframe, set_keyframe
@@ -373,7 +373,7 @@ def test_validate_rejects_f_min_above_half_weight(robot):
 def test_hand_share_limit_falls_to_zero_at_the_edge():
     """The hands' share is 1 with the CoM at least the margin inside every edge, falls linearly to 0
     at the edge, and is 0 outside."""
-    from teleop_drake.blocks.compliance_balancer import hand_share_limit
+    from teleop_drake.maths.compliance import hand_share_limit
 
     polygon = np.array([[-0.03, -0.13], [0.07, -0.13], [0.07, 0.13], [-0.03, 0.13]])
     assert hand_share_limit(np.array([0.02, 0.0]), polygon, 0.02) == 1.0

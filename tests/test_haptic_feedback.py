@@ -14,9 +14,10 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
 from teleop_drake.apps.keyframe import compute_standing_keyframe
-from teleop_drake.blocks.haptic_feedback import (
+from teleop_drake.blocks.haptic_feedback import HapticFeedback
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.haptics import (
     HapticConfig,
-    HapticFeedback,
     activation,
     balance_null_space_motion,
     balance_potential,
@@ -28,7 +29,6 @@ from teleop_drake.blocks.haptic_feedback import (
     validate_haptic_config,
     workspace_potential,
 )
-from teleop_drake.common.errors import UserError
 from teleop_drake.maths.polygon import (
     FootContact,
     polygon_centroid,

@@ -9,12 +9,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from teleop_drake.blocks.hug_master import (
+from teleop_drake.blocks.hug_master import HugMaster
+from teleop_drake.common.errors import UserError
+from teleop_drake.maths.master import (
     FAULT_NON_FINITE_FORCE,
     FAULT_NONE,
     FAULT_OPERATOR_TIMEOUT,
     FAULT_POSE_JUMP,
-    HugMaster,
     MasterConfig,
     handle_twists,
     initial_master_state,
@@ -23,7 +24,6 @@ from teleop_drake.blocks.hug_master import (
     quaternion_multiply,
     validate_master_config,
 )
-from teleop_drake.common.errors import UserError
 
 POSES = {
     "right": RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.4, -0.25, 1.0]),
