@@ -176,3 +176,52 @@ def test_no_module_much_over_600_lines():
     """No module is much over 600 lines (650)."""
     long = {m: len(p.read_text().splitlines()) for m, p in _modules().items()}
     assert not {m: n for m, n in long.items() if n > 650}
+
+
+def _snapshot(system) -> dict:
+    """A system's attributes, with numpy arrays copied and other objects by identity and, for the
+    plain values, by value."""
+    import numpy as np
+
+    out = {}
+    for key, value in vars(system).items():
+        if isinstance(value, np.ndarray):
+            out[key] = value.copy()
+        elif isinstance(value, bool | int | float | str | tuple | type(None)):
+            out[key] = value
+        else:
+            out[key] = id(value)
+    return out
+
+
+def test_blocks_keep_their_state_in_the_context():
+    """Stepping experiment III's loop (no Meshcat) for 50 ms changes no attribute of any block: the
+    state, the memos and the scratch (the plant context, the foot-wrench QP) live in the Context;
+    two Contexts of the balancer have their own QP."""
+    import numpy as np
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import LeafSystem
+
+    scenario = teleop_drake.load_scenario("experiment3")
+    diagram, systems = teleop_drake.build_teleop_diagram(scenario)
+    leaves = [
+        s
+        for s in diagram.GetSystems()
+        if isinstance(s, LeafSystem) and type(s).__module__.startswith("teleop_drake")
+    ]
+    assert len(leaves) >= 8
+    before = {s.get_name(): _snapshot(s) for s in leaves}
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.05)
+    for s in leaves:
+        after = _snapshot(s)
+        for key, value in before[s.get_name()].items():
+            same = np.array_equal(value, after[key]) if isinstance(value, np.ndarray) else value == after[key]
+            assert same, f"{s.get_name()}.{key} changed"
+    balancer = systems.balancing.balancer
+    context = balancer.CreateDefaultContext()
+    clone = context.Clone()
+    entry = balancer.wrench_qp_scratch
+    a = entry.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
+    b = entry.get_mutable_cache_entry_value(clone).GetMutableValueOrThrow()
+    assert a is not b

@@ -114,7 +114,13 @@ class ComplianceBalancer(LeafSystem):
         super().__init__()
         validate_balancer_config(config, plant.CalcTotalMass(plant.CreateDefaultContext()) * GRAVITY_M_S2)
         self._config = config
-        self._qp = make_wrench_qp(config, cops)
+        # The foot-wrench QP, updated in place each step: scratch, one per Context.
+        qp_model = AbstractValue.Make(make_wrench_qp(config, cops))
+        self.wrench_qp_scratch = self.DeclareCacheEntry(
+            description="foot-wrench QP (scratch)",
+            value_producer=ValueProducer(allocate=qp_model.Clone, calc=lambda context, value: None),
+            prerequisites_of_calc={self.nothing_ticket()},
+        )
         _, self._v_idx = actuated_joint_indices(plant)
         self._limits = np.array(
             [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()]
@@ -285,7 +291,7 @@ class ComplianceBalancer(LeafSystem):
                 kin,
                 poses,
                 matrices,
-                self._qp,
+                self.wrench_qp_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow(),
                 context.get_numeric_parameter(self._q_posture).value(),
                 share,
             )

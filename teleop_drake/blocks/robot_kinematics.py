@@ -6,6 +6,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from teleop_drake.robot.kinematics import (
@@ -60,8 +61,9 @@ class RobotKinematics(LeafSystem):
         self._pelvis = plant.GetBodyByName("pelvis")
         self._world = plant.world_frame()
         self._nq = plant.num_positions()
-        self._check_base = True  # the base block's check is state-independent: once is enough
-        self._com_from_mass_matrix = False  # decided on the first computation
+        # Structural facts of the model, checked once here: the CoM Jacobian's base block is the
+        # identity (Drake's floating base), and whether the mass matrix gives the CoM Jacobian.
+        self._com_from_mass_matrix = mass_matrix_gives_com_jacobian(plant)
         state_ticket = {self.input_port_ticket(self.robot_state_input.get_index())}
         # The output port's own cache holds the kinematics (no separate cache entry: one
         # Python call per step fewer); the other outputs evaluate this port.
@@ -101,7 +103,7 @@ class RobotKinematics(LeafSystem):
         x = self.robot_state_input.EvalBasicVector(context).value().copy()
         plant.SetPositionsAndVelocities(plant_context, x)
         # The CoM Jacobian from the mass matrix once that is known to give it
-        # (see _mass_matrix_gives_com_jacobian).
+        # (see mass_matrix_gives_com_jacobian).
         M = plant.CalcMassMatrix(plant_context)
         J_Cm_v = M[3:6] / self._mass_kg if self._com_from_mass_matrix else None
         nq = self._nq
@@ -115,28 +117,39 @@ class RobotKinematics(LeafSystem):
             x[:nq],
             x[nq:],
             context.get_time(),
-            self._check_base,
+            False,
             self._world,
             J_Cm_v,
         )
-        if self._check_base:
-            self._check_base = False
-            self._com_from_mass_matrix = _mass_matrix_gives_com_jacobian(plant, plant_context, kin)
         kin.mass_matrix_v = M
         value.set_value(kin)
 
 
-def _mass_matrix_gives_com_jacobian(plant: MultibodyPlant, plant_context, kin: KinematicsResults) -> bool:
-    """Whether the CoM Jacobian is rows 3-5 of the mass matrix over the mass, as for TORO.
+def mass_matrix_gives_com_jacobian(plant: MultibodyPlant) -> bool:
+    """Whether the CoM Jacobian is rows 3-5 of the mass matrix over the mass, as for TORO; raises
+    ValueError unless the CoM Jacobian's translational base block is the identity.
 
     With Drake's floating base (v[3:6] the pelvis origin's velocity in the world, which moves
     every body one for one), the momentum conjugate to v[3:6] is the robot's linear momentum,
     m v_WCm = m J_Cm v: rows 3-5 of M(q) are m J_Cm. CalcMassMatrix (composite bodies) costs a
-    sixth of CalcJacobianCenterOfMassTranslationalVelocity (a Jacobian per body). This checks
-    the identity on the first state (it is structural, not state-dependent) against Drake's.
+    sixth of CalcJacobianCenterOfMassTranslationalVelocity (a Jacobian per body). Both facts are
+    structural, not state-dependent: they are checked at one generic configuration (every joint
+    turned by a fixed pseudo-random angle within its limits) against Drake's Jacobian.
     """
-    J_mm = plant.CalcMassMatrix(plant_context)[3:6] / kin.mass_kg
-    return bool(np.abs(J_mm - kin.J_Cm_v).max() <= 1e-12 * max(1.0, np.abs(kin.J_Cm_v).max()))
+    context = plant.CreateDefaultContext()
+    q = plant.GetPositions(context)
+    lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    rng = np.random.default_rng(0)
+    for i in range(7, len(q)):
+        lo, hi = max(lower[i], -0.5), min(upper[i], 0.5)
+        q[i] = rng.uniform(lo, hi) if hi > lo else q[i]
+    plant.SetPositions(context, q)
+    world = plant.world_frame()
+    J_Cm_v = plant.CalcJacobianCenterOfMassTranslationalVelocity(context, JacobianWrtVariable.kV, world, world)
+    if np.abs(J_Cm_v[:, 3:6] - np.eye(3)).max() > 1e-9:
+        raise ValueError("the CoM Jacobian's translational base block is not the identity")
+    J_mm = plant.CalcMassMatrix(context)[3:6] / plant.CalcTotalMass(context)
+    return bool(np.abs(J_mm - J_Cm_v).max() <= 1e-12 * max(1.0, np.abs(J_Cm_v).max()))
 
 
 def _placeholder() -> KinematicsResults:

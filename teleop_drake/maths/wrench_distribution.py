@@ -210,6 +210,17 @@ class WrenchDistributionQP:
         roll_moment_weight: float = ROLL_MOMENT_WEIGHT,
         pitch_moment_weight: float = PITCH_MOMENT_WEIGHT,
     ):
+        self._arguments = dict(
+            cops=list(cops),
+            f_min_N=f_min_N,
+            mu=mu,
+            mu_torsion_m=mu_torsion_m,
+            regularization_torque=regularization_torque,
+            regularization_force=regularization_force,
+            solver=solver,
+            roll_moment_weight=roll_moment_weight,
+            pitch_moment_weight=pitch_moment_weight,
+        )
         self.cops = list(cops)
         self.f_min_N, self.mu, self.mu_torsion_m = f_min_N, mu, mu_torsion_m
         self.prog = MathematicalProgram()
@@ -249,6 +260,12 @@ class WrenchDistributionQP:
         self.fallback = ClarabelSolver()
         self._result = MathematicalProgramResult()  # reused by every solve
         self._named_solver, self._solver_name = None, ""
+
+    def __deepcopy__(self, memo) -> WrenchDistributionQP:
+        """A new program with the same contact model, weights and solver: what a QP holds between
+        solves is scratch (each solve sets the whole cost), so a copy need not carry it. A cache
+        entry holding one per Context is cloned this way with its Context."""
+        return WrenchDistributionQP(**self._arguments)
 
     def default_wrenches(self, weight_N: float) -> np.ndarray:
         """F_def: half the weight on each foot, no torque (sole frames)."""
