@@ -25,6 +25,9 @@ from teleop_drake.maths.master import (
     validate_master_config,
 )
 
+#: The loop's time step (s): every block steps with the plant.
+DT = 0.001
+
 POSES = {
     "right": RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.4, -0.25, 1.0]),
     "left": RigidTransform(RollPitchYaw(-0.1, 0.2, 0.5), [0.4, 0.25, 1.0]),
@@ -37,7 +40,7 @@ def arm_wrench(right=(0, 0, 0, 0, 0, 0), left=(0, 0, 0, 0, 0, 0)) -> np.ndarray:
 
 def run_steps(state, F, config, n):
     for _ in range(n):
-        state = master_step(state, F, config)
+        state = master_step(state, F, config, DT)
     return state
 
 
@@ -56,7 +59,7 @@ def fixed_device(config=None, operator_force=None, haptic_force=None, clutch=(0.
 
 def advance_with_fresh_samples(device, simulator, context, t_end):
     """Advances step by step, the operator sample time always the current time (no timeout)."""
-    dt = device.model_config(context).time_step_s
+    dt = DT
     while context.get_time() < t_end - 1e-12:
         device.operator_sample_time_input.FixValue(context, [context.get_time()])
         simulator.AdvanceTo(min(context.get_time() + dt, t_end))
@@ -71,8 +74,8 @@ def test_constant_force_gives_eq8_velocities():
     tau = np.array([0.02, 0.0, -0.01])
     F = arm_wrench(np.concatenate([tau, f]), np.concatenate([-tau, -f]))
     state0 = initial_master_state(POSES)
-    dt, m, b = config.time_step_s, config.translational_mass_kg, config.translational_friction_N_s_per_m
-    one = master_step(state0, F, config)
+    dt, m, b = DT, config.translational_mass_kg, config.translational_friction_N_s_per_m
+    one = master_step(state0, F, config, DT)
     np.testing.assert_allclose(handle_twists(one)[3:6], f / (m / dt + b), rtol=1e-12)
 
     early = run_steps(state0, F, config, 10)  # 10 ms, a hundredth of the time constant m / b
@@ -94,7 +97,7 @@ def test_energy_balance():
     """Over a run with time-varying wrenches, the work done (sum of F . xd' dt) equals the
     kinetic energy change plus the viscous dissipation (sum of B xd'^2 dt) within 1 %."""
     config = MasterConfig()
-    dt = config.time_step_s
+    dt = DT
     m, inertia = config.translational_mass_kg, config.rotational_inertia_kg_m2
     b, b_r = config.translational_friction_N_s_per_m, config.rotational_friction_N_m_s_per_rad
 
@@ -111,7 +114,7 @@ def test_energy_balance():
             [0.05 * np.sin(3 * t), 0.02, -0.03 * np.cos(2 * t), 8 * np.sin(2 * t), 4.0, -6 * np.cos(5 * t)],
             [0.01, -0.04 * np.sin(t), 0.03, -5.0 + 10 * t, 3 * np.sin(7 * t), 2.0],
         )
-        state = master_step(state, F, config)
+        state = master_step(state, F, config, DT)
         tw = handle_twists(state).reshape(2, 6)
         work += float(F @ handle_twists(state)) * dt
         dissipated += (b_r * np.sum(tw[:, :3] ** 2) + b * np.sum(tw[:, 3:] ** 2)) * dt
@@ -126,11 +129,11 @@ def test_quaternions_stay_unit_and_follow_exact_exponential():
     config = MasterConfig()
     state = initial_master_state(POSES)
     for n in range(5000):
-        t = n * config.time_step_s
+        t = n * DT
         F = arm_wrench(
             [0.3 * np.sin(t), 0.2 * np.cos(3 * t), 0.1, 0, 0, 0], [0.2, -0.3 * np.sin(2 * t), 0.1, 0, 0, 0]
         )
-        state = master_step(state, F, config)
+        state = master_step(state, F, config, DT)
         assert abs(np.linalg.norm(state[3:7]) - 1) < 1e-12
         assert abs(np.linalg.norm(state[16:20]) - 1) < 1e-12
     assert np.linalg.norm(handle_twists(state)[0:3]) > 0.5  # it did spin
@@ -243,7 +246,7 @@ def test_pose_jump_is_fault_2():
     """A force that would move a handle faster than max_speed_m_s in one step: fault 2; a force
     just below that: no fault."""
     config = MasterConfig()
-    dt, m, b = config.time_step_s, config.translational_mass_kg, config.translational_friction_N_s_per_m
+    dt, m, b = DT, config.translational_mass_kg, config.translational_friction_N_s_per_m
     f_limit = config.max_speed_m_s * (m / dt + b)  # the force that reaches max_speed in one step from rest
     device, simulator, context = fixed_device(operator_force=arm_wrench(left=[0, 0, 0, 0, 0.9 * f_limit, 0]))
     simulator.AdvanceTo(dt)  # one update, from rest
@@ -274,7 +277,7 @@ def test_system_in_simulator_matches_master_step():
     simulator = Simulator(diagram)
     root = simulator.get_mutable_context()
     N = 150
-    simulator.AdvanceTo(N * config.time_step_s)
+    simulator.AdvanceTo(N * DT)
     context = device.GetMyContextFromRoot(root)
     expected = run_steps(initial_master_state(POSES), F_m + F_h, config, N)
     np.testing.assert_allclose(device.device_state(context), expected, rtol=1e-12, atol=1e-15)
@@ -303,7 +306,6 @@ def test_no_direct_feedthrough_from_forces():
         ("max_speed_m_s", float("nan")),
         ("operator_timeout_s", 0.0),
         ("on_operator_fault", "ignore"),
-        ("time_step_s", 0.0),
     ],
 )
 def test_validate_names_the_field(field, value):

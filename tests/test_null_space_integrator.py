@@ -26,6 +26,9 @@ from teleop_drake.maths.null_space import (
 from teleop_drake.robot.kinematics import compute_robot_kinematics
 from teleop_drake.robot.model import add_toro, load_keyframe, set_keyframe
 
+#: The loop's time step (s): every block steps with the plant.
+DT = 0.001
+
 
 @pytest.fixture(scope="module")
 def kin():
@@ -242,12 +245,12 @@ def test_hand_velocity_limits_bound_speed_and_acceleration():
     from teleop_drake.maths.null_space import limit_hand_velocity
 
     config = NullSpaceConfig()
-    dt = config.time_step_s
+    dt = DT
     rng = np.random.default_rng(2)
     last = np.zeros(12)
     for _ in range(500):
         command = rng.normal(size=12) * 3.0
-        v, limited = limit_hand_velocity(command, last, config)
+        v, limited = limit_hand_velocity(command, last, config, DT)
         assert limited
         for k in range(2):
             w, u = v[6 * k : 6 * k + 3], v[6 * k + 3 : 6 * k + 6]
@@ -263,7 +266,7 @@ def test_hand_velocity_limits_bound_speed_and_acceleration():
             )
         last = v
     gentle = last + 1e-4
-    v, limited = limit_hand_velocity(gentle, last, config)
+    v, limited = limit_hand_velocity(gentle, last, config, DT)
     assert not limited and np.allclose(v, gentle)
 
 
@@ -310,5 +313,5 @@ def test_blocked_null_space_term_does_not_turn_the_com_frame(kin):
         R = system.pose_outputs["com"].Eval(context).rotation()
         turns[name] = ((R @ kin.X_WC.rotation().inverse()).ToAngleAxis().angle(), v_c)
     angle, v_c = turns["free"]
-    assert angle == pytest.approx(np.linalg.norm(v_c[:3]) * 10 * config.time_step_s, rel=1e-6)
+    assert angle == pytest.approx(np.linalg.norm(v_c[:3]) * 10 * DT, rel=1e-6)
     assert turns["pinned"][0] < 1e-3 * angle  # the 1 nm the leash leaves

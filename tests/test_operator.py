@@ -462,7 +462,7 @@ def test_human_operator_waits_out_non_finite_samples():
         ({"dominant_hand": "middle"}, "dominant_hand"),
         ({"yield_gain_m_per_N_s": -1.0}, "yield_gain_m_per_N_s"),
         ({"held_lag_m": float("nan")}, "held_lag_m"),
-        ({"lag_time_constant_s": 1e-4}, "lag_time_constant_s"),
+        ({"lag_time_constant_s": 0.0}, "lag_time_constant_s"),
     ],
 )
 def test_validate_human_names_the_field(change, field):
@@ -470,6 +470,14 @@ def test_validate_human_names_the_field(change, field):
     config = dataclasses.replace(HumanOperatorConfig(), **change)
     with pytest.raises(UserError, match=field):
         validate_human_operator_config(config)
+
+
+def test_human_lag_shorter_than_the_step_is_refused():
+    """A held-lag time constant shorter than the loop's step (which the low-pass could not resolve)
+    is a UserError naming the field, when the block is built with that step."""
+    config = dataclasses.replace(HumanOperatorConfig(), lag_time_constant_s=1e-4)
+    with pytest.raises(UserError, match="lag_time_constant_s"):
+        HumanOperator(config, POSES, 1e-3)
 
 
 def test_done_human_holds_its_goals():

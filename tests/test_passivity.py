@@ -21,6 +21,9 @@ from teleop_drake.maths.passivity import (
     port_power,
 )
 
+#: The loop's time step (s): every block steps with the plant.
+DT = 0.001
+
 POSES = {
     "right": RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.4, -0.25, 1.0]),
     "left": RigidTransform(RollPitchYaw(-0.1, 0.2, 0.5), [0.4, 0.25, 1.0]),
@@ -56,7 +59,7 @@ def run_operator_port(damping_sign: str, duration_s: float = 5.0) -> dict:
     hold F_h,k, v_k and the kinetic energy at t_k."""
     master = MasterConfig()
     haptic = HapticConfig(damping_translational_N_s_per_m=10.0, damping_sign=damping_sign)
-    dt = master.time_step_s
+    dt = DT
     steps = int(round(duration_s / dt))
     intent = band_limited_force(steps, dt)
     b_f = np.array(
@@ -75,7 +78,7 @@ def run_operator_port(damping_sign: str, duration_s: float = 5.0) -> dict:
         twists.append(v)
         kinetic.append(kinetic_energy(state, master))
         energies.append(E)
-        state = master_step(state, F_h + F_m, master)
+        state = master_step(state, F_h + F_m, master, DT)
         v_next = handle_twists(state)
         # The work the device's friction (implicit: at v_k+1) and the cue force (held F_m,k)
         # take out over step k, whose displacement is dt v_k+1.
@@ -317,9 +320,9 @@ def test_observer_in_a_diagram_sees_the_loop_samples():
     for _ in range(200):
         if np.allclose(state, device_state, rtol=0.0, atol=1e-12):
             break
-        E = passivity_observer_step(E, F_previous, handle_twists(state), master_config.time_step_s)
+        E = passivity_observer_step(E, F_previous, handle_twists(state), DT)
         F_previous = F_h
-        state = master_step(state, F_h, master_config)
+        state = master_step(state, F_h, master_config, DT)
     np.testing.assert_allclose(state, device_state, rtol=0.0, atol=1e-12)
     assert E > 0.01
     assert observer.observed_energy_output.Eval(observer.GetMyContextFromRoot(context))[0] == pytest.approx(

@@ -18,6 +18,9 @@ from teleop_drake.common.errors import UserError
 from teleop_drake.maths.master import MasterConfig
 from teleop_drake.maths.operator_disturbance import band_limited_force
 
+#: The loop's time step (s): every block steps with the plant.
+DT = 0.001
+
 
 @pytest.fixture(scope="module")
 def analysis(tmp_path_factory):
@@ -41,7 +44,7 @@ def test_master_energy_terms_close_the_implicit_step_exactly():
     """For a handle stepped by the master's implicit law, the work of the held forces equals the
     kinetic energy change plus friction, rendered-force and integration losses, to round-off."""
     config = MasterConfig()
-    dt = config.time_step_s
+    dt = DT
     mass = np.array(([config.rotational_inertia_kg_m2] * 3 + [config.translational_mass_kg] * 3) * 2)
     friction = np.array(
         ([config.rotational_friction_N_m_s_per_rad] * 3 + [config.translational_friction_N_s_per_m] * 3) * 2
@@ -51,7 +54,7 @@ def test_master_energy_terms_close_the_implicit_step_exactly():
     v = np.zeros((500, 12))
     for k in range(499):
         v[k + 1] = (mass / dt * v[k] + F_h[k] + F_m[k]) / (mass / dt + friction)
-    terms = master_energy_terms(F_h, F_m, v, config)
+    terms = master_energy_terms(F_h, F_m, v, config, DT)
     work_in = dt * np.einsum("ij,ij->", F_h[:-1], v[1:])
     stored = terms["kinetic_energy_J"][-1] - terms["kinetic_energy_J"][0]
     balance = stored + terms["friction_J"] + terms["rendered_force_J"] + terms["integration_J"]

@@ -72,13 +72,18 @@ def scripted_force(steps: int, dt: float, peak_N: float = 1.5, period_s: float =
 
 
 def master_energy_terms(
-    operator_force: np.ndarray, rendered_force: np.ndarray, master_twist: np.ndarray, config: MasterConfig
+    operator_force: np.ndarray,
+    rendered_force: np.ndarray,
+    master_twist: np.ndarray,
+    config: MasterConfig,
+    time_step_s: float,
 ) -> dict:
     """The master's own energy terms over a log (rows k: F_h,k, the force rendered on the handle F_m,k
     and v_m,k, all (T, 12)): kinetic energy (T,), and over each step k (displacement dt v_k+1)
     the friction's loss (implicit, at v_k+1), the work the rendered force takes out
-    (- dt F_m,k . v_k+1) and the implicit integration's loss 1/2 M |v_k+1 - v_k|^2 (J)."""
-    dt = config.time_step_s
+    (- dt F_m,k . v_k+1) and the implicit integration's loss 1/2 M |v_k+1 - v_k|^2 (J); dt is
+    time_step_s, the loop's step."""
+    dt = time_step_s
     mass = np.array(([config.rotational_inertia_kg_m2] * 3 + [config.translational_mass_kg] * 3) * 2)
     friction = np.array(
         ([config.rotational_friction_N_m_s_per_rad] * 3 + [config.translational_friction_N_s_per_m] * 3) * 2
@@ -130,7 +135,7 @@ def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
     energy_port = diagram.GetOutputPort("observed_energy")
     rendered_port = systems.rendered_force
     rendered_context = rendered_port.get_system().GetMyContextFromRoot(context)
-    dt = loop.scenario.teleop.master.time_step_s
+    dt = loop.scenario.plant.time_step_s
     steps = intent.shape[0]
     rows = {
         name: []
@@ -179,6 +184,7 @@ def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
                 )
                 break
     out = {name: np.array(values) for name, values in rows.items()}
+    out["time_step_s"] = dt
     out["stopped"] = stopped
     out["min_pelvis_height_m"] = min_pelvis_height
     return out
@@ -188,7 +194,9 @@ def audit_run(run: dict, config: MasterConfig, tolerance_J: float = 1e-6) -> dic
     """energy_audit of a run_operator_port log, with the master's energy terms as the dissipation
     model; also the observer's least E (the port is active below -tolerance_J). Relative closures with
     and without the integration term."""
-    terms = master_energy_terms(run["operator_force"], run["rendered_force"], run["master_twist"], config)
+    terms = master_energy_terms(
+        run["operator_force"], run["rendered_force"], run["master_twist"], config, run["time_step_s"]
+    )
     physical = terms["friction_J"] + terms["rendered_force_J"]
     audit = energy_audit(
         run["time_s"],
@@ -287,7 +295,7 @@ def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
         output_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"output_dir {str(output_dir)!r}: cannot create it ({e.strerror})") from None
-    dt = base.teleop.master.time_step_s
+    dt = base.plant.time_step_s
     steps = int(round(options.duration_s / dt))
     settle_s = round(options.settle_s / dt) * dt  # on a step boundary
     intents = {

@@ -7,6 +7,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.validation import require_positive
 from teleop_drake.maths.master import (
     ARMS,
     MasterConfig,
@@ -84,9 +85,13 @@ class HugMaster(LeafSystem):
     defaults come from).
     """
 
-    def __init__(self, config: MasterConfig, initial_handle_poses: dict[str, RigidTransform]):
+    def __init__(
+        self, config: MasterConfig, initial_handle_poses: dict[str, RigidTransform], time_step_s: float = 0.001
+    ):
         super().__init__()
         validate_master_config(config)
+        require_positive(time_step_s, "time_step_s")
+        self.time_step_s = float(time_step_s)
         for arm in ARMS:
             if arm not in initial_handle_poses:
                 raise UserError(
@@ -102,7 +107,7 @@ class HugMaster(LeafSystem):
         )
         self.device_state_index = self.DeclareDiscreteState(initial_master_state(initial_handle_poses))
         self.fault_state_index = self.DeclareDiscreteState(np.zeros(2))
-        self.DeclarePeriodicDiscreteUpdateEvent(config.time_step_s, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.time_step_s, 0.0, self._update)
 
         state_only = {self.discrete_state_ticket(self.device_state_index)}
 
@@ -162,9 +167,9 @@ class HugMaster(LeafSystem):
         F_m = np.asarray(self.haptic_force_input.Eval(context), float)
         F_m = np.where(np.isfinite(F_m), F_m, 0.0)
         F_used = F_h if np.all(np.isfinite(F_h)) else np.zeros(12)
-        state_next = master_step(state, F_m + F_used, config)
+        state_next = master_step(state, F_m + F_used, config, self.time_step_s)
         sample_time = float(self.operator_sample_time_input.Eval(context)[0])
-        detected = detect_operator_fault(F_h, state, state_next, t, sample_time, config)
+        detected = detect_operator_fault(F_h, state, state_next, t, sample_time, config, self.time_step_s)
         code, last_event_s = update_fault_state(
             int(code),
             float(last_event_s),

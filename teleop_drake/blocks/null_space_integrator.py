@@ -6,6 +6,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from teleop_drake.common.validation import require_positive
 from teleop_drake.maths.command_limits import (
     CommandLimitsConfig,
     initial_pose_references,
@@ -81,9 +82,12 @@ class NullSpaceIntegrator(LeafSystem):
         config: NullSpaceConfig,
         initial_poses: dict[str, RigidTransform],
         limits: CommandLimitsConfig | None = None,
+        time_step_s: float = 0.001,
     ):
         super().__init__()
         validate_nullspace_config(config)
+        require_positive(time_step_s, "time_step_s")
+        self.time_step_s = float(time_step_s)
         self._config = config
         self._limits = limits if limits is not None else CommandLimitsConfig()
         self._X_C0 = initial_pose_references(initial_poses)
@@ -99,7 +103,7 @@ class NullSpaceIntegrator(LeafSystem):
         self.support_polygon_input = self.DeclareAbstractInputPort(
             "support_polygon_W", AbstractValue.Make(np.zeros((0, 2)))
         )
-        self.DeclarePeriodicDiscreteUpdateEvent(config.time_step_s, 0.0, self._integrate)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.time_step_s, 0.0, self._integrate)
         inputs = {
             self.input_port_ticket(p.get_index())
             for p in (
@@ -164,7 +168,7 @@ class NullSpaceIntegrator(LeafSystem):
         if not np.all(np.isfinite(v_h)):
             v_h = np.zeros(12)
         last = context.get_discrete_state(self._poses).get_value()[21:33]
-        value.set_value(limit_hand_velocity(v_h, last, self._config))
+        value.set_value(limit_hand_velocity(v_h, last, self._config, self.time_step_s))
 
     def _calc_command(self, context, value):
         kin = self.robot_kinematics_input.Eval(context)
@@ -184,7 +188,7 @@ class NullSpaceIntegrator(LeafSystem):
 
     def _integrate(self, context, discrete_state):
         x = context.get_discrete_state(self._poses).get_value().copy()
-        dt = self._config.time_step_s
+        dt = self.time_step_s
         v_c, v_null = self._command_cache.Eval(context)
         v_c = v_c.copy()
         if not self._config.integrate_com_orientation:

@@ -24,6 +24,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterI
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.operator_log import OperatorLog, load_operator_log
+from teleop_drake.common.validation import require_positive
 from teleop_drake.maths.human_arm import (
     ARM_GAIN_FIELDS,
     TIME_EPSILON_S,
@@ -68,10 +69,13 @@ class _CompliantHumanArm(LeafSystem):
     """The shared part of ScriptedOperator and MeshcatOperator: inputs, goal state,
     arm gains and the operator_force / goal_positions / operator_sample_time outputs."""
 
-    def __init__(self, config: HumanArmConfig, initial_handle_poses: dict[str, RigidTransform]):
+    def __init__(
+        self, config: HumanArmConfig, initial_handle_poses: dict[str, RigidTransform], time_step_s: float
+    ):
         super().__init__()
+        require_positive(time_step_s, "time_step_s")
         self._config = config
-        self._dt = config.time_step_s
+        self._dt = float(time_step_s)
         positions, quaternions = _initial_goals(initial_handle_poses)
         self._initial_goal_positions = positions
         self.handle_positions_input = self.DeclareVectorInputPort("handle_positions", 6)
@@ -162,9 +166,14 @@ class ScriptedOperator(_CompliantHumanArm):
     goal_quaternions (8, wxyz: the initial handle orientations, constant).
     """
 
-    def __init__(self, config: ScriptedOperatorConfig, initial_handle_poses: dict[str, RigidTransform]):
+    def __init__(
+        self,
+        config: ScriptedOperatorConfig,
+        initial_handle_poses: dict[str, RigidTransform],
+        time_step_s: float = 0.001,
+    ):
         validate_scripted_operator_config(config)
-        super().__init__(config, initial_handle_poses)
+        super().__init__(config, initial_handle_poses, time_step_s)
         self._scripts = {arm: list(getattr(config, arm)) for arm in ARMS}
         self.stopped_index = self.DeclareDiscreteState(-np.ones(2))
         self.clutch_output = self.DeclareVectorOutputPort(
@@ -247,9 +256,19 @@ class HumanOperator(_CompliantHumanArm):
     (1). Parameters: arm_gains, goal_quaternions.
     """
 
-    def __init__(self, config: HumanOperatorConfig, initial_handle_poses: dict[str, RigidTransform]):
+    def __init__(
+        self,
+        config: HumanOperatorConfig,
+        initial_handle_poses: dict[str, RigidTransform],
+        time_step_s: float = 0.001,
+    ):
         validate_human_operator_config(config)
-        super().__init__(config, initial_handle_poses)
+        if config.lag_time_constant_s < time_step_s:
+            raise UserError(
+                f"operator.lag_time_constant_s must be at least the time step ({time_step_s!r} s), "
+                f"got {config.lag_time_constant_s!r}"
+            )
+        super().__init__(config, initial_handle_poses, time_step_s)
         self.end_effector_positions_input = self.DeclareVectorInputPort("end_effector_positions_W", 12)
         # gave up (1), initialised (1), initial handle positions (6), initial hand positions (6),
         # low-passed offsets (6), held flags (2), progress mark (advance, time) (2), done (1).
@@ -349,10 +368,14 @@ class MeshcatOperator(_CompliantHumanArm):
     """
 
     def __init__(
-        self, meshcat: Meshcat, initial_handle_poses: dict[str, RigidTransform], config: MeshcatOperatorConfig
+        self,
+        meshcat: Meshcat,
+        initial_handle_poses: dict[str, RigidTransform],
+        config: MeshcatOperatorConfig,
+        time_step_s: float = 0.001,
     ):
         validate_meshcat_operator_config(config)
-        super().__init__(config, initial_handle_poses)
+        super().__init__(config, initial_handle_poses, time_step_s)
         self._meshcat = meshcat
         r = config.slider_range_m
         self.offset_slider_names = [f"HUG {arm} {axis} (m)" for arm in ARMS for axis in "xyz"]

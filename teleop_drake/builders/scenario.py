@@ -303,17 +303,11 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
         validate_haptic_config(teleop.haptics, prefix=f"{source}: teleop.haptics")
         validate_nullspace_config(teleop.nullspace, prefix=f"{source}: teleop.nullspace")
         validate_passivity_config(teleop.passivity, prefix=f"{source}: teleop.passivity")
-        for name, step in (
-            ("teleop.master.time_step_s", teleop.master.time_step_s),
-            ("teleop.human.time_step_s", teleop.human.time_step_s),
-            ("teleop.scripted.time_step_s", teleop.scripted.time_step_s),
-            ("teleop.interactive.time_step_s", teleop.interactive.time_step_s),
-        ):
-            if step != scenario.plant.time_step_s:
-                raise UserError(
-                    f"{source}: {name} must equal plant.time_step_s ({scenario.plant.time_step_s!r}): every block "
-                    f"steps with the plant, got {step!r}"
-                )
+        if teleop.human.lag_time_constant_s < scenario.plant.time_step_s:
+            raise UserError(
+                f"{source}: teleop.human.lag_time_constant_s must be at least plant.time_step_s "
+                f"({scenario.plant.time_step_s!r} s), got {teleop.human.lag_time_constant_s!r}"
+            )
     for i, push in enumerate(scenario.pushes):
         if len(push.force_N) != 3 or not all(math.isfinite(v) for v in push.force_N):
             raise UserError(f"{source}: pushes[{i}].force_N must be 3 finite numbers, got {push.force_N!r}")

@@ -83,6 +83,8 @@ def add_teleop_systems(
     """Adds operator, master, feedback, integrator and the passivity observer (and controller,
     when enabled), and wires them to the balancer. ``analysis_ports``: see the module docstring."""
     config = scenario.teleop
+    # One step of the Diagram is one map: every block steps with the plant.
+    dt = balancing.plant.time_step()
     if analysis_ports and balancing.pushes is not None:
         raise UserError(
             "analysis_ports: the scenario's pushes use the plant's applied-force input; remove them"
@@ -90,10 +92,10 @@ def add_teleop_systems(
     kin0 = balancing.initial_kinematics
     poses0 = initial_desired_poses(kin0)
     handles0 = {"right": poses0["right_hand"], "left": poses0["left_hand"]}
-    master = builder.AddNamedSystem("hug_master", HugMaster(config.master, handles0))
+    master = builder.AddNamedSystem("hug_master", HugMaster(config.master, handles0, dt))
     haptics = builder.AddNamedSystem("haptic_feedback", HapticFeedback(config.haptics))
     integrator = builder.AddNamedSystem(
-        "null_space_integrator", NullSpaceIntegrator(config.nullspace, poses0, scenario_limits(scenario))
+        "null_space_integrator", NullSpaceIntegrator(config.nullspace, poses0, scenario_limits(scenario), dt)
     )
 
     kinematics_out = balancing.kinematics.robot_kinematics_output
@@ -105,7 +107,6 @@ def add_teleop_systems(
     builder.Connect(
         master.GetOutputPort("coupled_handle_twists"), haptics.GetInputPort("coupled_handle_twists")
     )
-    dt = config.master.time_step_s
     observer = builder.AddNamedSystem(
         "passivity_observer", PassivityObserver(12, dt, config.passivity.observer_tolerance_J)
     )
@@ -172,16 +173,16 @@ def add_teleop_systems(
         builder.Connect(clock.time_output, master.GetInputPort("operator_sample_time"))
     else:
         if config.operator == "human":
-            operator = HumanOperator(config.human, handles0)
+            operator = HumanOperator(config.human, handles0, dt)
         elif config.operator == "scripted":
-            operator = ScriptedOperator(config.scripted, handles0)
+            operator = ScriptedOperator(config.scripted, handles0, dt)
         elif config.operator == "interactive":
             if meshcat is None:
                 meshcat = Meshcat()
-            operator = MeshcatOperator(meshcat, handles0, config.interactive)
+            operator = MeshcatOperator(meshcat, handles0, config.interactive, dt)
         elif config.operator == "disturbance":
             operator = ReplayOperator(
-                operator_disturbance_log(config.disturbance, scenario.duration_s, config.master.time_step_s)
+                operator_disturbance_log(config.disturbance, scenario.duration_s, dt)
             )
         else:
             # As given if it exists, else relative to the repository (like the model and keyframe).

@@ -51,7 +51,6 @@ class HumanArmConfig:
             rotational spring-damper (toward the initial orientation).
         max_force_N: the norm of the human's force per hand is limited to this.
         max_torque_N_m: the norm of the human's torque per hand is limited to this.
-        time_step_s: the period of the discrete update, s.
 
     The defaults are those of a relaxed human arm holding a handle (stiffness of a few
     hundred N/m, damping ratio near 0.7 on the 3 kg master handle) and the force a human
@@ -64,7 +63,6 @@ class HumanArmConfig:
     arm_rotational_damping_N_m_s_per_rad: float = 0.5
     max_force_N: float = 60.0
     max_torque_N_m: float = 5.0
-    time_step_s: float = 0.001
 
 
 @dataclass
@@ -167,7 +165,7 @@ ARM_GAIN_FIELDS = (
 
 def validate_human_arm_config(config: HumanArmConfig, prefix: str = "operator") -> None:
     """Raises UserError naming the field when a gain or limit is not positive."""
-    for name in (*ARM_GAIN_FIELDS, "time_step_s"):
+    for name in ARM_GAIN_FIELDS:
         value = getattr(config, name)
         if not (is_number(value) and value > 0):
             raise UserError(f"{prefix}.{name} must be positive, got {value!r}")
@@ -219,11 +217,6 @@ def validate_human_operator_config(config: HumanOperatorConfig, prefix: str = "o
         value = getattr(config, name)
         if not (is_number(value) and value > 0):
             raise UserError(f"{prefix}.{name} must be positive, got {value!r}")
-    if config.lag_time_constant_s < config.time_step_s:
-        raise UserError(
-            f"{prefix}.lag_time_constant_s must be at least time_step_s ({config.time_step_s!r} s), "
-            f"got {config.lag_time_constant_s!r}"
-        )
     if not (is_number(config.yield_gain_m_per_N_s) and config.yield_gain_m_per_N_s >= 0):
         raise UserError(f"{prefix}.yield_gain_m_per_N_s must be >= 0, got {config.yield_gain_m_per_N_s!r}")
     if config.dominant_hand not in ARMS:

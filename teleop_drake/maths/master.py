@@ -76,7 +76,6 @@ class MasterConfig:
         rearm_max_speed_m_s, rearm_max_angular_speed_rad_s: with "hold", a fault clears only
             once both handles move slower than these (0.1 m/s, 1 rad/s: a hand at rest in a
             person's grip); a handle still flying after a spike does not re-arm the coupling.
-        time_step_s: the period of the discrete update, s.
 
     The defaults are inferred, not published (the paper and HUG's papers give the
     workspace, 1.1 m, and the payload, 20 kg per arm, only). HUG's arms are DLR/KUKA
@@ -99,7 +98,6 @@ class MasterConfig:
     fault_recovery_s: float = 0.2
     rearm_max_speed_m_s: float = 0.1
     rearm_max_angular_speed_rad_s: float = 1.0
-    time_step_s: float = 0.001
 
 
 def validate_master_config(config: MasterConfig, prefix: str = "master") -> None:
@@ -111,7 +109,6 @@ def validate_master_config(config: MasterConfig, prefix: str = "master") -> None
         "operator_timeout_s",
         "rearm_max_speed_m_s",
         "rearm_max_angular_speed_rad_s",
-        "time_step_s",
     ):
         value = getattr(config, name)
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
@@ -176,15 +173,15 @@ def initial_master_state(poses: dict[str, RigidTransform]) -> np.ndarray:
     return state
 
 
-def master_step(state: np.ndarray, F_total: np.ndarray, config: MasterConfig) -> np.ndarray:
-    """One step of eq. (8): the 26-vector state after time_step_s under the wrenches F_total.
+def master_step(state: np.ndarray, F_total: np.ndarray, config: MasterConfig, time_step_s: float) -> np.ndarray:
+    """One step of eq. (8): the 26-vector state after time_step_s (s) under the wrenches F_total.
 
     state: per arm [p (3, m), quaternion wxyz (4), w (3, rad/s), v (3, m/s)], right then left.
     F_total: (12,) F_m + F_h per arm, [tau; f] (N m, N), world frame.
     """
     state = np.asarray(state, float)
     F_total = np.asarray(F_total, float)
-    dt = config.time_step_s
+    dt = time_step_s
     m, inertia = config.translational_mass_kg, config.rotational_inertia_kg_m2
     b, b_r = config.translational_friction_N_s_per_m, config.rotational_friction_N_m_s_per_rad
     out = np.empty(STATE_SIZE)
@@ -217,9 +214,9 @@ def handle_twists(state: np.ndarray) -> np.ndarray:
     return np.concatenate([state[7:13], state[20:26]])
 
 
-def is_pose_jump(state: np.ndarray, state_next: np.ndarray, config: MasterConfig) -> bool:
-    """Whether a handle moved further in one step than max_speed_m_s * time_step_s."""
-    limit = config.max_speed_m_s * config.time_step_s
+def is_pose_jump(state: np.ndarray, state_next: np.ndarray, config: MasterConfig, time_step_s: float) -> bool:
+    """Whether a handle moved further in one step (time_step_s, s) than max_speed_m_s * time_step_s."""
+    limit = config.max_speed_m_s * time_step_s
     jump = np.abs(handle_positions(state_next) - handle_positions(state)).reshape(2, 3)
     return bool(np.any(~np.isfinite(jump)) or np.any(np.linalg.norm(jump, axis=1) > limit))
 
@@ -231,12 +228,13 @@ def detect_operator_fault(
     t: float,
     sample_time: float,
     config: MasterConfig,
+    time_step_s: float,
 ) -> int:
     """The fault one step shows, the first that applies: 1 non-finite operator force, 2 a pose
     jump, 3 an operator sample older than operator_timeout_s (or a non-finite one); 0 none."""
     if not np.all(np.isfinite(F_h)):
         return FAULT_NON_FINITE_FORCE
-    if is_pose_jump(state, state_next, config):
+    if is_pose_jump(state, state_next, config, time_step_s):
         return FAULT_POSE_JUMP
     if not math.isfinite(sample_time) or t - sample_time > config.operator_timeout_s:
         return FAULT_OPERATOR_TIMEOUT

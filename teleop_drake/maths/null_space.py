@@ -66,7 +66,6 @@ class NullSpaceConfig:
                 motion that moves all four end effectors as one rigid body best (least squares);
             "mass_weighted": the first six entries of J^+_M (v_h; 0), J^+_M = M^-1 J^T (J M^-1
                 J^T)^-1 (dynamically consistent: the motion of least kinetic energy).
-        time_step_s: integration period (the loop's 1 ms).
     """
 
     enabled: bool = True
@@ -81,7 +80,6 @@ class NullSpaceConfig:
     max_hand_acceleration_m_s2: float = 2.0
     max_hand_angular_acceleration_rad_s2: float = 8.0
     first_term: str = "adjoint"
-    time_step_s: float = 0.001
 
 
 #: The readings of eq. (19)'s first term (NullSpaceConfig.first_term).
@@ -103,10 +101,9 @@ def validate_nullspace_config(config: NullSpaceConfig, prefix: str = "nullspace"
         "max_hand_angular_speed_rad_s",
         "max_hand_acceleration_m_s2",
         "max_hand_angular_acceleration_rad_s2",
-        "time_step_s",
     ):
         value = getattr(config, name)
-        if not (math.isfinite(value) and value >= 0) or (name == "time_step_s" and value <= 0):
+        if not (math.isfinite(value) and value >= 0):
             raise UserError(f"{prefix}.{name} must be a non-negative finite number, got {value!r}")
 
 
@@ -171,11 +168,11 @@ def _twist_scale(twist: np.ndarray, max_speed: float, max_angular_speed: float) 
 
 
 def limit_hand_velocity(
-    v_h: np.ndarray, v_h_last: np.ndarray, config: NullSpaceConfig
+    v_h: np.ndarray, v_h_last: np.ndarray, config: NullSpaceConfig, time_step_s: float
 ) -> tuple[np.ndarray, bool]:
     """(v_h (12) within the speed and per-step acceleration limits of config, starting from the
     last step's v_h_last, whether a limit acted). Per hand, [w; v] saturated by norm."""
-    dt = config.time_step_s
+    dt = time_step_s
     out = np.array(v_h, float)
     limited = False
     for k in range(2):
