@@ -1,16 +1,11 @@
 # The closed loop of experiment III, for analysis (teleop-drake analyze): the operator's
 # force is an input (operator: external), so the loop can be linearised and swept from
 # the operator port, the hand command and a push at the pelvis.
+base: experiment3
 name: analysis
 duration_s: 5.0
-keyframe: models/toro/paper_keyframe.yaml
 teleop:
-  enabled: true
   operator: external
-  haptics:
-    guidance_enabled: true
-  nullspace:
-    enabled: true
 # The plant advanced by a discrete (not unrestricted) update, so that one step of the
 # whole Diagram is one EvalUniquePeriodicDiscreteUpdate (teleop_drake.analysis.linearize).
 plant:

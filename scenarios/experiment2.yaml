@@ -1,20 +1,9 @@
 # Paper Sec. IV, experiment II: guidance and command scaling ON, null-space
 # balancer OFF. Paper: the user, feeling the cues, moved the left hand back and reached
 # 34.9 cm farther with the right hand than in I (87.6 cm); the robot stayed balanced.
+# The same loop, operator and run as experiment III: only the null-space switch differs.
+base: experiment3
 name: experiment2
-duration_s: 50.0
-# The run goes on past a loss of balance (the CoM leaving the polygon), so that what follows
-# it (a foot losing contact, a fall) is seen; a fall ends it.
-stop_on_lost_balance: false
-# The CoM starts over the centre of the support polygon (x = +2 cm), as in the paper.
-keyframe: models/toro/paper_keyframe.yaml
 teleop:
-  enabled: true
-  # The paper's user, the same model in all three experiments (teleop_drake.blocks.operator.
-  # HumanOperatorConfig): told to reach as far as possible along x with the hands; it reaches
-  # with both, and once it sees its right hand held it lets the left follow the cue it feels.
-  operator: human
-  haptics:
-    guidance_enabled: true
   nullspace:
     enabled: false

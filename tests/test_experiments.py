@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from teleop_drake.analysis.experiments import PAPER_RESULTS, run_experiments
-from teleop_drake.builders.scenario import load_scenario
+from teleop_drake.builders.scenario import load_scenario, scenario_to_dict
 from teleop_drake.common.errors import UserError
 
 
@@ -33,7 +33,8 @@ def test_experiment_files_differ_only_in_the_two_switches():
     for s in scenarios:
         s.name = "x"
         s.teleop.haptics.guidance_enabled = s.teleop.nullspace.enabled = False
-    assert scenarios[0] == scenarios[1] == scenarios[2]
+    as_data = [scenario_to_dict(s) for s in scenarios]
+    assert as_data[0] == as_data[1] == as_data[2]
     assert scenarios[0].teleop.operator == "human"
 
 

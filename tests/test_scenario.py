@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from teleop_drake.blocks.scripted_targets import minimum_jerk, scheduled_offset
-from teleop_drake.builders.scenario import Scenario, TargetMove, load_scenario, validate_scenario
+from teleop_drake.builders.scenario import (
+    Scenario,
+    TargetMove,
+    load_scenario,
+    scenario_to_dict,
+    validate_scenario,
+)
 from teleop_drake.common.errors import UserError
 from teleop_drake.maths.compliance import BalancerConfig
 from teleop_drake.robot.model import REPO_ROOT
@@ -28,7 +34,7 @@ def test_every_scenario_file_loads(path):
     by_name = load_scenario(path.stem)
     by_path = load_scenario(str(path))
     assert isinstance(by_name, Scenario)
-    assert by_name == by_path
+    assert scenario_to_dict(by_name) == scenario_to_dict(by_path)
     assert by_name.duration_s > 0
 
 
@@ -47,7 +53,7 @@ def test_balancer_section_is_read(tmp_path):
 
 def test_plant_section_is_read(tmp_path):
     """A `plant:` section sets the plant's fields."""
-    assert load_scenario(_write(tmp_path, "plant:\n  time_step_s: 0.002\n")).plant.time_step_s == 0.002
+    assert load_scenario(_write(tmp_path, "plant:\n  time_step: 0.002\n")).plant.time_step == 0.002
 
 
 def test_fields_override_defaults(tmp_path):
@@ -177,3 +183,62 @@ def test_validate_scenario_names_balancer_field():
     with pytest.raises(UserError, match="controller"):
         validate_scenario(Scenario(controller="pid"))
     validate_scenario(Scenario())
+
+
+def test_base_scenario_is_the_defaults(tmp_path):
+    """A file starting with ``base: experiment3`` is experiment III but for what it says; lists and
+    values it does not mention come from the base, and the base file is left alone."""
+    path = _write(
+        tmp_path, "base: experiment3\nname: mine\nduration_s: 7\nteleop:\n  nullspace:\n    enabled: false\n"
+    )
+    mine = load_scenario(path)
+    three = load_scenario("experiment3")
+    assert (mine.name, mine.duration_s, mine.teleop.nullspace.enabled) == ("mine", 7.0, False)
+    assert mine.teleop.operator == three.teleop.operator == "human"
+    assert mine.keyframe == three.keyframe and mine.teleop.haptics.guidance_enabled
+    mine.name, mine.duration_s, mine.teleop.nullspace.enabled = three.name, three.duration_s, True
+    assert scenario_to_dict(mine) == scenario_to_dict(three)
+
+
+def test_base_by_relative_path_and_cycles(tmp_path):
+    """A base may be a YAML file beside the scenario; bases that lead back to the file are refused
+    with the chain."""
+    (tmp_path / "first.yaml").write_text("base: second.yaml\nname: first\n")
+    (tmp_path / "second.yaml").write_text("base: first.yaml\nname: second\n")
+    with pytest.raises(UserError, match="cycle"):
+        load_scenario(str(tmp_path / "first.yaml"))
+    (tmp_path / "parent.yaml").write_text("duration_s: 3.0\n")
+    (tmp_path / "child.yaml").write_text("base: parent.yaml\nname: child\n")
+    child = load_scenario(str(tmp_path / "child.yaml"))
+    assert (child.name, child.duration_s) == ("child", 3.0)
+
+
+@pytest.mark.parametrize(
+    "text, line, field",
+    [
+        ("name: x\nduraton_s: 2\n", 2, "duraton_s"),
+        ("name: x\nteleop:\n  haptics:\n    max_force_N: strong\n", 4, "teleop.haptics.max_force_N"),
+        ("name: x\nbalancer:\n  f_min_N: [1, 2]\n", 3, "balancer.f_min_N"),
+        ("base: experiment3\nname: x\nteleop:\n  operatr: human\n", 4, "teleop.operatr"),
+    ],
+)
+def test_errors_name_the_file_the_line_and_the_field(tmp_path, text, line, field):
+    """An unknown or mistyped field is a UserError naming the file, the line and the field's path."""
+    path = _write(tmp_path, text)
+    with pytest.raises(UserError) as error:
+        load_scenario(path)
+    message = str(error.value)
+    assert path in message and f"line {line}" in message and field in message
+
+
+def test_yaml_syntax_error_names_the_line(tmp_path):
+    """A YAML syntax error names the file and its line."""
+    path = _write(tmp_path, "name: x\npushes: [1,\n")
+    with pytest.raises(UserError, match=r"s\.yaml:3: not valid YAML|\.yaml:\d+: not valid YAML"):
+        load_scenario(path)
+
+
+def test_numbers_as_users_write_them(tmp_path):
+    """1e1, 5e-1 and 1.0e2 are numbers (YAML 1.1 would read the first two as strings)."""
+    scenario = load_scenario(_write(tmp_path, "duration_s: 1e1\nbalancer:\n  f_min_N: 5e1\n"))
+    assert scenario.duration_s == 10.0 and scenario.balancer.f_min_N == 50.0

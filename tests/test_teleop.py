@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teleop_drake.builders.scenario import Scenario, load_scenario
+from teleop_drake.builders.scenario import Scenario, load_scenario, scenario_to_dict
 from teleop_drake.builders.teleop import build_teleop_diagram
 from teleop_drake.common.operator_log import save_operator_log
 from teleop_drake.maths.human_arm import ArmScriptSegment
@@ -186,11 +186,11 @@ def test_builders_leave_their_scenario_unchanged(tmp_path):
     scenario = load_scenario("stand")
     twin = copy.deepcopy(scenario)
     build_teleop_diagram(scenario)
-    assert scenario == twin and scenario.teleop.enabled is False
+    assert scenario_to_dict(scenario) == scenario_to_dict(twin) and scenario.teleop.enabled is False
     result = run_scenario(
         scenario,
         RunOptions(output_dir=str(tmp_path / "out"), realtime_rate=0.0, meshcat=False, duration_s=0.01),
         echo=False,
     )
-    assert scenario == twin
+    assert scenario_to_dict(scenario) == scenario_to_dict(twin)
     assert result.summary["duration_s"] == pytest.approx(0.01)

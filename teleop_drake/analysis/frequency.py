@@ -139,7 +139,7 @@ def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
     """Linearises the loop at each operating point, writes Bode plots of the three paths, the
     admittance's singular values, the sine sweeps and their figures, and frequency.json."""
     scenario = load_scenario(options.scenario)
-    dt = scenario.plant.time_step_s
+    dt = scenario.plant.time_step
     check_frequency_options(options, dt)
     output_dir = Path(options.output_dir)
     try:

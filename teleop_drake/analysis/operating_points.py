@@ -146,7 +146,7 @@ def standing_point(scenario: Scenario | str = "analysis", settle_s: float = 0.5)
     loop = make_analysis_loop(scenario, "standing")
     loop.simulator.AdvanceTo(settle_s)
     loop.equilibrium = check_equilibrium(
-        loop.diagram, loop.context, loop.systems.balancing.plant, time_step_s=loop.scenario.plant.time_step_s
+        loop.diagram, loop.context, loop.systems.balancing.plant, time_step_s=loop.scenario.plant.time_step
     )
     return loop
 
@@ -178,7 +178,7 @@ def reaching_point(
     master_context = master.GetMyContextFromRoot(loop.context)
     loop.simulator.AdvanceTo(0.3)
     start = np.array(positions_port.Eval(master_context))
-    dt = loop.scenario.plant.time_step_s
+    dt = loop.scenario.plant.time_step
     t0 = loop.context.get_time()
     chunk_steps = 5
     chunks = int(math.ceil((move_s + 0.5) / (chunk_steps * dt)))
@@ -212,7 +212,7 @@ def linearize_loop(loop: AnalysisLoop) -> tuple[DiscreteLinearModel, float]:
         outputs,
         state_eps=STATE_EPS,
         input_eps=INPUT_EPS,
-        time_step_s=loop.scenario.plant.time_step_s,
+        time_step_s=loop.scenario.plant.time_step,
     )
     return model, time.perf_counter() - start
 

@@ -135,7 +135,7 @@ def run_operator_port(loop: AnalysisLoop, intent: np.ndarray) -> dict:
     energy_port = diagram.GetOutputPort("observed_energy")
     rendered_port = systems.rendered_force
     rendered_context = rendered_port.get_system().GetMyContextFromRoot(context)
-    dt = loop.scenario.plant.time_step_s
+    dt = loop.scenario.plant.time_step
     steps = intent.shape[0]
     rows = {
         name: []
@@ -288,14 +288,14 @@ def check_passivity_options(options: PassivityOptions, time_step_s: float = 0.00
 def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
     """Runs the three checks of the module docstring and writes passivity.json and the figures."""
     base = load_scenario(options.scenario)
-    check_passivity_options(options, base.plant.time_step_s)
+    check_passivity_options(options, base.plant.time_step)
     say = print if echo else (lambda *a, **k: None)
     output_dir = Path(options.output_dir)
     try:
         output_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"output_dir {str(output_dir)!r}: cannot create it ({e.strerror})") from None
-    dt = base.plant.time_step_s
+    dt = base.plant.time_step
     steps = int(round(options.duration_s / dt))
     settle_s = round(options.settle_s / dt) * dt  # on a step boundary
     intents = {

@@ -86,7 +86,10 @@ class HugMaster(LeafSystem):
     """
 
     def __init__(
-        self, config: MasterConfig, initial_handle_poses: dict[str, RigidTransform], time_step_s: float = 0.001
+        self,
+        config: MasterConfig,
+        initial_handle_poses: dict[str, RigidTransform],
+        time_step_s: float = 0.001,
     ):
         super().__init__()
         validate_master_config(config)

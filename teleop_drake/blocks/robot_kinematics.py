@@ -145,7 +145,9 @@ def mass_matrix_gives_com_jacobian(plant: MultibodyPlant) -> bool:
         q[i] = rng.uniform(lo, hi) if hi > lo else q[i]
     plant.SetPositions(context, q)
     world = plant.world_frame()
-    J_Cm_v = plant.CalcJacobianCenterOfMassTranslationalVelocity(context, JacobianWrtVariable.kV, world, world)
+    J_Cm_v = plant.CalcJacobianCenterOfMassTranslationalVelocity(
+        context, JacobianWrtVariable.kV, world, world
+    )
     if np.abs(J_Cm_v[:, 3:6] - np.eye(3)).max() > 1e-9:
         raise ValueError("the CoM Jacobian's translational base block is not the identity")
     J_mm = plant.CalcMassMatrix(context)[3:6] / plant.CalcTotalMass(context)

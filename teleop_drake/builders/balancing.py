@@ -152,7 +152,7 @@ def add_balancing_systems(
                     "desired_right_hand_pose": poses0["right_hand"],
                     "desired_left_hand_pose": poses0["left_hand"],
                 },
-                time_step_s=scenario.plant.time_step_s,
+                time_step_s=plant.time_step(),
             ),
         )
         builder.Connect(kinematics.robot_kinematics_output, balancer.robot_kinematics_input)

@@ -29,6 +29,7 @@ from teleop_drake.blocks.stand_in_controller import (
     default_standing_gains,
     static_standing_torques,
 )
+from teleop_drake.common.errors import UserError
 from teleop_drake.robot.model import (
     DEFAULT_KEYFRAME,
     DEFAULT_URDF,
@@ -43,27 +44,25 @@ GROUND_STIFFNESS_N_PER_M = 1.0e6
 GROUND_FRICTION = 1.0
 
 
-@dataclass
-class PlantConfig:
-    """The simulated plant.
+def default_plant_config() -> MultibodyPlantConfig:
+    """The simulated plant, as Drake's MultibodyPlantConfig (a scenario's ``plant:`` holds one):
 
-    Fields:
-        time_step_s: discrete period of the plant and of every controller, s (1 ms: 1 kHz as TORO).
-        contact_model: Drake's contact model name ("point").
-        discrete_contact_approximation: "sap", "lagged" or "similar".
-        use_sampled_output_ports: Drake's default (true): the plant's state is advanced by a
-            periodic *unrestricted* update that also samples its output ports (contact results
-            are those of the last step). False: a periodic *discrete* update, outputs computed
-            from the current state; then one step of the whole Diagram is
-            ``EvalUniquePeriodicDiscreteUpdate``, which linearisation (teleop_drake.analysis.linearize)
-            needs. The two agree closely, not bit for bit (about 2e-6 m/s in the pelvis
-            velocity after 0.3 s of standing).
+    - time_step: the discrete period of the plant, and of every block (the builders pass it on),
+      0.001 s (1 kHz, as TORO);
+    - contact_model "point", discrete_contact_approximation "sap";
+    - use_sampled_output_ports: Drake's default (true): the plant's state is advanced by a
+      periodic *unrestricted* update that also samples its output ports (contact results are
+      those of the last step). False: a periodic *discrete* update, outputs computed from the
+      current state; then one step of the whole Diagram is ``EvalUniquePeriodicDiscreteUpdate``,
+      which linearisation (teleop_drake.analysis.linearize) needs. The two agree closely, not bit
+      for bit (about 2e-6 m/s in the pelvis velocity after 0.3 s of standing).
     """
-
-    time_step_s: float = 0.001
-    contact_model: str = "point"
-    discrete_contact_approximation: str = "sap"
-    use_sampled_output_ports: bool = True
+    return MultibodyPlantConfig(
+        time_step=0.001,
+        contact_model="point",
+        discrete_contact_approximation="sap",
+        use_sampled_output_ports=True,
+    )
 
 
 def add_ground(plant: MultibodyPlant) -> None:
@@ -91,17 +90,12 @@ def add_ground(plant: MultibodyPlant) -> None:
 
 
 def make_plant(
-    builder: DiagramBuilder, config: PlantConfig, urdf: Path | str
+    builder: DiagramBuilder, config: MultibodyPlantConfig, urdf: Path | str
 ) -> tuple[MultibodyPlant, SceneGraph]:
-    plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(
-            time_step=config.time_step_s,
-            contact_model=config.contact_model,
-            discrete_contact_approximation=config.discrete_contact_approximation,
-            use_sampled_output_ports=config.use_sampled_output_ports,
-        ),
-        builder,
-    )
+    """The robot and the ground in a MultibodyPlant (with its SceneGraph) made from ``config``."""
+    if not config.time_step > 0:
+        raise UserError(f"plant.time_step must be positive (a discrete plant), got {config.time_step!r}")
+    plant, scene_graph = AddMultibodyPlant(config, builder)
     add_toro(plant, urdf)
     add_ground(plant)
     plant.Finalize()
@@ -123,7 +117,7 @@ def add_standing_systems(
     builder: DiagramBuilder,
     *,
     controller: str = "stand_in",
-    plant_config: PlantConfig | None = None,
+    plant_config: MultibodyPlantConfig | None = None,
     urdf: Path | str = DEFAULT_URDF,
     keyframe: Keyframe | Path | str = DEFAULT_KEYFRAME,
     meshcat: Meshcat | None = None,
@@ -139,7 +133,7 @@ def add_standing_systems(
 
     The plant's default state is the keyframe, so a fresh context starts there.
     """
-    plant_config = plant_config or PlantConfig()
+    plant_config = plant_config or default_plant_config()
     if not isinstance(keyframe, Keyframe):
         keyframe = load_keyframe(keyframe)
     plant, scene_graph = make_plant(builder, plant_config, urdf)

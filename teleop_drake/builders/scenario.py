@@ -5,16 +5,16 @@ has a default, so a file need only say what differs; an unknown or mistyped
 field is an error that names it. Load with :func:`load_scenario`.
 """
 
-import dataclasses
 import math
-import typing
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-from pydrake.common.yaml import yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
 
-from teleop_drake.builders.plant import PlantConfig
+from teleop_drake.builders.plant import default_plant_config
 from teleop_drake.common.errors import UserError
 from teleop_drake.maths.compliance import BalancerConfig, validate_balancer_config
 from teleop_drake.maths.haptics import HapticConfig, validate_haptic_config
@@ -143,7 +143,8 @@ class Scenario:
         balancer: the balancer's gains and contact model.
         target_moves: scripted moves of the desired CoM and hand positions.
         pushes: external pushes.
-        plant: the simulated plant.
+        plant: the simulated plant, Drake's MultibodyPlantConfig (its field names: time_step, s,
+            contact_model, ...; teleop_drake.builders.plant.default_plant_config).
         model, keyframe: files (empty: the defaults in models/toro/).
         stop_on_fall: end the run when the robot falls.
         stop_on_lost_balance: end the run when the CoM's ground projection leaves the
@@ -158,7 +159,7 @@ class Scenario:
     balancer: BalancerConfig = field(default_factory=BalancerConfig)
     target_moves: list[TargetMove] = field(default_factory=list)
     pushes: list[PushConfig] = field(default_factory=list)
-    plant: PlantConfig = field(default_factory=PlantConfig)
+    plant: MultibodyPlantConfig = field(default_factory=default_plant_config)
     model: str = ""
     keyframe: str = ""
     stop_on_fall: bool = True
@@ -188,67 +189,138 @@ def resolve_scenario_path(name_or_path: str) -> Path:
     return candidate
 
 
-def _type_name(annotation) -> str:
-    origin = typing.get_origin(annotation)
-    if origin is list:
-        return f"a list of {_type_name(typing.get_args(annotation)[0])}"
-    if dataclasses.is_dataclass(annotation):
-        return f"a mapping ({annotation.__name__})"
-    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
-        annotation, str(annotation)
-    )
+#: A scenario file's optional first key: the scenario it starts from (a name or a YAML path, a
+#: path relative to the file), whose values are the defaults the file overrides.
+BASE_KEY = "base"
 
 
-def check_yaml_types(data, schema, path: str = "") -> None:
-    """Walks parsed YAML against a dataclass schema; raises UserError naming the first field that
-    is unknown or of the wrong type (with the expected type and the known fields)."""
-    if dataclasses.is_dataclass(schema):
-        if not isinstance(data, dict):
-            raise UserError(f"{path or 'the file'} must be {_type_name(schema)}, got {data!r}")
-        hints = typing.get_type_hints(schema)
-        for key, value in data.items():
-            where = f"{path}.{key}" if path else str(key)
-            if key not in hints:
-                raise UserError(f"unknown field {where!r} (known: {', '.join(hints)})")
-            check_yaml_types(value, hints[key], where)
-        return
-    origin = typing.get_origin(schema)
-    if origin is list:
-        if not isinstance(data, list):
-            raise UserError(f"field {path!r} must be {_type_name(schema)}, got {data!r}")
-        (item,) = typing.get_args(schema)
-        for i, value in enumerate(data):
-            check_yaml_types(value, item, f"{path}[{i}]")
-        return
-    if schema is float:
-        ok = isinstance(data, (int, float)) and not isinstance(data, bool)
-    elif schema is int:
-        ok = isinstance(data, int) and not isinstance(data, bool)
-    elif schema is bool:
-        ok = isinstance(data, bool)
-    elif schema is str:
-        ok = isinstance(data, str)
+def _yaml_nodes(text: str, path: Path):
+    """The file's YAML node tree (PyYAML's composer: marks with lines), or a UserError naming the
+    file and the line of a syntax error."""
+    try:
+        return yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        where = f":{mark.line + 1}" if mark is not None else ""
+        raise UserError(
+            f"scenario file {path}{where}: not valid YAML: {e.problem or _first_line(e)}"
+        ) from None
+
+
+def _find_key(node, key: str, prefix: str = ""):
+    """(dotted field path, 1-based line) of the first mapping key ``key`` in a node tree, or None."""
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            here = f"{prefix}.{k.value}" if prefix else str(k.value)
+            if k.value == key:
+                return here, k.start_mark.line + 1
+            found = _find_key(v, key, here)
+            if found:
+                return found
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            found = _find_key(item, key, f"{prefix}.{i}")
+            if found:
+                return found
+    return None
+
+
+def _find_value(node, value: str, prefix: str = ""):
+    """(dotted field path, 1-based line) of the first scalar value ``value`` in a node tree, or None."""
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            here = f"{prefix}.{k.value}" if prefix else str(k.value)
+            if isinstance(v, yaml.ScalarNode) and v.value == value:
+                return here, v.start_mark.line + 1
+            found = _find_value(v, value, here)
+            if found:
+                return found
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            here = f"{prefix}.{i}"
+            if isinstance(item, yaml.ScalarNode) and item.value == value:
+                return here, item.start_mark.line + 1
+            found = _find_value(item, value, here)
+            if found:
+                return found
+    return None
+
+
+def _locate(error: Exception, nodes) -> str:
+    """Where in the file a yaml_load_typed error is: ``line N, field a.b.c: ...``."""
+    text = _first_line(error)
+    found = None
+    unknown = re.search(r"The fields \[(.*?)\] were unknown", text)
+    if unknown:
+        names = [n.strip().strip("'\"") for n in unknown.group(1).split(",")]
+        found = _find_key(nodes, names[0])
+        if found:
+            return f"line {found[1]}: unknown field {found[0]!r}"
+    quoted = re.search(r"for '([^']+)'", text)
+    if quoted:
+        found = _find_key(nodes, quoted.group(1))
     else:
-        ok = True
-    if not ok:
-        raise UserError(f"field {path!r} must be {_type_name(schema)}, got {data!r}")
+        bad = re.search(r"could not convert string to \w+: '(.*)'", text)
+        if bad:
+            found = _find_value(nodes, bad.group(1))
+    if found:
+        return f"line {found[1]}, field {found[0]}: {text}"
+    return text
+
+
+def _read_scenario(path: Path, seen: tuple[Path, ...] = ()) -> Scenario:
+    """The scenario of a file, on top of its base's (BASE_KEY) or the defaults: Drake's
+    yaml_load_typed with the base as its defaults. Errors name the file, the line and the field."""
+    if path.resolve() in seen:
+        chain = " -> ".join(str(p) for p in (*seen, path.resolve()))
+        raise UserError(f"scenario file {path}: its bases make a cycle ({chain})")
+    text = path.read_text()
+    nodes = _yaml_nodes(text, path)
+    if nodes is not None and not isinstance(nodes, yaml.MappingNode):
+        raise UserError(
+            f"scenario file {path}: must be a mapping of fields, got {nodes.tag.rsplit(':', 1)[-1]}"
+        )
+    defaults = Scenario()
+    lines = text.splitlines(keepends=True)
+    if nodes is not None:
+        for key, value in nodes.value:
+            if key.value != BASE_KEY:
+                continue
+            if not isinstance(value, yaml.ScalarNode) or not value.value:
+                raise UserError(
+                    f"scenario file {path}:{key.start_mark.line + 1}: base must name a scenario or a file"
+                )
+            name = value.value
+            try:
+                base_path = (
+                    path.parent / name if name.endswith((".yaml", ".yml")) else resolve_scenario_path(name)
+                )
+            except UserError as e:
+                raise UserError(f"scenario file {path}:{key.start_mark.line + 1}: base: {e}") from None
+            if not base_path.is_file():
+                raise UserError(
+                    f"scenario file {path}:{key.start_mark.line + 1}: base file not found: {base_path}"
+                )
+            defaults = _read_scenario(base_path, (*seen, path.resolve()))
+            # The base line is the loader's, not the schema's: blanked, so that lines keep their numbers.
+            for line in range(key.start_mark.line, value.end_mark.line + 1):
+                lines[line] = "\n"
+    try:
+        return yaml_load_typed(schema=Scenario, data="".join(lines) or "{}", defaults=defaults)
+    except Exception as e:
+        raise UserError(f"scenario file {path}: {_locate(e, nodes)}") from None
+
+
+def scenario_to_dict(scenario: Scenario) -> dict:
+    """The scenario as plain data (its YAML form: what a file holding it would say)."""
+    return yaml.safe_load(yaml_dump_typed(scenario))
 
 
 def load_scenario(name_or_path: str) -> Scenario:
-    """Loads and validates a scenario; errors name the file and the field."""
+    """Loads and validates a scenario (a name in scenarios/ or a YAML file); a file may start from
+    another with ``base: NAME``. Errors name the file, the line and the field."""
     path = resolve_scenario_path(name_or_path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise UserError(f"scenario file {path}: not valid YAML: {_first_line(e)}") from None
-    try:
-        check_yaml_types(data if data is not None else {}, Scenario)
-    except UserError as e:
-        raise UserError(f"scenario file {path}: {e}") from None
-    try:
-        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
-    except Exception as e:
-        raise UserError(f"scenario file {path}: {_first_line(e)}") from None
+    scenario = _read_scenario(path)
     validate_scenario(scenario, source=str(path))
     return scenario
 
@@ -303,10 +375,10 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
         validate_haptic_config(teleop.haptics, prefix=f"{source}: teleop.haptics")
         validate_nullspace_config(teleop.nullspace, prefix=f"{source}: teleop.nullspace")
         validate_passivity_config(teleop.passivity, prefix=f"{source}: teleop.passivity")
-        if teleop.human.lag_time_constant_s < scenario.plant.time_step_s:
+        if teleop.human.lag_time_constant_s < scenario.plant.time_step:
             raise UserError(
-                f"{source}: teleop.human.lag_time_constant_s must be at least plant.time_step_s "
-                f"({scenario.plant.time_step_s!r} s), got {teleop.human.lag_time_constant_s!r}"
+                f"{source}: teleop.human.lag_time_constant_s must be at least plant.time_step "
+                f"({scenario.plant.time_step!r} s), got {teleop.human.lag_time_constant_s!r}"
             )
     for i, push in enumerate(scenario.pushes):
         if len(push.force_N) != 3 or not all(math.isfinite(v) for v in push.force_N):

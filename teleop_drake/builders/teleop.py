@@ -181,9 +181,7 @@ def add_teleop_systems(
                 meshcat = Meshcat()
             operator = MeshcatOperator(meshcat, handles0, config.interactive, dt)
         elif config.operator == "disturbance":
-            operator = ReplayOperator(
-                operator_disturbance_log(config.disturbance, scenario.duration_s, dt)
-            )
+            operator = ReplayOperator(operator_disturbance_log(config.disturbance, scenario.duration_s, dt))
         else:
             # As given if it exists, else relative to the repository (like the model and keyframe).
             operator = ReplayOperator(resolve_repo_path(config.replay_file))

@@ -39,8 +39,6 @@ Each limit reports whether it acted (the ``demand_limited`` flags), so a run can
 limited a demand.
 """
 
-from __future__ import annotations
-
 import dataclasses
 import math
 from dataclasses import dataclass

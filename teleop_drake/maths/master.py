@@ -173,7 +173,9 @@ def initial_master_state(poses: dict[str, RigidTransform]) -> np.ndarray:
     return state
 
 
-def master_step(state: np.ndarray, F_total: np.ndarray, config: MasterConfig, time_step_s: float) -> np.ndarray:
+def master_step(
+    state: np.ndarray, F_total: np.ndarray, config: MasterConfig, time_step_s: float
+) -> np.ndarray:
     """One step of eq. (8): the 26-vector state after time_step_s (s) under the wrenches F_total.
 
     state: per arm [p (3, m), quaternion wxyz (4), w (3, rad/s), v (3, m/s)], right then left.

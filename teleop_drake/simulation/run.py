@@ -16,7 +16,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from teleop_drake.blocks.contact_force_monitor import ContactForceMonitor
 from teleop_drake.builders.balancing import add_balancing_systems
-from teleop_drake.builders.scenario import Scenario, validate_scenario
+from teleop_drake.builders.scenario import Scenario, scenario_to_dict, validate_scenario
 from teleop_drake.common.errors import UserError
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.maths.wrench_distribution import constraint_violation
@@ -425,7 +425,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
 
         if teleop.operator is not None:
             # operator_log.npz at every step, whatever log_period_s: replaying it is then exact.
-            step = scenario.plant.time_step_s
+            step = scenario.plant.time_step
             operator_loggers = {
                 "operator_force": LogVectorOutput(
                     teleop.operator.GetOutputPort("operator_force"), builder, step
@@ -577,7 +577,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             f"demand limited: a desired pose the robot could not meet was limited "
             f"({100 * summary['demand_limited_fraction']:.0f} % of the run)",
         )
-    summary["scenario_config"] = asdict(scenario)
+    summary["scenario_config"] = scenario_to_dict(scenario)
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     (output_dir / "run.log").write_text("\n".join(events.lines) + "\n")
     if systems.visualizer is not None:
