@@ -379,3 +379,77 @@ def test_hand_share_limit_falls_to_zero_at_the_edge():
     assert hand_share_limit(np.array([0.02, 0.0]), polygon, 0.02) == 1.0
     assert hand_share_limit(np.array([0.06, 0.0]), polygon, 0.02) == pytest.approx(0.5)
     assert hand_share_limit(np.array([0.08, 0.0]), polygon, 0.02) == 0.0
+
+
+# ----------------------------------------------------------------------------- the fast path
+
+
+def _random_robot(rng: np.random.Generator) -> dict:
+    """The plant at a random posture near the keyframe (every joint within 0.3 rad of it, the
+    pelvis turned and shifted a little) with random velocities, and its kinematics."""
+    robot = _robot_at(0.0)
+    plant = robot["plant"]
+    context = plant.CreateDefaultContext()
+    set_keyframe(plant, context, load_keyframe())
+    q = plant.GetPositions(context)
+    lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    q[7:] = np.clip(q[7:] + rng.uniform(-0.3, 0.3, len(q) - 7), lower[7:], upper[7:])
+    plant.SetPositions(context, q)
+    pelvis = plant.GetBodyByName("pelvis")
+    turn = RotationMatrix(RollPitchYaw(*rng.uniform(-0.2, 0.2, 3)))
+    X_WP = plant.EvalBodyPoseInWorld(context, pelvis)
+    plant.SetFreeBodyPose(context, pelvis, RigidTransform(turn @ X_WP.rotation(), X_WP.translation()))
+    plant.SetVelocities(context, rng.normal(scale=0.3, size=plant.num_velocities()))
+    return {**robot, "kin": compute_robot_kinematics(plant, context)}
+
+
+def test_fast_path_equals_the_reference_composition():
+    """On 20 random states (postures, velocities, desired poses off the current ones, hands' share
+    caps), the executed law (BalancerLaw.command, on floats and stacks) gives the same torques,
+    foot wrenches, hand wrenches and residual as reference_balancer_command, the composition of
+    compliance_wrench, foot_wrench_map, the QP and null_space_direction: to 1e-9 of their size."""
+    from teleop_drake.maths.compliance import BalancerLaw, reference_balancer_command
+
+    rng = np.random.default_rng(12)
+    config = BalancerConfig()
+    arm_joints = rng.random(25) < 0.5
+    for _ in range(20):
+        robot = _random_robot(rng)
+        kin = robot["kin"]
+        desired = {}
+        for name, X in (("com", kin.X_WC), *((h, kin.end_effectors[h].X_WE) for h in HANDS)):
+            turn = RotationMatrix(RollPitchYaw(*rng.uniform(-0.3, 0.3, 3)))
+            desired[name] = RigidTransform(turn @ X.rotation(), X.translation() + rng.uniform(-0.05, 0.05, 3))
+        q_posture = kin.q[7:] + rng.uniform(-0.2, 0.2, 25)
+        share = float(rng.choice([1.0, 0.5, 0.0]))
+        poses = (desired["com"], desired["right_hand"], desired["left_hand"])
+        qp = _make_qp(config)
+        fast = BalancerLaw(config, robot["limits"], robot["v_idx"], arm_joints).command(
+            kin, poses, [X.GetAsMatrix4().tolist() for X in poses], qp, q_posture, share
+        )
+        reference = reference_balancer_command(
+            kin,
+            desired["com"],
+            {h: desired[h] for h in HANDS},
+            config,
+            qp,
+            q_posture,
+            robot["limits"],
+            robot["v_idx"],
+            arm_joints,
+            share,
+        )
+        for field in (
+            "joint_torques_unclipped",
+            "joint_torques",
+            "F_c",
+            "W_hands",
+            "F_feet_S",
+            "F_feet_W",
+            "residual",
+        ):
+            a, b = getattr(fast, field), getattr(reference, field)
+            scale = max(1.0, float(np.abs(b).max()))
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field)
+        assert fast.saturated == reference.saturated
+        assert fast.hand_wrench_scale == pytest.approx(reference.hand_wrench_scale, abs=1e-12)

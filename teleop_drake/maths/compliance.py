@@ -39,8 +39,8 @@ from teleop_drake.maths.wrench_distribution import (
     ROLL_MOMENT_WEIGHT,
     CopRectangle,
     WrenchDistributionQP,
-    foot_wrench_map,  # noqa: F401 (re-exported: the law writes A = [A_r, A_l] out itself)
-    gravity_compensation_wrench,  # noqa: F401 (re-exported)
+    foot_wrench_map,
+    gravity_compensation_wrench,
 )
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
@@ -268,6 +268,88 @@ def compute_balancer_command(
     desired = (X_WCd, X_WHd["right_hand"], X_WHd["left_hand"])
     return BalancerLaw(config, torque_limits, actuator_v_indices, arm_joints).command(
         kin, desired, [X.GetAsMatrix4().tolist() for X in desired], qp, np.asarray(q_posture, float)
+    )
+
+
+def reference_balancer_command(
+    kin: KinematicsResults,
+    X_WCd: RigidTransform,
+    X_WHd: dict[str, RigidTransform],
+    config: BalancerConfig,
+    qp: WrenchDistributionQP,
+    q_posture: np.ndarray,
+    torque_limits: np.ndarray,
+    actuator_v_indices: np.ndarray,
+    arm_joints: np.ndarray | None = None,
+    hand_share_max: float = 1.0,
+) -> BalancerCommand:
+    """The balancer's law, eq. (5)-(7), written as the composition of its reference functions
+    (compliance_wrench, foot_wrench_map, the QP, null_space_direction): the readable form of
+    BalancerLaw.command, which computes the same (a test holds them equal to 1e-9 on random
+    states) on Python floats and whole stacks, for speed."""
+    hand_gains = (
+        np.asarray(config.hand_rotational_stiffness_N_m_per_rad, float),
+        np.asarray(config.hand_rotational_damping_N_m_s_per_rad, float),
+        np.asarray(config.hand_stiffness_N_per_m, float),
+        np.asarray(config.hand_damping_N_s_per_m, float),
+    )
+    F_c = compliance_wrench(
+        X_WCd,
+        kin.X_WC,
+        kin.V_WC,
+        np.asarray(config.com_rotational_stiffness_N_m_per_rad, float),
+        np.asarray(config.com_rotational_damping_N_m_s_per_rad, float),
+        np.asarray(config.com_stiffness_N_per_m, float),
+        np.asarray(config.com_damping_N_s_per_m, float),
+    )
+    ees = kin.end_effectors
+    W_hands = [compliance_wrench(X_WHd[h], ees[h].X_WE, ees[h].V_WE, *hand_gains) for h in HANDS]
+    weight_N = kin.mass_kg * GRAVITY_M_S2
+    b = gravity_compensation_wrench(kin.mass_kg, GRAVITY_M_S2) + F_c
+    h = sum(
+        foot_wrench_map(np.eye(3), ees[name].X_WE.translation() - kin.p_WCm) @ W
+        for name, W in zip(HANDS, W_hands, strict=True)
+    )
+    R_WS = [ees[f].X_WE.rotation().matrix() for f in FEET]
+    A = np.hstack(
+        [foot_wrench_map(R, ees[f].X_WE.translation() - kin.p_WCm) for f, R in zip(FEET, R_WS, strict=True)]
+    )
+    solution = qp.solve(A, b, qp.default_wrenches(weight_N), h, hand_share_max)
+    F_W = np.concatenate(
+        [
+            np.concatenate([R @ solution.F_S[6 * k : 6 * k + 3], R @ solution.F_S[6 * k + 3 : 6 * k + 6]])
+            for k, R in enumerate(R_WS)
+        ]
+    )
+    scale = solution.hand_wrench_scale
+    # Eq. (7): tau = -Jbar_bal^T F_bal + Jbar_int^T s W_int + N N^T tau_posture.
+    J_nu = np.concatenate([ees[name].J_nu for name in FEET + HANDS])
+    w = np.concatenate([-F_W, scale * W_hands[0], scale * W_hands[1]])
+    Jbar = J_nu[:, 6:]
+    tau_v = Jbar.T @ w
+    q_joints, v_joints = kin.q[7:], kin.v[6:]
+    tau_posture = config.posture_stiffness_N_m_per_rad * (np.asarray(q_posture, float) - q_joints)
+    tau_posture -= config.posture_damping_N_m_s_per_rad * v_joints
+    N = null_space_direction(Jbar)
+    tau_v += N @ (N.T @ tau_posture)
+    joint_index = np.asarray(actuator_v_indices) - 6
+    mask = np.zeros(len(joint_index), bool) if arm_joints is None else np.asarray(arm_joints, bool)
+    u = tau_v[joint_index] - config.arm_joint_damping_N_m_s_per_rad * mask * v_joints[joint_index]
+    limits = np.asarray(torque_limits, float)
+    clipped = np.minimum(np.maximum(u, -limits), limits)
+    return BalancerCommand(
+        joint_torques=clipped,
+        joint_torques_unclipped=u,
+        saturated=int(np.sum(np.abs(u) >= limits)),
+        F_c=F_c,
+        W_hands=scale * np.concatenate(W_hands),
+        F_feet_S=solution.F_S,
+        F_feet_W=F_W,
+        residual=solution.residual,
+        qp_status=solution.status,
+        qp_iterations=solution.iterations,
+        qp_solve_us=solution.solve_us,
+        hand_wrench_scale=scale,
     )
 
 
