@@ -4,7 +4,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.common.eigen_geometry import AngleAxis, Quaternion
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
@@ -20,8 +21,6 @@ from teleop_drake.maths.master import (
     handle_twists,
     initial_master_state,
     master_step,
-    quaternion_exp,
-    quaternion_multiply,
     validate_master_config,
 )
 
@@ -143,8 +142,10 @@ def test_quaternions_stay_unit_and_follow_exact_exponential():
     w = np.array([0.3, -1.2, 2.0])
     state0[7:10] = w
     state = run_steps(state0, np.zeros(12), free, 1500)
-    expected = quaternion_multiply(quaternion_exp(1.5 * w), state0[3:7])
-    np.testing.assert_allclose(state[3:7], expected, atol=1e-9)
+    # A free spin turns the handle by exp(1.5 s [w]x), whatever the step (Drake's AngleAxis).
+    R0 = RotationMatrix(Quaternion(state0[3:7]))
+    expected = RotationMatrix(AngleAxis(1.5 * np.linalg.norm(w), w / np.linalg.norm(w))) @ R0
+    np.testing.assert_allclose(RotationMatrix(Quaternion(state[3:7])).matrix(), expected.matrix(), atol=1e-9)
 
 
 def test_clutched_arm_is_not_coupled_but_moves():

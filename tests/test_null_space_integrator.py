@@ -18,11 +18,11 @@ from teleop_drake.maths.null_space import (
     blocked_null_space_fraction,
     com_velocity_command,
     first_term_com_velocity,
-    integrate_pose,
     null_space_motion,
     stacked_task_jacobian,
     validate_nullspace_config,
 )
+from teleop_drake.maths.rotations import integrate_pose
 from teleop_drake.robot.kinematics import compute_robot_kinematics
 from teleop_drake.robot.model import add_toro, load_keyframe, set_keyframe
 

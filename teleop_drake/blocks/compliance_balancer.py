@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex, ValueProducer
 
@@ -21,6 +21,7 @@ from teleop_drake.maths.compliance import (
     make_wrench_qp,
     validate_balancer_config,
 )
+from teleop_drake.maths.rotations import pose_to_vector, vector_to_pose
 from teleop_drake.maths.wrench_distribution import (
     CopRectangle,
     foot_wrench_map,  # noqa: F401 (re-exported: the law writes A = [A_r, A_l] out itself)
@@ -28,14 +29,6 @@ from teleop_drake.maths.wrench_distribution import (
 )
 from teleop_drake.robot.kinematics import HANDS, KinematicsResults
 from teleop_drake.robot.model import actuated_joint_indices
-
-
-def _pose_to_vector(X: RigidTransform) -> np.ndarray:
-    return np.concatenate([X.translation(), X.rotation().matrix().ravel()])
-
-
-def _vector_to_pose(x: np.ndarray) -> RigidTransform:
-    return RigidTransform(RotationMatrix(x[3:12].reshape(3, 3)), x[:3])
 
 
 def _pose_is_valid(X: RigidTransform) -> bool:
@@ -98,7 +91,7 @@ class ComplianceBalancer(LeafSystem):
     within reach) before it is tracked; with keep_com_in_polygon the hands' share of the feet's
     support also falls to 0 as the CoM nears an edge.
 
-    State (discrete, 1 ms period): the last valid desired poses (3 x 12: p and R).
+    State (discrete, 1 ms period): the last valid desired poses (3 x 7: p and quaternion wxyz).
     Parameters: q_posture (25, rad, plant velocity order of the joints).
     """
 
@@ -155,7 +148,7 @@ class ComplianceBalancer(LeafSystem):
                 "left_hand": initial_desired_poses["desired_left_hand_pose"],
             }
         )
-        initial = np.concatenate([_pose_to_vector(initial_desired_poses[name]) for name in POSE_INPUTS])
+        initial = np.concatenate([pose_to_vector(initial_desired_poses[name]) for name in POSE_INPUTS])
         self._held_poses = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(time_step_s, 0.0, self._update_held_poses)
         # The desired poses in use (validated once per step: the command and the held-pose
@@ -239,7 +232,7 @@ class ComplianceBalancer(LeafSystem):
         then limited (teleop_drake.maths.command_limits).
 
         Value: (poses, their 4 x 4 matrices as nested lists, the invalid flags (3), the held-pose
-        vector (36) for the next state, the limited flags (3)); the command and the held-pose
+        vector (21) for the next state, the limited flags (3)); the command and the held-pose
         update both read it.
         """
         poses, invalid = [], _ALL_VALID
@@ -252,7 +245,7 @@ class ComplianceBalancer(LeafSystem):
                 if held is None:
                     held = context.get_discrete_state(self._held_poses).get_value()
                     invalid = np.zeros(3)
-                X = _vector_to_pose(held[12 * i : 12 * i + 12])
+                X = vector_to_pose(held[7 * i : 7 * i + 7])
                 invalid[i] = 1.0
             poses.append(X)
         kin = self.robot_kinematics_input.Eval(context)
@@ -270,13 +263,9 @@ class ComplianceBalancer(LeafSystem):
             self._config.limits,
         )
         poses = [com, hands["right_hand"], hands["left_hand"]]
-        matrices, held_flat = [], []
-        for X in poses:
-            M = X.GetAsMatrix4().tolist()
-            matrices.append(M)
-            # _pose_to_vector: p, then R row by row.
-            held_flat += (M[0][3], M[1][3], M[2][3], *M[0][:3], *M[1][:3], *M[2][:3])
-        value.set_value((poses, matrices, invalid, np.fromiter(held_flat, float, 36), limited))
+        matrices = [X.GetAsMatrix4().tolist() for X in poses]
+        held_next = np.concatenate([pose_to_vector(X) for X in poses])
+        value.set_value((poses, matrices, invalid, held_next, limited))
 
     def _calc_command(self, context, value):
         poses, matrices, _, _, _ = self._poses_cache.Eval(context)
@@ -299,6 +288,6 @@ class ComplianceBalancer(LeafSystem):
 
 
 #: The desired positions' entries of the held-pose vector (3 x (p, R)).
-_POSITION_INDICES = np.array([0, 1, 2, 12, 13, 14, 24, 25, 26])
+_POSITION_INDICES = np.array([0, 1, 2, 7, 8, 9, 14, 15, 16])
 _ALL_VALID = np.zeros(3)
 _ALL_VALID.flags.writeable = False

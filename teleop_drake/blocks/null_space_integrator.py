@@ -1,9 +1,8 @@
 """NullSpaceIntegrator: integrates the hand commands and the CoM law of eq. (19) into the balancer's desired poses (the maths in teleop_drake.maths.null_space)."""
 
 import numpy as np
-from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from teleop_drake.common.validation import require_positive
@@ -17,20 +16,11 @@ from teleop_drake.maths.null_space import (
     NullSpaceConfig,
     blocked_null_space_fraction,
     com_velocity_command,
-    integrate_pose,
     limit_hand_velocity,
     validate_nullspace_config,
 )
+from teleop_drake.maths.rotations import integrate_pose, pose_to_vector, vector_to_pose
 from teleop_drake.robot.kinematics import HANDS, KinematicsResults
-
-
-def _pose_vector(X: RigidTransform) -> np.ndarray:
-    return np.concatenate([X.translation(), X.rotation().ToQuaternion().wxyz()])
-
-
-def _pose(x: np.ndarray) -> RigidTransform:
-    return RigidTransform(RotationMatrix(Quaternion(x[3:7] / np.linalg.norm(x[3:7]))), x[:3])
-
 
 POSES = ("com", "right_hand", "left_hand")
 
@@ -98,7 +88,7 @@ class NullSpaceIntegrator(LeafSystem):
         self.desired_state_velocity_input = self.DeclareVectorInputPort("desired_state_velocity", 31)
         # One group: the poses (21), the last limited hand command (12), the limit flags (4).
         self._poses = self.DeclareDiscreteState(
-            np.concatenate([*(_pose_vector(initial_poses[n]) for n in POSES), np.zeros(12 + 4)])
+            np.concatenate([*(pose_to_vector(initial_poses[n]) for n in POSES), np.zeros(12 + 4)])
         )
         self.support_polygon_input = self.DeclareAbstractInputPort(
             "support_polygon_W", AbstractValue.Make(np.zeros((0, 2)))
@@ -136,7 +126,7 @@ class NullSpaceIntegrator(LeafSystem):
                 f"desired_{name}_pose",
                 alloc=lambda: AbstractValue.Make(RigidTransform()),
                 calc=lambda context, out, i=i: out.set_value(
-                    _pose(context.get_discrete_state(self._poses).get_value()[7 * i : 7 * i + 7])
+                    vector_to_pose(context.get_discrete_state(self._poses).get_value()[7 * i : 7 * i + 7])
                 ),
                 prerequisites_of_calc=state,
             )
@@ -206,8 +196,8 @@ class NullSpaceIntegrator(LeafSystem):
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
         com, hands, pose_limited = limit_desired_poses(
-            _pose(x[0:7]),
-            {"right_hand": _pose(x[7:14]), "left_hand": _pose(x[14:21])},
+            vector_to_pose(x[0:7]),
+            {"right_hand": vector_to_pose(x[7:14]), "left_hand": vector_to_pose(x[14:21])},
             kin.X_WC,
             kin.p_WCm,
             {name: kin.end_effectors[name].X_WE for name in HANDS},
@@ -225,7 +215,7 @@ class NullSpaceIntegrator(LeafSystem):
                 _, q = integrate_pose(com_start[0:3], com_start[3:7], turn, dt)
                 com = RigidTransform(
                     limit_rotation(
-                        _pose(np.concatenate([com.translation(), q])).rotation(),
+                        vector_to_pose(np.concatenate([com.translation(), q])).rotation(),
                         self._X_C0["com"].rotation(),
                         self._limits.max_com_tilt_rad,
                     )[0],
@@ -233,7 +223,7 @@ class NullSpaceIntegrator(LeafSystem):
                 )
         for i, X in enumerate((com, hands["right_hand"], hands["left_hand"])):
             if pose_limited[i]:
-                x[7 * i : 7 * i + 7] = _pose_vector(X)
+                x[7 * i : 7 * i + 7] = pose_to_vector(X)
         x[21:33] = v_h
         x[33:37] = [*pose_limited, float(hands_limited)]
         discrete_state.get_mutable_vector(self._poses).SetFromVector(x)

@@ -10,6 +10,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from teleop_drake.maths.polygon import FootContact, support_polygon
+from teleop_drake.maths.rotations import yaw_of
 from teleop_drake.maths.wrench_distribution import CopRectangle
 from teleop_drake.robot.kinematics import FEET, KinematicsResults
 
@@ -25,13 +26,12 @@ def foot_contacts_from_kinematics(kin: KinematicsResults, cops: list[CopRectangl
     feet = []
     for name, cop in zip(FEET, cops, strict=True):
         X_WS = kin.end_effectors[name].X_WE
-        R = X_WS.rotation().matrix()
         p = X_WS.translation()
         feet.append(
             FootContact(
                 x_m=float(p[0]),
                 y_m=float(p[1]),
-                yaw_rad=math.atan2(R[1, 0], R[0, 0]),
+                yaw_rad=yaw_of(X_WS.rotation()),
                 cop_x_min_m=cop.x_min_m,
                 cop_x_max_m=cop.x_max_m,
                 cop_y_min_m=cop.y_min_m,

@@ -4,7 +4,6 @@ scripted targets and pushes, and Meshcat (robot, support polygon, CoM)."""
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from teleop_drake.builders.scenario import Scenario, StanceConfig
 from teleop_drake.common.errors import UserError
 from teleop_drake.maths.command_limits import CommandLimitsConfig, effective_limits
 from teleop_drake.maths.compliance import GRAVITY_M_S2
+from teleop_drake.maths.rotations import yaw_of
 from teleop_drake.maths.wrench_distribution import CopRectangle
 from teleop_drake.robot.kinematics import FEET, KinematicsResults, compute_robot_kinematics
 from teleop_drake.robot.model import DEFAULT_KEYFRAME, DEFAULT_URDF, REPO_ROOT, Keyframe
@@ -72,8 +72,7 @@ def check_stance_matches(kin: KinematicsResults, stance: StanceConfig) -> None:
     for name, side in zip(FEET, ("right_foot", "left_foot"), strict=True):
         foot = getattr(stance, side)
         X = kin.end_effectors[name].X_WE
-        p, R = X.translation(), X.rotation().matrix()
-        yaw = math.atan2(R[1, 0], R[0, 0])
+        p, yaw = X.translation(), yaw_of(X.rotation())
         for field_name, want, have in (
             ("x_m", foot.x_m, p[0]),
             ("y_m", foot.y_m, p[1]),

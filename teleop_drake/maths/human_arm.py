@@ -9,7 +9,8 @@ import numpy as np
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import is_number
-from teleop_drake.maths.master import ARMS, rotation_error_quaternion
+from teleop_drake.maths.master import ARMS
+from teleop_drake.maths.rotations import rotation_error_quaternion
 
 TIME_EPSILON_S = 1e-9
 

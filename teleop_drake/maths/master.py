@@ -34,6 +34,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.maths.rotations import turn_quaternion
 
 ARMS = ("right", "left")
 
@@ -121,47 +122,6 @@ def validate_master_config(config: MasterConfig, prefix: str = "master") -> None
         raise UserError(f"{prefix}.on_operator_fault must be hold or stop, got {config.on_operator_fault!r}")
 
 
-def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The Hamilton product a b of two quaternions wxyz."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
-
-
-def quaternion_exp(rotation_vector: np.ndarray) -> np.ndarray:
-    """The unit quaternion wxyz of the rotation by the rotation vector (rad): exp(r / 2)."""
-    angle = float(np.linalg.norm(rotation_vector))
-    if angle < 1e-12:
-        return np.concatenate([[1.0], 0.5 * np.asarray(rotation_vector, float)])
-    return np.concatenate(
-        [[math.cos(angle / 2)], math.sin(angle / 2) / angle * np.asarray(rotation_vector, float)]
-    )
-
-
-def quaternion_log(q: np.ndarray) -> np.ndarray:
-    """The rotation vector (rad, angle in [0, pi]) of the unit quaternion q wxyz."""
-    q = np.asarray(q, float)
-    if q[0] < 0:
-        q = -q
-    s = float(np.linalg.norm(q[1:]))
-    if s < 1e-12:
-        return 2.0 * q[1:]
-    return 2.0 * math.atan2(s, q[0]) / s * q[1:]
-
-
-def rotation_error_quaternion(q_goal: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """The rotation vector (rad, world) that turns orientation q into q_goal: log(q_goal q^-1)."""
-    q_inv = np.array([q[0], -q[1], -q[2], -q[3]])
-    return quaternion_log(quaternion_multiply(q_goal, q_inv))
-
-
 def initial_master_state(poses: dict[str, RigidTransform]) -> np.ndarray:
     """The 26-vector of handles at rest at ``poses`` {"right": X_WR, "left": X_WL}."""
     state = np.zeros(STATE_SIZE)
@@ -193,9 +153,8 @@ def master_step(
         tau, f = F_total[6 * k : 6 * k + 3], F_total[6 * k + 3 : 6 * k + 6]
         w_next = (inertia / dt * w + tau) / (inertia / dt + b_r)
         v_next = (m / dt * v + f) / (m / dt + b)
-        q_next = quaternion_multiply(quaternion_exp(dt * w_next), q)
         out[i : i + 3] = p + dt * v_next
-        out[i + 3 : i + 7] = q_next / np.linalg.norm(q_next)
+        out[i + 3 : i + 7] = turn_quaternion(q, dt * w_next)
         out[i + 7 : i + 10] = w_next
         out[i + 10 : i + 13] = v_next
     return out

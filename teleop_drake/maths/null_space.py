@@ -214,19 +214,3 @@ def null_space_motion(kin: KinematicsResults, nu_des: np.ndarray) -> np.ndarray:
     """(I - J^+ J) nu_des (31,): the state motion that moves neither hands nor feet."""
     J = stacked_task_jacobian(kin)
     return nu_des - J.T @ np.linalg.solve(J @ J.T, J @ nu_des)
-
-
-def integrate_pose(p: np.ndarray, quat_wxyz: np.ndarray, twist: np.ndarray, dt: float):
-    """One step of p' = p + dt v, R' = exp(dt [w]x) R (world-frame w), as (p', quaternion')."""
-    p_next = p + dt * twist[3:]
-    w = twist[:3]
-    angle = np.linalg.norm(w) * dt
-    if angle < 1e-12:
-        return p_next, quat_wxyz
-    axis = w / np.linalg.norm(w)
-    half = 0.5 * angle
-    dq = np.array([math.cos(half), *(math.sin(half) * axis)])
-    a0, a = dq[0], dq[1:]
-    b0, b = quat_wxyz[0], quat_wxyz[1:]
-    q = np.array([a0 * b0 - a @ b, *(a0 * b + b0 * a + np.cross(a, b))])
-    return p_next, q / np.linalg.norm(q)
