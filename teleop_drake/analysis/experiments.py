@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from teleop_drake.maths.haptics import HapticConfig
 
+from teleop_drake.common.files import prepare_output_dir
+
 EXPERIMENTS = ("experiment1", "experiment2", "experiment3")
 
 #: The paper's results (Sec. IV): hand reach along x (m), whether balance was lost.
@@ -149,7 +151,6 @@ def compare_first_terms(
     into output_dir/<first_term>/<experiment>/, and writes output_dir/first_terms.md: each one's
     figures beside the paper's claims."""
     from teleop_drake.maths.null_space import FIRST_TERMS
-    from teleop_drake.simulation.run import prepare_output_dir
 
     output_dir = prepare_output_dir(output_dir)
     cases = [(term, name) for term in FIRST_TERMS for name in EXPERIMENTS]
@@ -188,7 +189,6 @@ def run_experiments(
 
     jobs: how many run at once, each in its own process (> 1: no progress bars)."""
     from teleop_drake.builders.scenario import load_scenario
-    from teleop_drake.simulation.run import prepare_output_dir
 
     for name in EXPERIMENTS:
         load_scenario(name)  # all validated before anything is written

@@ -27,7 +27,6 @@ import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -54,6 +53,7 @@ from teleop_drake.analysis.operating_points import (
 from teleop_drake.analysis.sine_sweeps import sweep_point
 from teleop_drake.builders.scenario import load_scenario
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.files import prepare_output_dir
 
 # ----------------------------------------------------------------------------------------------
 # Pure functions.
@@ -141,11 +141,7 @@ def analyze_frequency(options: FrequencyOptions, *, echo: bool = True) -> dict:
     scenario = load_scenario(options.scenario)
     dt = scenario.plant.time_step
     check_frequency_options(options, dt)
-    output_dir = Path(options.output_dir)
-    try:
-        output_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UserError(f"output_dir {str(output_dir)!r}: cannot create it ({e.strerror})") from None
+    output_dir = prepare_output_dir(options.output_dir, "output_dir")
     say = print if echo else (lambda *a, **k: None)
     summary: dict = {"scenario": options.scenario, "operating_points": {}}
     frequencies = frequency_grid(options.min_frequency_hz, options.max_frequency_hz, options.points, dt)

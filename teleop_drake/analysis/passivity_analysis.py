@@ -42,6 +42,7 @@ from teleop_drake.analysis.operating_points import AnalysisLoop, make_analysis_l
 from teleop_drake.builders.scenario import Scenario, load_scenario
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.figures import default_colors, new_figure
+from teleop_drake.common.files import prepare_output_dir
 from teleop_drake.maths.master import MasterConfig
 from teleop_drake.maths.operator_disturbance import band_limited_force
 from teleop_drake.maths.passivity import energy_audit
@@ -290,11 +291,7 @@ def analyze_passivity(options: PassivityOptions, *, echo: bool = True) -> dict:
     base = load_scenario(options.scenario)
     check_passivity_options(options, base.plant.time_step)
     say = print if echo else (lambda *a, **k: None)
-    output_dir = Path(options.output_dir)
-    try:
-        output_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UserError(f"output_dir {str(output_dir)!r}: cannot create it ({e.strerror})") from None
+    output_dir = prepare_output_dir(options.output_dir, "output_dir")
     dt = base.plant.time_step
     steps = int(round(options.duration_s / dt))
     settle_s = round(options.settle_s / dt) * dt  # on a step boundary

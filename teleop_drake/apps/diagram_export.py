@@ -16,6 +16,7 @@ from pathlib import Path
 
 from teleop_drake.builders.scenario import load_scenario
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.files import prepare_output_dir
 from teleop_drake.robot.model import REPO_ROOT
 
 DIAGRAM_DIR = REPO_ROOT / "diagrams"
@@ -77,11 +78,7 @@ def build_graphviz() -> dict[str, str]:
 
 def export_diagrams(out_dir: Path | str = DIAGRAM_DIR, *, svg: bool = True) -> list[Path]:
     """Writes <stem>.dot (and <stem>.svg with Graphviz's dot) for every diagram; returns the paths."""
-    out_dir = Path(out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UserError(f"output folder cannot be written: {out_dir} ({e.strerror or e})") from None
+    out_dir = prepare_output_dir(out_dir)
     dot = shutil.which("dot")
     if svg and dot is None:
         raise UserError("Graphviz's dot is not installed (Debian: apt-get install graphviz); use --no-svg")

@@ -41,14 +41,13 @@ import numpy as np
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import is_number
-from teleop_drake.maths.polygon import simplify_convex_polygon
+from teleop_drake.maths.polygon import polygon_area, polygon_centroid, polygon_edges, simplify_convex_polygon
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 DAMPING_SIGNS = ("corrected", "printed")
 
 
 # An edge direction (x, y) reversed to (y, x), times this, is the edge turned by -90 degrees.
-_TURN_CW = np.array([1.0, -1.0])
 
 
 @dataclass
@@ -175,9 +174,8 @@ def _polygon_geometry(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     Of the polygon's true edges (teleop_drake.maths.polygon.simplify_convex_polygon): a
     vertex that is no corner (a duplicate, a collinear or nearly collinear point) adds no
     edge, so H_b, a sum over the edges, does not depend on how the polygon is tessellated.
-    The same half-planes as teleop_drake.maths.polygon.polygon_edges (inside:
-    normals @ p <= offsets) and the centroid of polygon_centroid, in fewer numpy
-    calls (this runs every control step).
+    The half-planes of teleop_drake.maths.polygon.polygon_edges (inside: normals @ p <=
+    offsets) and the centroid of polygon_centroid.
     """
     V = np.asarray(vertices, dtype=float)
     if V.ndim != 2 or V.shape[1] != 2 or V.shape[0] < 3:
@@ -185,20 +183,10 @@ def _polygon_geometry(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
             f"the support polygon needs an (N, 2) array of N >= 3 vertices (got shape {V.shape})"
         )
     V = simplify_convex_polygon(V)
-    Vn = np.concatenate((V[1:], V[:1]))
-    e = Vn - V
-    length = np.hypot(e[:, 0], e[:, 1])
-    if not np.all(length > 0.0):
-        raise ValueError("the support polygon has repeated consecutive vertices")
-    normals = e[:, ::-1] * (_TURN_CW / length[:, np.newaxis])
-    offsets = np.einsum("ij,ij->i", normals, V)
-    # Shoelace centroid, relative to the first vertex for accuracy.
-    X, Xn = V - V[0], Vn - V[0]
-    cross = X[:, 0] * Xn[:, 1] - Xn[:, 0] * X[:, 1]
-    area6 = 3.0 * cross.sum()
-    if not area6 > 0.0:
+    if not polygon_area(V) > 0.0:
         raise ValueError("the support polygon must be counter-clockwise with a positive area")
-    centroid = V[0] + (cross @ (X + Xn)) / area6
+    normals, offsets = polygon_edges(V)
+    centroid = polygon_centroid(V)
     return normals, offsets, offsets - normals @ centroid
 
 

@@ -29,6 +29,7 @@ from teleop_drake.blocks.contact_force_monitor import ContactForceMonitor
 from teleop_drake.builders.balancing import add_balancing_systems
 from teleop_drake.builders.scenario import Scenario, scenario_to_dict, validate_scenario
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.files import prepare_output_dir
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.maths.wrench_distribution import constraint_violation
 
@@ -198,19 +199,6 @@ def check_options(options: RunOptions) -> None:
         raise UserError(f"realtime_rate must be >= 0, got {options.realtime_rate!r}")
     if not options.log_period_s > 0:
         raise UserError(f"log_period_s must be positive, got {options.log_period_s!r}")
-
-
-def prepare_output_dir(path: Path | str) -> Path:
-    """Creates the output folder and checks that it can be written."""
-    path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as e:
-        raise UserError(f"output folder cannot be written: {path} ({e.strerror or e})") from None
-    return path
 
 
 class _Progress:
