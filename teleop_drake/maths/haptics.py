@@ -47,9 +47,6 @@ from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 DAMPING_SIGNS = ("corrected", "printed")
 
 
-# An edge direction (x, y) reversed to (y, x), times this, is the edge turned by -90 degrees.
-
-
 @dataclass
 class HapticConfig:
     """Settings of the haptic shared control (defaults in brackets).
