@@ -242,3 +242,14 @@ def test_numbers_as_users_write_them(tmp_path):
     """1e1, 5e-1 and 1.0e2 are numbers (YAML 1.1 would read the first two as strings)."""
     scenario = load_scenario(_write(tmp_path, "duration_s: 1e1\nbalancer:\n  f_min_N: 5e1\n"))
     assert scenario.duration_s == 10.0 and scenario.balancer.f_min_N == 50.0
+
+
+def test_value_errors_name_the_line(tmp_path):
+    """A value the types allow but the checks refuse (a negative duration, a 2-vector force) is a
+    UserError naming the file, the line where the file sets it and the field."""
+    path = _write(tmp_path, "name: x\nduration_s: -1\n")
+    with pytest.raises(UserError, match=r"line 2: duration_s must be positive"):
+        load_scenario(path)
+    path = _write(tmp_path, "name: x\npushes:\n  - body: pelvis\n    force_N: [1, 2]\n")
+    with pytest.raises(UserError, match=r"line 4: pushes\[0\]\.force_N"):
+        load_scenario(path)

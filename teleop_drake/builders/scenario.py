@@ -268,6 +268,25 @@ def _locate(error: Exception, nodes) -> str:
     return text
 
 
+def _line_of(nodes, dotted: str) -> int | None:
+    """The 1-based line of a field path (``teleop.haptics.max_force_N``, ``pushes[0].force_N``)
+    in a node tree, or None where the file does not set it."""
+    node = nodes
+    for part in re.findall(r"[A-Za-z_]\w*|\d+", dotted):
+        if isinstance(node, yaml.MappingNode):
+            match = [(k, v) for k, v in node.value if k.value == part]
+            if not match:
+                return None
+            key, node = match[0]
+            line = key.start_mark.line + 1
+        elif isinstance(node, yaml.SequenceNode) and part.isdigit() and int(part) < len(node.value):
+            node = node.value[int(part)]
+            line = node.start_mark.line + 1
+        else:
+            return None
+    return line if node is not nodes else None
+
+
 def _read_scenario(path: Path, seen: tuple[Path, ...] = ()) -> Scenario:
     """The scenario of a file, on top of its base's (BASE_KEY) or the defaults: Drake's
     yaml_load_typed with the base as its defaults. Errors name the file, the line and the field."""
@@ -321,7 +340,17 @@ def load_scenario(name_or_path: str) -> Scenario:
     another with ``base: NAME``. Errors name the file, the line and the field."""
     path = resolve_scenario_path(name_or_path)
     scenario = _read_scenario(path)
-    validate_scenario(scenario, source=str(path))
+    try:
+        validate_scenario(scenario, source=str(path))
+    except UserError as e:
+        # The line of the field the message names, where this file sets it.
+        message = str(e)
+        rest = message[len(str(path)) + 2 :] if message.startswith(f"{path}: ") else None
+        field_path = re.match(r"[A-Za-z_][\w.\[\]]*", rest) if rest else None
+        line = _line_of(_yaml_nodes(path.read_text(), path), field_path.group(0)) if field_path else None
+        if line is None:
+            raise
+        raise UserError(f"{path}: line {line}: {rest}") from None
     return scenario
 
 
