@@ -48,6 +48,7 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.validation import require_non_negative, require_positive
 from teleop_drake.maths.polygon import polygon_centroid
 
 
@@ -112,16 +113,12 @@ def validate_command_limits_config(config: CommandLimitsConfig, prefix: str = "l
         "hand_workspace_radius_m",
         "max_hand_turn_rad",
     ):
-        value = getattr(config, name)
-        if isinstance(value, bool) or not (isinstance(value, int | float) and 0 < value < math.inf):
-            raise UserError(f"{prefix}.{name} must be a positive number, got {value!r}")
+        require_positive(getattr(config, name), f"{prefix}.{name}")
     if not isinstance(config.keep_com_in_polygon, bool):
         raise UserError(
             f"{prefix}.keep_com_in_polygon must be true or false, got {config.keep_com_in_polygon!r}"
         )
-    value = config.com_margin_m
-    if isinstance(value, bool) or not (isinstance(value, int | float) and 0 <= value < math.inf):
-        raise UserError(f"{prefix}.com_margin_m must be a number >= 0, got {value!r}")
+    require_non_negative(config.com_margin_m, f"{prefix}.com_margin_m")
 
 
 #: A bound counts as holding within this relative tolerance: a vector clamped to a limit has a

@@ -34,6 +34,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.validation import require_non_negative, require_positive
 from teleop_drake.maths.rotations import turn_quaternion
 
 ARMS = ("right", "left")
@@ -111,13 +112,9 @@ def validate_master_config(config: MasterConfig, prefix: str = "master") -> None
         "rearm_max_speed_m_s",
         "rearm_max_angular_speed_rad_s",
     ):
-        value = getattr(config, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise UserError(f"{prefix}.{name} must be positive, got {value!r}")
+        require_positive(getattr(config, name), f"{prefix}.{name}")
     for name in ("translational_friction_N_s_per_m", "rotational_friction_N_m_s_per_rad", "fault_recovery_s"):
-        value = getattr(config, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-            raise UserError(f"{prefix}.{name} must be >= 0, got {value!r}")
+        require_non_negative(getattr(config, name), f"{prefix}.{name}")
     if config.on_operator_fault not in ("hold", "stop"):
         raise UserError(f"{prefix}.on_operator_fault must be hold or stop, got {config.on_operator_fault!r}")
 

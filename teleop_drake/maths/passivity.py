@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.validation import require_non_negative
 
 
 @dataclass
@@ -67,11 +68,7 @@ class PassivityConfig:
 def validate_passivity_config(config: PassivityConfig, prefix: str = "passivity") -> None:
     """Raises UserError naming the field when a value is out of range."""
     for name in ("observer_tolerance_J", "controller_max_damping_N_s_per_m"):
-        value = getattr(config, name)
-        if isinstance(value, bool) or not (
-            isinstance(value, int | float) and math.isfinite(value) and value >= 0
-        ):
-            raise UserError(f"{prefix}.{name} must be >= 0, got {value!r}")
+        require_non_negative(getattr(config, name), f"{prefix}.{name}")
     if not isinstance(config.controller_enabled, bool):
         raise UserError(
             f"{prefix}.controller_enabled must be true or false, got {config.controller_enabled!r}"
