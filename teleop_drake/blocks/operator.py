@@ -422,7 +422,7 @@ class MeshcatOperator(_CompliantHumanArm):
 
 
 # ----------------------------------------------------------------------------------------------
-# Operator logs.
+# The replay of an operator log.
 
 
 class ReplayOperator(LeafSystem):
