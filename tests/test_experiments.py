@@ -44,7 +44,7 @@ _LEFT_IN_III = pytest.param(
     marks=pytest.mark.xfail(
         reason="measured 78.2 cm (-14 %): at 78 cm both hands are held by the balance constraint (the CoM "
         "2 cm inside the front edge, pulled forward by the workspace potential); the operator model then "
-        "gives up reaching with the left and lets it follow the cue back, which takes the right to 91.5 cm. "
+        "gives up reaching with the left and lets it follow the cue back, which takes the right to 91.9 cm. "
         "The paper's user brought both to 91.4 cm",
         raises=AssertionError,
         strict=True,
