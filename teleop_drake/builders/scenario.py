@@ -287,46 +287,49 @@ def _line_of(nodes, dotted: str) -> int | None:
     return line if node is not nodes else None
 
 
+#: A top-level ``base: NAME`` line (read without parsing the file: Drake's loader parses it once).
+_BASE_LINE = re.compile(r"^base:[ \t]*(?P<name>[^#\s]*)[ \t]*(#.*)?$")
+
+
 def _read_scenario(path: Path, seen: tuple[Path, ...] = ()) -> Scenario:
     """The scenario of a file, on top of its base's (BASE_KEY) or the defaults: Drake's
-    yaml_load_typed with the base as its defaults. Errors name the file, the line and the field."""
+    yaml_load_typed with the base as its defaults, the file parsed once. Only when that fails is
+    the file composed again (PyYAML's node tree, with lines) to say where: errors name the file,
+    the line and the field."""
     if path.resolve() in seen:
         chain = " -> ".join(str(p) for p in (*seen, path.resolve()))
         raise UserError(f"scenario file {path}: its bases make a cycle ({chain})")
     text = path.read_text()
-    nodes = _yaml_nodes(text, path)
-    if nodes is not None and not isinstance(nodes, yaml.MappingNode):
-        raise UserError(
-            f"scenario file {path}: must be a mapping of fields, got {nodes.tag.rsplit(':', 1)[-1]}"
-        )
     defaults = Scenario()
     lines = text.splitlines(keepends=True)
-    if nodes is not None:
-        for key, value in nodes.value:
-            if key.value != BASE_KEY:
-                continue
-            if not isinstance(value, yaml.ScalarNode) or not value.value:
-                raise UserError(
-                    f"scenario file {path}:{key.start_mark.line + 1}: base must name a scenario or a file"
-                )
-            name = value.value
-            try:
-                base_path = (
-                    path.parent / name if name.endswith((".yaml", ".yml")) else resolve_scenario_path(name)
-                )
-            except UserError as e:
-                raise UserError(f"scenario file {path}:{key.start_mark.line + 1}: base: {e}") from None
-            if not base_path.is_file():
-                raise UserError(
-                    f"scenario file {path}:{key.start_mark.line + 1}: base file not found: {base_path}"
-                )
-            defaults = _read_scenario(base_path, (*seen, path.resolve()))
-            # The base line is the loader's, not the schema's: blanked, so that lines keep their numbers.
-            for line in range(key.start_mark.line, value.end_mark.line + 1):
-                lines[line] = "\n"
+    for number, line in enumerate(lines):
+        match = _BASE_LINE.match(line)
+        if not match:
+            continue
+        name = match.group("name")
+        where = f"scenario file {path}:{number + 1}"
+        if not name:
+            raise UserError(f"{where}: base must name a scenario or a file")
+        try:
+            base_path = (
+                path.parent / name if name.endswith((".yaml", ".yml")) else resolve_scenario_path(name)
+            )
+        except UserError as e:
+            raise UserError(f"{where}: base: {e}") from None
+        if not base_path.is_file():
+            raise UserError(f"{where}: base file not found: {base_path}")
+        defaults = _read_scenario(base_path, (*seen, path.resolve()))
+        # The base line is the loader's, not the schema's: blanked, so that lines keep their numbers.
+        lines[number] = "\n"
+        break
     try:
         return yaml_load_typed(schema=Scenario, data="".join(lines) or "{}", defaults=defaults)
     except Exception as e:
+        nodes = _yaml_nodes(text, path)  # a syntax error is raised from here, with its line
+        if nodes is not None and not isinstance(nodes, yaml.MappingNode):
+            raise UserError(
+                f"scenario file {path}: must be a mapping of fields, got {nodes.tag.rsplit(':', 1)[-1]}"
+            ) from None
         raise UserError(f"scenario file {path}: {_locate(e, nodes)}") from None
 
 
