@@ -7,19 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from teleop_drake.analysis.frequency import (
-    DEFAULT_SWEEP_AXIS,
-    PATHS,
-    FrequencyOptions,
-    bandwidth_hz,
-    check_frequencies,
-    check_frequency_options,
-    frequency_grid,
-    linearize_loop,
-    path_response,
-    standing_point,
-    sweep_point,
-)
+from teleop_drake.analysis.operating_points import DEFAULT_SWEEP_AXIS, PATHS, linearize_loop, path_response, standing_point
+from teleop_drake.analysis.frequency import FrequencyOptions, check_frequency_options
+from teleop_drake.analysis.frequency_response import bandwidth_hz, check_frequencies, frequency_grid
+from teleop_drake.analysis.sine_sweeps import sweep_point
 from teleop_drake.analysis.frequency_response import (
     compare_gain,
     fit_sinusoid,

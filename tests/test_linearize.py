@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teleop_drake.analysis.frequency import standing_point
+from teleop_drake.analysis.operating_points import standing_point
 from teleop_drake.analysis.linearize import (
     check_equilibrium,
     get_discrete_state,

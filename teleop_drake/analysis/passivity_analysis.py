@@ -28,17 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop_drake.analysis.frequency import (
-    PATHS,
-    admittance_unstable_modes,
+from teleop_drake.analysis.frequency_response import (
     frequency_grid,
-    linearize_loop,
+    hermitian_min_eigenvalues,
     loop_spectral_radius,
+)
+from teleop_drake.analysis.operating_points import (
+    PATHS,
+    AnalysisLoop,
+    admittance_unstable_modes,
+    linearize_loop,
+    make_analysis_loop,
     path_response,
     standing_point,
 )
-from teleop_drake.analysis.frequency_response import hermitian_min_eigenvalues
-from teleop_drake.analysis.operating_points import AnalysisLoop, make_analysis_loop
 from teleop_drake.builders.scenario import Scenario, load_scenario
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.figures import default_colors, new_figure

@@ -189,13 +189,13 @@ def real_time_factor(diagram, plant, duration_s: float):
 def analysis_costs(full_loop_rtf: float | None = None) -> dict[str, float]:
     """Wall time of one linearisation of the full loop and of one sine-sweep point (admittance, 8 Hz,
     2 s settle + 1 s fit), printed with ratios measured in this run."""
-    from teleop_drake.analysis.frequency import (
+    from teleop_drake.analysis.operating_points import (
         DEFAULT_SWEEP_AXIS,
         PATHS,
         linearize_loop,
         standing_point,
-        sweep_point,
     )
+    from teleop_drake.analysis.sine_sweeps import sweep_point
 
     loop = standing_point()
     model, linearize_s = linearize_loop(loop)
