@@ -11,7 +11,7 @@ stop_on_lost_balance: false
 keyframe: models/toro/paper_keyframe.yaml
 teleop:
   enabled: true
-  # The paper's user, the same model in all three experiments (teleop_drake.blocks.operator.
+  # The paper's user, the same model in all three experiments (teleop_drake.maths.human_arm.
   # HumanOperatorConfig): told to reach as far as possible along x with the hands; it reaches
   # with both, and once it sees its right hand held it lets the left follow the cue it feels.
   operator: human

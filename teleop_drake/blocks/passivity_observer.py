@@ -57,7 +57,7 @@ class PassivityObserver(LeafSystem):
     force did over the last step, exact for a device that moves by dt v_k+1 in step k, as the
     master does), lowers the minimum and stores F_k (zeros when not finite, as the master
     applies). Hannaford and Ryu's sampled sum dt F_k . v_k reads a passive 1 ms device as
-    active above a few Hz (a one-step delay; teleop_drake.analysis.frequency.frequency_response).
+    active above a few Hz (a one-step delay; teleop_drake.analysis.frequency_response.frequency_response).
     """
 
     def __init__(self, size: int = 12, time_step_s: float = 0.001, tolerance_J: float = 1e-6):
