@@ -2,8 +2,9 @@
 
 Each figure is simulated time divided by wall time (higher is faster; 1.0 is
 real time), for the robot standing over the same simulated duration, without
-Meshcat. The baseline, "plant alone", is the plant with a joint PD made of
-Drake's C++ systems (no Python in the loop); later loops are compared with it.
+Meshcat. The baseline, "plant alone", is the plant with a stateless joint PD made of
+Drake's C++ systems (no Python in the loop, no continuous state); later loops are
+compared with it.
 The foot-wrench QP's solve times are measured inside the balancer's loop and,
 per solver, on one fixed set of random demands.
 """
@@ -14,7 +15,6 @@ import time
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, MatrixGain, Saturation
 
@@ -24,39 +24,39 @@ from teleop_drake.robot.model import actuated_joint_indices
 
 
 def _build_plant_alone():
-    """The plant standing under a joint PD built from Drake's C++ primitives."""
+    """The plant standing under a stateless joint PD built from Drake's C++ primitives:
+    u = sat(tau_ff + Kp q_d - [Kp Kd] x_joints), a MatrixGain and constant sources, so no
+    continuous state and no integrator beside the plant's own step (a PidController keeps an
+    integral state even with ki = 0, and its continuous state made an RK3 integrator run every
+    step)."""
     builder = DiagramBuilder()
     systems = add_standing_systems(builder, controller="external")
     plant = systems.plant
     context = plant.CreateDefaultContext()
     q_idx, v_idx = actuated_joint_indices(plant)
     n, nq = len(q_idx), plant.num_positions()
-    select = np.zeros((2 * n, nq + plant.num_velocities()))
-    select[np.arange(n), q_idx] = 1.0
-    select[n + np.arange(n), nq + v_idx] = 1.0
     names = [plant.get_joint_actuator(i).joint().name() for i in plant.GetJointActuatorIndices()]
     kp, kd = default_standing_gains(names)
-    selector = builder.AddSystem(MatrixGain(select))
-    pid = builder.AddSystem(PidController(kp, np.zeros(n), kd))
-    desired = builder.AddSystem(
-        ConstantVectorSource(np.concatenate([plant.GetPositions(context)[q_idx], np.zeros(n)]))
-    )
-    feedforward = builder.AddSystem(
-        ConstantVectorSource(
-            static_standing_torques(plant, context, [plant.GetFrameByName(f"{s}_sole") for s in "rl"])
-        )
+    # -Kp on the actuated positions, -Kd on their velocities, of the plant's whole state.
+    gain = np.zeros((n, nq + plant.num_velocities()))
+    gain[np.arange(n), q_idx] = -np.asarray(kp, float)
+    gain[np.arange(n), nq + v_idx] = -np.asarray(kd, float)
+    feedback = builder.AddSystem(MatrixGain(gain))
+    tau_ff = static_standing_torques(plant, context, [plant.GetFrameByName(f"{s}_sole") for s in "rl"])
+    offset = builder.AddSystem(
+        ConstantVectorSource(tau_ff + np.asarray(kp, float) * plant.GetPositions(context)[q_idx])
     )
     adder = builder.AddSystem(Adder(2, n))
     limits = np.array([plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()])
     saturation = builder.AddSystem(Saturation(-limits, limits))
-    builder.Connect(plant.get_state_output_port(), selector.get_input_port())
-    builder.Connect(selector.get_output_port(), pid.get_input_port_estimated_state())
-    builder.Connect(desired.get_output_port(), pid.get_input_port_desired_state())
-    builder.Connect(pid.get_output_port_control(), adder.get_input_port(0))
-    builder.Connect(feedforward.get_output_port(), adder.get_input_port(1))
+    builder.Connect(plant.get_state_output_port(), feedback.get_input_port())
+    builder.Connect(feedback.get_output_port(), adder.get_input_port(0))
+    builder.Connect(offset.get_output_port(), adder.get_input_port(1))
     builder.Connect(adder.get_output_port(), saturation.get_input_port())
     builder.Connect(saturation.get_output_port(), plant.get_actuation_input_port())
-    return builder.Build(), plant
+    diagram = builder.Build()
+    assert diagram.CreateDefaultContext().num_continuous_states() == 0
+    return diagram, plant
 
 
 def _build_stand_in():
@@ -223,7 +223,7 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     """Prints and returns the real-time factors of the loops, measured in this one run; with
     ``analysis`` also the cost of a linearisation and of a sine-sweep point (analysis_costs)."""
     loops = {
-        "plant alone (C++ joint PD)": _build_plant_alone,
+        "plant alone (stateless C++ joint PD)": _build_plant_alone,
         "plant + stand-in controller (Python)": _build_stand_in,
         "plant + kinematics + balancer QP": _build_balancer,
         "full teleoperation loop (experiment3)": _build_teleop,
@@ -247,7 +247,7 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
             in_loop_qp = built[2].FindLog(context).data()[2]
         results[name] = rtf
         print(f"  {name:40s} {rtf:6.2f}x real time   (pelvis at {pelvis_z:.3f} m at the end)")
-    base = results["plant alone (C++ joint PD)"]
+    base = results["plant alone (stateless C++ joint PD)"]
     for name, rtf in results.items():
         print(f"  {name:40s} {rtf / base:6.2f} of plant alone")
     if block_us:
