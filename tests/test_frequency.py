@@ -7,17 +7,25 @@ import math
 import numpy as np
 import pytest
 
-from teleop_drake.analysis.operating_points import DEFAULT_SWEEP_AXIS, PATHS, linearize_loop, path_response, standing_point
 from teleop_drake.analysis.frequency import FrequencyOptions, check_frequency_options
-from teleop_drake.analysis.frequency_response import bandwidth_hz, check_frequencies, frequency_grid
-from teleop_drake.analysis.sine_sweeps import sweep_point
 from teleop_drake.analysis.frequency_response import (
+    bandwidth_hz,
+    check_frequencies,
     compare_gain,
     fit_sinusoid,
+    frequency_grid,
     frequency_response,
     hermitian_min_eigenvalues,
 )
 from teleop_drake.analysis.linearize import DiscreteLinearModel, get_discrete_state
+from teleop_drake.analysis.operating_points import (
+    DEFAULT_SWEEP_AXIS,
+    PATHS,
+    linearize_loop,
+    path_response,
+    standing_point,
+)
+from teleop_drake.analysis.sine_sweeps import sweep_point
 from teleop_drake.common.errors import UserError
 
 DT = 0.001

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teleop_drake.analysis.operating_points import standing_point
 from teleop_drake.analysis.linearize import (
     check_equilibrium,
     get_discrete_state,
@@ -13,7 +12,7 @@ from teleop_drake.analysis.linearize import (
     set_discrete_state,
     state_blocks,
 )
-from teleop_drake.analysis.operating_points import STATE_EPS, make_analysis_loop
+from teleop_drake.analysis.operating_points import STATE_EPS, make_analysis_loop, standing_point
 from teleop_drake.builders.scenario import load_scenario
 from teleop_drake.builders.teleop import build_teleop_diagram
 from teleop_drake.common.errors import UserError

@@ -23,7 +23,7 @@ from teleop_drake.builders.plant import add_standing_systems
 from teleop_drake.robot.model import actuated_joint_indices
 
 
-def _build_plant_alone():
+def build_plant_alone():
     """The plant standing under a stateless joint PD built from Drake's C++ primitives:
     u = sat(tau_ff + Kp q_d - [Kp Kd] x_joints), a MatrixGain and constant sources, so no
     continuous state and no integrator beside the plant's own step (a PidController keeps an
@@ -76,68 +76,115 @@ def _build_balancer():
     return diagram, systems.plant, qp_log
 
 
-class BlockTimer:
-    """Wall time per step spent in each Python block's own callbacks (exclusive: when one
-    block's callback evaluates another block's output, that time goes to the other block).
+#: The LeafSystem methods whose callable argument Drake calls back (name, index of the callable
+#: among the positional arguments, its keyword).
+_DECLARATIONS = (
+    ("DeclareVectorOutputPort", 2, "calc"),
+    ("DeclareAbstractOutputPort", 2, "calc"),
+    ("DeclarePeriodicDiscreteUpdateEvent", 2, "update"),
+    ("DeclarePeriodicUnrestrictedUpdateEvent", 2, "update"),
+    ("DeclarePeriodicPublishEvent", 2, "publish"),
+    ("DeclareForcedPublishEvent", 0, "publish"),
+    ("DeclareInitializationDiscreteUpdateEvent", 0, "update"),
+    ("DeclareInitializationUnrestrictedUpdateEvent", 0, "update"),
+    ("DeclareInitializationPublishEvent", 0, "publish"),
+)
+#: The ports' and cache entries' Eval methods a Python block calls (each a crossing into Drake).
+_EVALS = (
+    ("InputPort", ("Eval", "EvalBasicVector", "EvalAbstract")),
+    ("OutputPort", ("Eval",)),
+    ("CacheEntry", ("Eval", "EvalAbstract")),
+)
 
-    Patches the callback methods of the given classes while active; build the diagram
-    inside the ``with`` block so that the systems bind the patched methods.
+
+class StepProfiler:
+    """Counts and times every call from Drake into a Python block while active: its output ports'
+    calcs (lambdas too), its cache entries' calcs and its event handlers; and counts the Evals of
+    ports and cache entries the Python code makes (each a call from Python into Drake).
+
+    Time is exclusive: when one block's callback evaluates another block's output, that time goes
+    to the other block. Build the Diagram inside the ``with`` block: the callbacks are wrapped as
+    the blocks declare them (LeafSystem's Declare* methods and the blocks' ValueProducer), and stay
+    wrapped (clear the counts before the run to measure); the Evals are counted while inside.
     """
 
-    def __init__(self, classes):
-        self._classes = list(classes)
+    def __init__(self):
         self.seconds: dict[str, float] = {}
-        self._children: list[float] = []
-        self._saved = []
+        self.calls: dict[str, int] = {}
+        self.evals = 0
+        self._stack: list[float] = []
+        self._saved: list[tuple[object, str, object]] = []
 
-    def __enter__(self):
-        for cls in self._classes:
-            for name, function in list(vars(cls).items()):
-                if callable(function) and name.startswith(("_calc", "_update", "_integrate")):
-                    self._saved.append((cls, name, function))
-                    setattr(cls, name, self._wrap(cls.__name__, function))
-        return self
-
-    def __exit__(self, *exc):
-        for cls, name, function in self._saved:
-            setattr(cls, name, function)
-
-    def _wrap(self, label, function):
+    def _wrap(self, label: str, function):
         def timed(*args, **kwargs):
-            self._children.append(0.0)
+            self._stack.append(0.0)
             start = time.perf_counter()
             try:
                 return function(*args, **kwargs)
             finally:
                 elapsed = time.perf_counter() - start
-                nested = self._children.pop()
+                nested = self._stack.pop()
                 self.seconds[label] = self.seconds.get(label, 0.0) + elapsed - nested
-                if self._children:
-                    self._children[-1] += elapsed
+                self.calls[label] = self.calls.get(label, 0) + 1
+                if self._stack:
+                    self._stack[-1] += elapsed
 
         return timed
 
+    def _patch(self, owner, name: str, replacement) -> None:
+        self._saved.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, replacement)
 
-def _teleop_classes():
-    from teleop_drake.blocks.compliance_balancer import ComplianceBalancer
-    from teleop_drake.blocks.haptic_feedback import HapticFeedback
-    from teleop_drake.blocks.hug_master import HugMaster
-    from teleop_drake.blocks.null_space_integrator import NullSpaceIntegrator
-    from teleop_drake.blocks.operator import HumanOperator
-    from teleop_drake.blocks.passivity_observer import PassivityObserver
-    from teleop_drake.blocks.robot_kinematics import RobotKinematics
-    from teleop_drake.blocks.support_polygon import SupportPolygon
+    def __enter__(self):
+        import sys
 
-    return [
-        RobotKinematics,
-        ComplianceBalancer,
-        SupportPolygon,
-        HapticFeedback,
-        NullSpaceIntegrator,
-        HugMaster,
-        HumanOperator,
-        PassivityObserver,
-    ]
+        from pydrake.systems import framework
+
+        profiler = self
+        for method, index, keyword in _DECLARATIONS:
+            original = getattr(framework.LeafSystem, method)
+
+            def declare(system, *args, _original=original, _index=index, _keyword=keyword, **kwargs):
+                label = type(system).__name__
+                if type(system).__module__.startswith("teleop_drake"):
+                    if _keyword in kwargs:
+                        kwargs[_keyword] = profiler._wrap(label, kwargs[_keyword])
+                    elif len(args) > _index and callable(args[_index]):
+                        args = (*args[:_index], profiler._wrap(label, args[_index]), *args[_index + 1 :])
+                return _original(system, *args, **kwargs)
+
+            self._patch(framework.LeafSystem, method, declare)
+        original_producer = framework.ValueProducer
+
+        def value_producer(*args, **kwargs):
+            caller = sys._getframe(1).f_locals.get("self")
+            if caller is not None and "calc" in kwargs:
+                kwargs["calc"] = profiler._wrap(type(caller).__name__, kwargs["calc"])
+            return original_producer(*args, **kwargs)
+
+        # The blocks name ValueProducer from their own module's globals.
+        for module in list(sys.modules.values()):
+            if (
+                getattr(module, "__name__", "").startswith("teleop_drake.")
+                and getattr(module, "ValueProducer", None) is original_producer
+            ):
+                self._patch(module, "ValueProducer", value_producer)
+        for class_name, methods in _EVALS:
+            owner = getattr(framework, class_name)
+            for method in methods:
+                original = getattr(owner, method)
+
+                def counted(port, *args, _original=original, **kwargs):
+                    profiler.evals += 1
+                    return _original(port, *args, **kwargs)
+
+                self._patch(owner, method, counted)
+        return self
+
+    def __exit__(self, *exc):
+        for owner, name, original in reversed(self._saved):
+            setattr(owner, name, original)
+        self._saved.clear()
 
 
 def _build_teleop():
@@ -223,7 +270,7 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     """Prints and returns the real-time factors of the loops, measured in this one run; with
     ``analysis`` also the cost of a linearisation and of a sine-sweep point (analysis_costs)."""
     loops = {
-        "plant alone (stateless C++ joint PD)": _build_plant_alone,
+        "plant alone (stateless C++ joint PD)": build_plant_alone,
         "plant + stand-in controller (Python)": _build_stand_in,
         "plant + kinematics + balancer QP": _build_balancer,
         "full teleoperation loop (experiment3)": _build_teleop,
@@ -232,14 +279,24 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     print(f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster)")
     in_loop_qp = None
     block_us: dict[str, float] = {}
+    block_calls: dict[str, float] = {}
+    evals_per_step = 0.0
     for name, build in loops.items():
-        timer = BlockTimer(_teleop_classes()) if name.startswith("full") else None
-        if timer is not None:
-            with timer:
+        # The full loop's blocks are profiled; the others run as they are.
+        profiler = StepProfiler() if name.startswith("full") else None
+        if profiler is not None:
+            with profiler:
                 built = build()
+            # The profiler counts what the simulation calls, not what building it did.
+            profiler.seconds.clear()
+            profiler.calls.clear()
+            profiler.evals = 0
+            with profiler:
                 rtf, pelvis_z, context = real_time_factor(built[0], built[1], duration_s)
             steps = duration_s / 0.001
-            block_us = {label: seconds / steps * 1e6 for label, seconds in timer.seconds.items()}
+            block_us = {label: seconds / steps * 1e6 for label, seconds in profiler.seconds.items()}
+            block_calls = {label: count / steps for label, count in profiler.calls.items()}
+            evals_per_step = profiler.evals / steps
         else:
             built = build()
             rtf, pelvis_z, context = real_time_factor(built[0], built[1], duration_s)
@@ -252,11 +309,21 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
         print(f"  {name:40s} {rtf / base:6.2f} of plant alone")
     if block_us:
         step_us = 1e6 * 0.001 / results["full teleoperation loop (experiment3)"]
-        print(f"cost per 1 ms step in the full loop ({step_us:.0f} us in all), by block:")
+        base_step_us = 1e6 * 0.001 / base
+        print(
+            f"cost per 1 ms step in the full loop ({step_us:.0f} us in all, {step_us / base_step_us:.1f}x the "
+            f"plant alone's {base_step_us:.0f} us), by block (its output ports, cache entries and events):"
+        )
         for label, us in sorted(block_us.items(), key=lambda item: -item[1]):
-            print(f"  {label:28s} {us:7.1f} us")
+            print(f"  {label:28s} {us:7.1f} us  {block_calls[label]:4.1f} calls from Drake per step")
         rest = step_us - sum(block_us.values())
         print(f"  {'plant, framework and rest':28s} {rest:7.1f} us")
+        print(
+            f"  calls from Drake into Python: {sum(block_calls.values()):.1f} per step; Evals from Python "
+            f"into Drake: {evals_per_step:.1f} per step"
+        )
+        results["calls_from_drake_per_step"] = sum(block_calls.values())
+        results["evals_per_step"] = evals_per_step
     if in_loop_qp is not None:
         print(
             f"foot-wrench QP inside the balancer loop ({len(in_loop_qp)} solves): "

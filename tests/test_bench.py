@@ -1,0 +1,48 @@
+"""The benchmark's instruments (teleop_drake.apps.bench): what they count is what Drake does."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from teleop_drake.apps.bench import StepProfiler, build_plant_alone
+from teleop_drake.blocks.passivity_observer import PassivityObserver
+
+
+def test_step_profiler_counts_every_callback_and_eval():
+    """A passivity observer stepped N times under the profiler: its periodic update is called
+    once per step; its output port's calc (a lambda: the old timer missed those) once for five
+    Evals of the port (Drake caches it), while all five Evals are counted; each update Evals its
+    two inputs; time is attributed to the block. Outside the ``with`` block the Evals are no longer
+    counted (the callbacks wrapped when the block was built stay wrapped)."""
+    with StepProfiler() as profiler:
+        observer = PassivityObserver(size=3, time_step_s=0.001)
+    context = observer.CreateDefaultContext()
+    observer.port_force_input.FixValue(context, np.ones(3))
+    observer.port_velocity_input.FixValue(context, np.ones(3))
+    simulator = Simulator(observer, context)
+    simulator.Initialize()
+    steps = 20
+    with profiler:
+        simulator.AdvanceTo(steps * 0.001 + 1e-6)
+        assert profiler.calls["PassivityObserver"] == steps + 1  # the updates at 0, 1, ..., 20 ms
+        for _ in range(5):
+            observer.port_active_output.Eval(context)
+    assert profiler.calls["PassivityObserver"] == steps + 1 + 1
+    assert profiler.evals >= 2 * (steps + 1) + 5
+    assert profiler.seconds["PassivityObserver"] > 0.0
+    evals = profiler.evals
+    simulator.AdvanceTo(0.03 + 1e-6)  # the updates at 21, ..., 30 ms
+    observer.port_active_output.Eval(context)
+    assert profiler.evals == evals
+    assert profiler.calls["PassivityObserver"] == steps + 1 + 1 + 10 + 1
+
+
+def test_plant_alone_has_no_continuous_state():
+    """The bench's baseline is the plant under a stateless C++ PD: no continuous state (so no
+    integrator runs beside the plant's own discrete step), and it stands for 0.5 s."""
+    diagram, plant = build_plant_alone()
+    simulator = Simulator(diagram)
+    assert simulator.get_context().num_continuous_states() == 0
+    simulator.AdvanceTo(0.5)
+    assert plant.GetPositions(plant.GetMyContextFromRoot(simulator.get_context()))[6] > 0.9
