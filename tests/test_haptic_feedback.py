@@ -659,3 +659,25 @@ def test_rendered_force_never_exceeds_the_device_bounds():
         assert np.linalg.norm(F[:, 1], axis=1).max() <= cfg.max_force_N * (1 + 1e-12)
         assert np.linalg.norm(F[:, 0], axis=1).max() <= cfg.max_torque_N_m * (1 + 1e-12)
         assert cue_forces(np.zeros(12), 0.0, v_m, cfg) @ v_m <= 0.0
+
+
+def test_system_keeps_the_polygon_geometry_only_while_the_polygon_is_unchanged(kin_forward, paper_polygon):
+    """The block's memo of the polygon's geometry (a cache entry) gives the outputs of a fresh
+    compute_haptics for each polygon it is given, in turn: the paper's polygon, the same moved 2 cm
+    back (every output changes), and the first again."""
+    from teleop_drake.maths.haptics import compute_haptics
+
+    cfg = HapticConfig(polygon_activation_distance_m=0.02, polygon_limit_distance_m=0.0)
+    v_m = np.linspace(-0.1, 0.1, 12)
+    system, context = _fixed_system(cfg, kin_forward, paper_polygon, v_m, v_m)
+    moved = paper_polygon - np.array([0.02, 0.0])
+    for V in (paper_polygon, moved, paper_polygon):
+        system.support_polygon_input.FixValue(context, V)
+        fresh = compute_haptics(kin_forward, V, v_m, v_m, cfg)
+        np.testing.assert_array_equal(system.feedback_force_output.Eval(context), fresh.feedback_force)
+        np.testing.assert_array_equal(system.balance_potential_output.Eval(context), [fresh.H_b])
+        np.testing.assert_array_equal(system.desired_state_velocity_output.Eval(context), fresh.nu_des)
+    assert (
+        compute_haptics(kin_forward, moved, v_m, v_m, cfg).H_b
+        != compute_haptics(kin_forward, paper_polygon, v_m, v_m, cfg).H_b
+    )

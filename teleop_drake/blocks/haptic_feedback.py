@@ -1,11 +1,27 @@
 """HapticFeedback: the task-relevant haptic feedback block (the maths in teleop_drake.maths.haptics)."""
 
+from dataclasses import dataclass
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from teleop_drake.maths.haptics import HapticConfig, HapticResult, compute_haptics, validate_haptic_config
+from teleop_drake.maths.haptics import (
+    HapticConfig,
+    HapticResult,
+    compute_haptics,
+    polygon_geometry,
+    validate_haptic_config,
+)
 from teleop_drake.robot.kinematics import KinematicsResults
+
+
+@dataclass(frozen=True)
+class _GeometryMemo:
+    """The polygon's vertices and their polygon_geometry (None before the first)."""
+
+    vertices: np.ndarray
+    geometry: tuple | None
 
 
 class HapticFeedback(LeafSystem):
@@ -74,12 +90,23 @@ class HapticFeedback(LeafSystem):
             self.coupled_handle_twists_input,
             self.desired_positions_input,
         )
+        # The polygon's half-planes and edge distances, memoised in the cache entry's own value
+        # (in the Context): the polygon changes only when the feet move.
+        self._geometry_cache = self.DeclareCacheEntry(
+            description="support polygon geometry",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(_GeometryMemo(np.zeros((0, 2)), None)).Clone,
+                calc=self._calc_geometry,
+            ),
+            prerequisites_of_calc={self.input_port_ticket(self.support_polygon_input.get_index())},
+        )
         self._result_cache = self.DeclareCacheEntry(
             description="haptic feedback",
             value_producer=ValueProducer(
                 allocate=AbstractValue.Make(_placeholder_result()).Clone, calc=self._calc_result
             ),
-            prerequisites_of_calc={self.input_port_ticket(p.get_index()) for p in inputs},
+            prerequisites_of_calc={self.input_port_ticket(p.get_index()) for p in inputs}
+            | {self._geometry_cache.ticket()},
         )
         after = {self._result_cache.ticket()}
 
@@ -105,7 +132,16 @@ class HapticFeedback(LeafSystem):
     def config(self) -> HapticConfig:
         return self._config
 
+    def _calc_geometry(self, context, value):
+        """polygon_geometry of the input polygon, recomputed only when its vertices change (the
+        value is the same function of the vertices either way)."""
+        vertices = np.asarray(self.support_polygon_input.Eval(context), float)
+        memo = value.get_value()
+        if memo.geometry is None or not np.array_equal(vertices, memo.vertices):
+            value.set_value(_GeometryMemo(vertices.copy(), polygon_geometry(vertices)))
+
     def _calc_result(self, context, value):
+        geometry = self._geometry_cache.Eval(context).geometry
         value.set_value(
             compute_haptics(
                 self.robot_kinematics_input.Eval(context),
@@ -116,6 +152,7 @@ class HapticFeedback(LeafSystem):
                 self.desired_positions_input.Eval(context)
                 if self.desired_positions_input.HasValue(context)
                 else None,
+                geometry,
             )
         )
 

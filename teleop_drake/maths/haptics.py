@@ -165,7 +165,7 @@ def _tan2_barrier(s: np.ndarray, gain: float, clamp: float) -> tuple[np.ndarray,
     return gain * t * t + slope * np.maximum(s - s_max, 0.0), slope
 
 
-def _polygon_geometry(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def polygon_geometry(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(outward unit normals (N, 2), offsets (N,), centroid-to-edge distances d_l (N,)).
 
     Of the polygon's true edges (teleop_drake.maths.polygon.simplify_convex_polygon): a
@@ -188,10 +188,11 @@ def _polygon_geometry(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
 
 
 def _balance_terms(
-    p_WCm_xy: np.ndarray, vertices: np.ndarray, mu: float, clamp: float
+    p_WCm_xy: np.ndarray, vertices: np.ndarray, mu: float, clamp: float, geometry=None
 ) -> tuple[float, np.ndarray, np.ndarray]:
-    """(H_b, dH_b/dp (2,), signed edge distances d_i (N,)); see :func:`balance_potential`."""
-    normals, offsets, d_l = _polygon_geometry(vertices)
+    """(H_b, dH_b/dp (2,), signed edge distances d_i (N,)); see :func:`balance_potential`.
+    geometry: polygon_geometry(vertices) when the caller has it."""
+    normals, offsets, d_l = polygon_geometry(vertices) if geometry is None else geometry
     d = offsets - normals @ p_WCm_xy
     h, dh_ds = _tan2_barrier(1.0 - d / d_l, mu, clamp)
     # s_i = 1 - d_i / d_l_i and d_i = offset_i - n_i . p, so ds_i/dp = n_i / d_l_i.
@@ -458,6 +459,7 @@ def compute_haptics(
     coupled_handle_twists: np.ndarray,
     config: HapticConfig,
     desired_positions_W: np.ndarray | None = None,
+    geometry: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> HapticResult:
     """Everything the HapticFeedback system outputs, for one instant.
 
@@ -474,11 +476,14 @@ def compute_haptics(
             the measured state, the steep barriers and that lag made a 1 Hz limit cycle at
             full reach). The potentials, alpha and the edge distances are always the
             measured state's.
+        geometry: polygon_geometry(vertices) when the caller has it (the block keeps it while the
+            polygon does not change), else computed here.
     """
     clamp = config.potential_clamp_fraction
-    H_b, dHb, edge_d = _balance_terms(
-        kin.p_WCm[:2], np.asarray(vertices, float), config.balance_gain_mu, clamp
-    )
+    vertices = np.asarray(vertices, float)
+    if geometry is None:
+        geometry = polygon_geometry(vertices)
+    H_b, dHb, edge_d = _balance_terms(kin.p_WCm[:2], vertices, config.balance_gain_mu, clamp, geometry)
     h_hands, dHd, hand_d = _workspace_terms(
         kin.p_WCm,
         _hand_positions(kin),
@@ -497,7 +502,7 @@ def compute_haptics(
     )
     if desired_positions_W is not None and np.all(np.isfinite(desired_positions_W)):
         p = np.asarray(desired_positions_W, float).reshape(3, 3)
-        _, dHb, _ = _balance_terms(p[0, :2], np.asarray(vertices, float), config.balance_gain_mu, clamp)
+        _, dHb, _ = _balance_terms(p[0, :2], vertices, config.balance_gain_mu, clamp, geometry)
         _, dHd, _ = _workspace_terms(
             p[0],
             p[1:],
