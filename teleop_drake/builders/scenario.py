@@ -189,11 +189,6 @@ def resolve_scenario_path(name_or_path: str) -> Path:
     return candidate
 
 
-#: A scenario file's optional first key: the scenario it starts from (a name or a YAML path, a
-#: path relative to the file), whose values are the defaults the file overrides.
-BASE_KEY = "base"
-
-
 def _yaml_nodes(text: str, path: Path):
     """The file's YAML node tree (PyYAML's composer: marks with lines), or a UserError naming the
     file and the line of a syntax error."""
@@ -207,42 +202,33 @@ def _yaml_nodes(text: str, path: Path):
         ) from None
 
 
-def _find_key(node, key: str, prefix: str = ""):
-    """(dotted field path, 1-based line) of the first mapping key ``key`` in a node tree, or None."""
+def _fields(node, prefix: str = ""):
+    """Every field of a node tree, depth first: (dotted path, its key node, its value node). A list
+    item's path ends in its index, and it has no key node (None)."""
     if isinstance(node, yaml.MappingNode):
-        for k, v in node.value:
-            here = f"{prefix}.{k.value}" if prefix else str(k.value)
-            if k.value == key:
-                return here, k.start_mark.line + 1
-            found = _find_key(v, key, here)
-            if found:
-                return found
+        items = [(f"{prefix}.{k.value}" if prefix else str(k.value), k, v) for k, v in node.value]
     elif isinstance(node, yaml.SequenceNode):
-        for i, item in enumerate(node.value):
-            found = _find_key(item, key, f"{prefix}.{i}")
-            if found:
-                return found
+        items = [(f"{prefix}.{i}", None, item) for i, item in enumerate(node.value)]
+    else:
+        return
+    for path, key, value in items:
+        yield path, key, value
+        yield from _fields(value, path)
+
+
+def _find_key(nodes, key: str):
+    """(dotted field path, 1-based line) of the first mapping key ``key``, or None."""
+    for path, k, _ in _fields(nodes):
+        if k is not None and k.value == key:
+            return path, k.start_mark.line + 1
     return None
 
 
-def _find_value(node, value: str, prefix: str = ""):
-    """(dotted field path, 1-based line) of the first scalar value ``value`` in a node tree, or None."""
-    if isinstance(node, yaml.MappingNode):
-        for k, v in node.value:
-            here = f"{prefix}.{k.value}" if prefix else str(k.value)
-            if isinstance(v, yaml.ScalarNode) and v.value == value:
-                return here, v.start_mark.line + 1
-            found = _find_value(v, value, here)
-            if found:
-                return found
-    elif isinstance(node, yaml.SequenceNode):
-        for i, item in enumerate(node.value):
-            here = f"{prefix}.{i}"
-            if isinstance(item, yaml.ScalarNode) and item.value == value:
-                return here, item.start_mark.line + 1
-            found = _find_value(item, value, here)
-            if found:
-                return found
+def _find_value(nodes, value: str):
+    """(dotted field path, 1-based line) of the first scalar value ``value``, or None."""
+    for path, _, v in _fields(nodes):
+        if isinstance(v, yaml.ScalarNode) and v.value == value:
+            return path, v.start_mark.line + 1
     return None
 
 
@@ -271,20 +257,11 @@ def _locate(error: Exception, nodes) -> str:
 def _line_of(nodes, dotted: str) -> int | None:
     """The 1-based line of a field path (``teleop.haptics.max_force_N``, ``pushes[0].force_N``)
     in a node tree, or None where the file does not set it."""
-    node = nodes
-    for part in re.findall(r"[A-Za-z_]\w*|\d+", dotted):
-        if isinstance(node, yaml.MappingNode):
-            match = [(k, v) for k, v in node.value if k.value == part]
-            if not match:
-                return None
-            key, node = match[0]
-            line = key.start_mark.line + 1
-        elif isinstance(node, yaml.SequenceNode) and part.isdigit() and int(part) < len(node.value):
-            node = node.value[int(part)]
-            line = node.start_mark.line + 1
-        else:
-            return None
-    return line if node is not nodes else None
+    wanted = ".".join(re.findall(r"[A-Za-z_]\w*|\d+", dotted))
+    for path, key, value in _fields(nodes):
+        if path == wanted:
+            return (key or value).start_mark.line + 1
+    return None
 
 
 #: A top-level ``base: NAME`` line (read without parsing the file: Drake's loader parses it once).
@@ -292,7 +269,7 @@ _BASE_LINE = re.compile(r"^base:[ \t]*(?P<name>[^#\s]*)[ \t]*(#.*)?$")
 
 
 def _read_scenario(path: Path, seen: tuple[Path, ...] = ()) -> Scenario:
-    """The scenario of a file, on top of its base's (BASE_KEY) or the defaults: Drake's
+    """The scenario of a file, on top of its base's (``base: NAME``) or the defaults: Drake's
     yaml_load_typed with the base as its defaults, the file parsed once. Only when that fails is
     the file composed again (PyYAML's node tree, with lines) to say where: errors name the file,
     the line and the field."""

@@ -29,4 +29,6 @@ def require_non_negative(value, field: str) -> None:
 def require_positive_vector(values: Sequence, size: int, field: str) -> None:
     """Raises UserError unless values are `size` finite numbers > 0 (a positive definite diagonal)."""
     if len(values) != size or not all(is_number(v) and v > 0 for v in values):
-        raise UserError(f"{field} must be {size} positive numbers, got {values!r}")
+        raise UserError(
+            f"{field} must be {size} positive numbers (a positive definite diagonal gain), got {values!r}"
+        )

@@ -29,6 +29,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.validation import require_non_negative, require_positive, require_positive_vector
 from teleop_drake.maths.command_limits import (
     CommandLimitsConfig,
     validate_command_limits_config,
@@ -117,11 +118,7 @@ def validate_balancer_config(
         "hand_rotational_stiffness_N_m_per_rad",
         "hand_rotational_damping_N_m_s_per_rad",
     ):
-        value = getattr(config, name)
-        if len(value) != 3 or not all(math.isfinite(v) and v > 0 for v in value):
-            raise UserError(
-                f"{prefix}.{name} must be 3 positive numbers (a positive definite diagonal gain), got {value!r}"
-            )
+        require_positive_vector(getattr(config, name), 3, f"{prefix}.{name}")
     for name in (
         "posture_stiffness_N_m_per_rad",
         "posture_damping_N_m_s_per_rad",
@@ -129,15 +126,8 @@ def validate_balancer_config(
         "qp_roll_moment_weight",
         "qp_pitch_moment_weight",
     ):
-        value = getattr(config, name)
-        if not (math.isfinite(value) and value > 0):
-            raise UserError(f"{prefix}.{name} must be positive, got {value!r}")
-    if not (
-        math.isfinite(config.arm_joint_damping_N_m_s_per_rad) and config.arm_joint_damping_N_m_s_per_rad >= 0
-    ):
-        raise UserError(
-            f"{prefix}.arm_joint_damping_N_m_s_per_rad must be >= 0, got {config.arm_joint_damping_N_m_s_per_rad!r}"
-        )
+        require_positive(getattr(config, name), f"{prefix}.{name}")
+    require_non_negative(config.arm_joint_damping_N_m_s_per_rad, f"{prefix}.arm_joint_damping_N_m_s_per_rad")
     if not (math.isfinite(config.f_min_N) and config.f_min_N >= 0):
         raise UserError(f"{prefix}.f_min_N must be >= 0, got {config.f_min_N!r}")
     if weight_N is not None and config.f_min_N > weight_N / 2:

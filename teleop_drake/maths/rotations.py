@@ -14,9 +14,6 @@ import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 
-#: The pose layout: position (3), then quaternion wxyz (4).
-POSE_SIZE = 7
-
 
 def _unit(q_wxyz: np.ndarray) -> Quaternion:
     """Drake's Quaternion of q normalised (q need not be unit: a linearisation perturbs it)."""
