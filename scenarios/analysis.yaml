@@ -8,5 +8,6 @@ teleop:
   operator: external
 # The plant advanced by a discrete (not unrestricted) update, so that one step of the
 # whole Diagram is one EvalUniquePeriodicDiscreteUpdate (teleop_drake.analysis.linearize).
+# The default already; said here because the analysis needs it.
 plant:
   use_sampled_output_ports: false

@@ -125,10 +125,12 @@ def test_unknown_port_is_named(loop):
 
 
 def test_a_plant_with_sampled_outputs_is_refused():
-    """Drake's default plant steps by an unrestricted update, which the one-step map would skip:
-    linearising it is an error that says what to set, not a model with a frozen robot."""
+    """Drake's default plant (sampled output ports) steps by an unrestricted update, which the
+    one-step map would skip: linearising it is an error that says what to set, not a model with
+    a frozen robot."""
     scenario = load_scenario("teleop_reach")
     scenario.teleop.operator = "external"
+    scenario.plant.use_sampled_output_ports = True
     diagram, _ = build_teleop_diagram(scenario)
     context = diagram.CreateDefaultContext()
     diagram.GetInputPort("operator_force").FixValue(context, np.zeros(12))

@@ -50,18 +50,22 @@ def default_plant_config() -> MultibodyPlantConfig:
     - time_step: the discrete period of the plant, and of every block (the builders pass it on),
       0.001 s (1 kHz, as TORO);
     - contact_model "point", discrete_contact_approximation "sap";
-    - use_sampled_output_ports: Drake's default (true): the plant's state is advanced by a
-      periodic *unrestricted* update that also samples its output ports (contact results are
-      those of the last step). False: a periodic *discrete* update, outputs computed from the
-      current state; then one step of the whole Diagram is ``EvalUniquePeriodicDiscreteUpdate``,
-      which linearisation (teleop_drake.analysis.linearize) needs. The two agree closely, not bit
-      for bit (about 2e-6 m/s in the pelvis velocity after 0.3 s of standing).
+    - use_sampled_output_ports false: the plant's state is advanced by a periodic *discrete*
+      update, like every block's, and its outputs are computed from the current state. So one
+      step of the whole Diagram is one set of simultaneous updates from the same sample (what a
+      sampled-data controller does, and what linearisation through
+      ``EvalUniquePeriodicDiscreteUpdate`` needs: teleop_drake.analysis.linearize), and each
+      block's outputs are computed once a step. Drake's default (true) advances the plant by an
+      *unrestricted* update, which the Simulator applies before the discrete ones: the blocks
+      then update from the plant's new state, and everything that reads both is computed twice
+      a step. The two agree closely, not bit for bit (about 2e-6 m/s in the pelvis velocity
+      after 0.3 s of standing).
     """
     return MultibodyPlantConfig(
         time_step=0.001,
         contact_model="point",
         discrete_contact_approximation="sap",
-        use_sampled_output_ports=True,
+        use_sampled_output_ports=False,
     )
 
 

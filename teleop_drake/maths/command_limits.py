@@ -48,6 +48,7 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.memo import memoize_on_values
 from teleop_drake.common.validation import require_non_negative, require_positive
 from teleop_drake.maths.polygon import polygon_centroid
 
@@ -137,8 +138,13 @@ def clamp_norm(x: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
 def shrink_polygon(vertices: np.ndarray, margin_m: float) -> np.ndarray | None:
     """The points of the convex CCW polygon at least ``margin_m`` inside every edge (a convex
     polygon, its vertices CCW), or None when nothing is left. The polygon is clipped by each
-    edge's half-plane moved inward (Sutherland-Hodgman), so short edges that vanish are handled."""
-    V = np.asarray(vertices, float).reshape(-1, 2)
+    edge's half-plane moved inward (Sutherland-Hodgman), so short edges that vanish are handled.
+    Read-only: memoised on the vertices and the margin (teleop_drake.common.memo)."""
+    return _shrink_polygon(np.asarray(vertices, float).reshape(-1, 2), float(margin_m))
+
+
+@memoize_on_values()
+def _shrink_polygon(V: np.ndarray, margin_m: float) -> np.ndarray | None:
     if len(V) < 3:
         return None
     d = np.roll(V, -1, axis=0) - V
@@ -169,16 +175,26 @@ def shrink_polygon(vertices: np.ndarray, margin_m: float) -> np.ndarray | None:
 
 def project_into_polygon(p: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, bool]:
     """(the point of the convex CCW polygon nearest to p (2,), whether p was outside)."""
-    V = np.asarray(vertices, float)
-    d = np.roll(V, -1, axis=0) - V
-    rel = p - V
+    V, d, dd = _edge_vectors(np.asarray(vertices, float).reshape(-1, 2))
+    x, y = float(p[0]), float(p[1])
     # Inside (or on the boundary, to round-off: a point projected there stays unflagged).
-    if np.all(d[:, 0] * rel[:, 1] - d[:, 1] * rel[:, 0] >= -1e-12 * np.einsum("ij,ij->i", d, d)):
+    if all(
+        dx * (y - vy) - dy * (x - vx) >= -1e-12 * dl
+        for (vx, vy), (dx, dy), dl in zip(V.tolist(), d.tolist(), dd.tolist(), strict=True)
+    ):
         return p, False
-    t = np.clip(np.einsum("ij,ij->i", rel, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+    rel = np.array([x, y]) - V
+    t = np.clip(np.einsum("ij,ij->i", rel, d) / dd, 0.0, 1.0)
     candidates = V + t[:, None] * d
-    k = int(np.argmin(np.sum((candidates - p) ** 2, axis=1)))
+    k = int(np.argmin(np.sum((candidates - (x, y)) ** 2, axis=1)))
     return candidates[k], True
+
+
+@memoize_on_values()
+def _edge_vectors(V: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the vertices, the edge vectors V[i+1] - V[i], their squared lengths)."""
+    d = np.roll(V, -1, axis=0) - V
+    return V.copy(), d, np.einsum("ij,ij->i", d, d)
 
 
 def limit_rotation(

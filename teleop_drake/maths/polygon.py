@@ -31,6 +31,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.memo import memoize_on_values
 
 # Relative tolerance (on the squared extent of the point set) below which a turn
 # in the convex hull counts as collinear, and below which two points coincide.
@@ -252,9 +253,14 @@ def polygon_edges(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Returns:
         (normals (N, 2), offsets (N,)) such that a point p is inside exactly when
-        normals @ p <= offsets; offsets are in the vertices' length unit.
+        normals @ p <= offsets; offsets are in the vertices' length unit. Both read-only:
+        they are memoised on the vertices (teleop_drake.common.memo).
     """
-    V = np.asarray(vertices, dtype=float).reshape(-1, 2)
+    return _polygon_edges(np.asarray(vertices, dtype=float).reshape(-1, 2))
+
+
+@memoize_on_values()
+def _polygon_edges(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if V.shape[0] < 3:
         raise ValueError(f"polygon_edges needs at least 3 vertices (got {V.shape[0]})")
     d = np.roll(V, -1, axis=0) - V
@@ -278,8 +284,13 @@ def signed_distance_to_edges(vertices: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def polygon_centroid(vertices: np.ndarray) -> np.ndarray:
-    """Area centroid (2,) of a simple polygon given by its vertices in order (shoelace formula)."""
-    V = np.asarray(vertices, dtype=float).reshape(-1, 2)
+    """Area centroid (2,) of a simple polygon given by its vertices in order (shoelace formula).
+    Read-only: memoised on the vertices."""
+    return _polygon_centroid(np.asarray(vertices, dtype=float).reshape(-1, 2))
+
+
+@memoize_on_values()
+def _polygon_centroid(V: np.ndarray) -> np.ndarray:
     if V.shape[0] < 3:
         raise ValueError(f"polygon_centroid needs at least 3 vertices (got {V.shape[0]})")
     # Shift to the first vertex for accuracy far from the origin.
