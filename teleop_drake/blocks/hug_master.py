@@ -4,10 +4,11 @@ import dataclasses
 
 import numpy as np
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex, ValueProducer
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.common.validation import require_positive
+from teleop_drake.common.validation import all_finite, require_positive
 from teleop_drake.maths.master import (
     ARMS,
     MasterConfig,
@@ -111,6 +112,17 @@ class HugMaster(LeafSystem):
         self.device_state_index = self.DeclareDiscreteState(initial_master_state(initial_handle_poses))
         self.fault_state_index = self.DeclareDiscreteState(np.zeros(2))
         self.DeclarePeriodicDiscreteUpdateEvent(self.time_step_s, 0.0, self._update)
+        # The MasterConfig with the context's device parameters, rebuilt only when they change.
+        self._model_config_cache = self.DeclareCacheEntry(
+            description="master config with the device parameters",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(config).Clone,
+                calc=lambda context, value: value.set_value(self._calc_model_config(context)),
+            ),
+            prerequisites_of_calc={
+                self.numeric_parameter_ticket(NumericParameterIndex(int(self.device_parameters_index)))
+            },
+        )
 
         state_only = {self.discrete_state_ticket(self.device_state_index)}
 
@@ -155,7 +167,11 @@ class HugMaster(LeafSystem):
         context.SetDiscreteState(int(self.device_state_index), initial_master_state(poses))
 
     def model_config(self, context) -> MasterConfig:
-        """The MasterConfig with the device parameters in ``context``."""
+        """The MasterConfig with the device parameters in ``context`` (cached while they do not
+        change; do not modify it)."""
+        return self._model_config_cache.Eval(context)
+
+    def _calc_model_config(self, context) -> MasterConfig:
         values = context.get_numeric_parameter(int(self.device_parameters_index)).get_value()
         return dataclasses.replace(
             self._config, **dict(zip(DEVICE_PARAMETERS, map(float, values), strict=True))
@@ -166,11 +182,13 @@ class HugMaster(LeafSystem):
         config = self.model_config(context)
         state = self.device_state(context)
         code, last_event_s = self.fault_state(context)
-        F_h = np.asarray(self.operator_force_input.Eval(context), float)
-        F_m = np.asarray(self.haptic_force_input.Eval(context), float)
-        F_m = np.where(np.isfinite(F_m), F_m, 0.0)
-        F_used = F_h if np.all(np.isfinite(F_h)) else np.zeros(12)
-        state_next = master_step(state, F_m + F_used, config, self.time_step_s)
+        F_h = self.operator_force_input.Eval(context)
+        F_m = self.haptic_force_input.Eval(context)
+        if not all_finite(F_m):
+            F_m = np.where(np.isfinite(F_m), F_m, 0.0)
+        # A force that is not finite is not applied (detect_operator_fault reports it).
+        F_total = F_m + F_h if all_finite(F_h) else F_m
+        state_next = master_step(state, F_total, config, self.time_step_s)
         sample_time = float(self.operator_sample_time_input.Eval(context)[0])
         detected = detect_operator_fault(F_h, state, state_next, t, sample_time, config, self.time_step_s)
         code, last_event_s = update_fault_state(

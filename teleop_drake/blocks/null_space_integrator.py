@@ -5,7 +5,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from teleop_drake.common.validation import require_positive
+from teleop_drake.common.validation import all_finite, require_positive
 from teleop_drake.maths.command_limits import (
     CommandLimitsConfig,
     initial_pose_references,
@@ -108,7 +108,7 @@ class NullSpaceIntegrator(LeafSystem):
         self._hand_command_cache = self.DeclareCacheEntry(
             description="limited hand velocity command",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make((np.zeros(12), False)).Clone, calc=self._calc_hand_command
+                allocate=AbstractValue.Make((np.zeros(12), False, True)).Clone, calc=self._calc_hand_command
             ),
             prerequisites_of_calc={self.input_port_ticket(self.hand_velocity_command_input.get_index())}
             | state,
@@ -154,20 +154,23 @@ class NullSpaceIntegrator(LeafSystem):
         )
 
     def _calc_hand_command(self, context, value):
-        v_h = np.asarray(self.hand_velocity_command_input.Eval(context), float)
-        if not np.all(np.isfinite(v_h)):
+        """(the limited hand command (12), whether a limit acted, whether the input was finite:
+        one that is not counts as 0)."""
+        v_h = self.hand_velocity_command_input.Eval(context)
+        finite = all_finite(v_h)
+        if not finite:
             v_h = np.zeros(12)
         last = context.get_discrete_state(self._poses).get_value()[21:33]
-        value.set_value(limit_hand_velocity(v_h, last, self._config, self.time_step_s))
+        value.set_value((*limit_hand_velocity(v_h, last, self._config, self.time_step_s), finite))
 
     def _calc_command(self, context, value):
         kin = self.robot_kinematics_input.Eval(context)
-        if not np.all(np.isfinite(self.hand_velocity_command_input.Eval(context))):
+        v_h, _, finite = self._hand_command_cache.Eval(context)
+        if not finite:
             value.set_value((np.zeros(6), np.zeros(6)))
             return
-        v_h = self._hand_command_cache.Eval(context)[0]
         nu_des = self.desired_state_velocity_input.Eval(context)
-        if not np.all(np.isfinite(nu_des)):
+        if not all_finite(nu_des):
             value.set_value((np.zeros(6), np.zeros(6)))
             return
         v_c, first, null = com_velocity_command(kin, v_h, nu_des, self._config)
@@ -183,7 +186,7 @@ class NullSpaceIntegrator(LeafSystem):
         v_c = v_c.copy()
         if not self._config.integrate_com_orientation:
             v_c[:3] = 0.0
-        v_h, hands_limited = self._hand_command_cache.Eval(context)
+        v_h, hands_limited, _ = self._hand_command_cache.Eval(context)
         com_start = x[0:7].copy()
         twists = (v_c, v_h[:6], v_h[6:])
         for i, twist in enumerate(twists):

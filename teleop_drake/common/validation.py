@@ -32,3 +32,13 @@ def require_positive_vector(values: Sequence, size: int, field: str) -> None:
         raise UserError(
             f"{field} must be {size} positive numbers (a positive definite diagonal gain), got {values!r}"
         )
+
+
+def all_finite(values) -> bool:
+    """Whether every entry of a small array (or sequence) of floats is finite: a sum of floats is
+    finite when every term is, so one sum decides the usual case; only a sum that is not (an
+    entry that is not, or finite entries that overflow together) is checked entry by entry."""
+    items = values.ravel().tolist() if hasattr(values, "ravel") else list(values)
+    if math.isfinite(sum(items)):
+        return True
+    return all(math.isfinite(x) for x in items)

@@ -335,7 +335,11 @@ def balance_null_space_motion(kin: KinematicsResults, nu_des: np.ndarray) -> np.
     J_bal (12 x 31) stacks the feet's J_nu. Computed as nu_des - J_bal^T (J_bal J_bal^T)^-1
     J_bal nu_des, one 12 x 12 solve (least squares if the feet's Jacobian is singular).
     """
-    J_bal = np.vstack([kin.end_effectors[f].J_nu for f in FEET])
+    stack = kin.stack
+    if stack is not None and stack.names[:2] == FEET:
+        J_bal = stack.J_nu[:12]  # a view: the feet's rows of the kinematics' stack
+    else:
+        J_bal = np.vstack([kin.end_effectors[f].J_nu for f in FEET])
     y = J_bal @ nu_des
     try:
         lam = np.linalg.solve(J_bal @ J_bal.T, y)
@@ -351,6 +355,9 @@ def guidance_directions(kin: KinematicsResults, nu_des: np.ndarray) -> np.ndarra
     without moving the feet; right hand, then left.
     """
     n = balance_null_space_motion(kin, nu_des)
+    stack = kin.stack
+    if stack is not None and stack.names[2:4] == HANDS:
+        return stack.J_nu[12:24] @ n
     return np.concatenate([kin.end_effectors[h].J_nu @ n for h in HANDS])
 
 

@@ -34,7 +34,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.common.validation import require_non_negative, require_positive
+from teleop_drake.common.validation import all_finite, require_non_negative, require_positive
 from teleop_drake.maths.rotations import turn_quaternion
 
 ARMS = ("right", "left")
@@ -173,10 +173,16 @@ def handle_twists(state: np.ndarray) -> np.ndarray:
 
 
 def is_pose_jump(state: np.ndarray, state_next: np.ndarray, config: MasterConfig, time_step_s: float) -> bool:
-    """Whether a handle moved further in one step (time_step_s, s) than max_speed_m_s * time_step_s."""
+    """Whether a handle moved further in one step (time_step_s, s) than max_speed_m_s * time_step_s
+    (or to a position that is not finite)."""
     limit = config.max_speed_m_s * time_step_s
-    jump = np.abs(handle_positions(state_next) - handle_positions(state)).reshape(2, 3)
-    return bool(np.any(~np.isfinite(jump)) or np.any(np.linalg.norm(jump, axis=1) > limit))
+    before, after = handle_positions(state).tolist(), handle_positions(state_next).tolist()
+    for k in (0, 3):
+        dx, dy, dz = (after[k + j] - before[k + j] for j in range(3))
+        distance = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if not distance <= limit:  # NaN too
+            return True
+    return False
 
 
 def detect_operator_fault(
@@ -190,7 +196,7 @@ def detect_operator_fault(
 ) -> int:
     """The fault one step shows, the first that applies: 1 non-finite operator force, 2 a pose
     jump, 3 an operator sample older than operator_timeout_s (or a non-finite one); 0 none."""
-    if not np.all(np.isfinite(F_h)):
+    if not all_finite(F_h):
         return FAULT_NON_FINITE_FORCE
     if is_pose_jump(state, state_next, config, time_step_s):
         return FAULT_POSE_JUMP
@@ -201,11 +207,12 @@ def detect_operator_fault(
 
 def handles_at_rest(twists: np.ndarray, config: MasterConfig) -> bool:
     """Whether both handles move slower than the re-arming speeds (twists (12,), [w; v] per arm)."""
-    t = np.asarray(twists, float).reshape(2, 2, 3)
-    return bool(
-        np.all(np.linalg.norm(t[:, 1], axis=1) <= config.rearm_max_speed_m_s)
-        and np.all(np.linalg.norm(t[:, 0], axis=1) <= config.rearm_max_angular_speed_rad_s)
-    )
+    t = np.asarray(twists, float).reshape(12).tolist()
+    for i, bound in ((0, config.rearm_max_angular_speed_rad_s), (3, config.rearm_max_speed_m_s)):
+        for k in (i, i + 6):
+            if not math.sqrt(t[k] * t[k] + t[k + 1] * t[k + 1] + t[k + 2] * t[k + 2]) <= bound:
+                return False
+    return True
 
 
 def update_fault_state(

@@ -112,14 +112,23 @@ def stacked_task_jacobian(kin: KinematicsResults) -> np.ndarray:
     return np.vstack([kin.end_effectors[name].J_nu for name in HANDS + FEET])
 
 
+def _task_jacobian_and_velocities(kin: KinematicsResults, v_hands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(J (24 x 31), y (24)): the end effectors' J_nu rows and their commanded twists (the hands'
+    v_hands, the feet held), in the kinematics' own stack order when it has one (no copy; the
+    order of the rows does not change eq. (19)), else stacked_task_jacobian's."""
+    stack = kin.stack
+    if stack is not None and stack.names == FEET + HANDS:
+        return stack.J_nu, np.concatenate([np.zeros(12), v_hands])
+    return stacked_task_jacobian(kin), np.concatenate([v_hands, np.zeros(12)])
+
+
 def com_velocity_command(
     kin: KinematicsResults, v_hands: np.ndarray, nu_des: np.ndarray, config: NullSpaceConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(v_c, first term, null-space term), each a CoM-frame twist [w; v] (6,), eq. (19); v_c is
     the sum, saturated at max_com_command_speed_m_s and max_com_command_angular_speed_rad_s."""
-    J = stacked_task_jacobian(kin)
+    J, y = _task_jacobian_and_velocities(kin, v_hands)
     JJt = J @ J.T
-    y = np.concatenate([v_hands, np.zeros(12)])
     first = first_term_com_velocity(kin, J, y, config.first_term, JJt)
     null = np.zeros(6)
     if config.enabled and config.gain > 0:
@@ -137,7 +146,7 @@ def first_term_com_velocity(
     kin: KinematicsResults, J: np.ndarray, y: np.ndarray, first_term: str, JJt: np.ndarray | None = None
 ) -> np.ndarray:
     """Eq. (19)'s first term: the CoM frame twist v_c (6, [w; v]) that the end-effector
-    velocities y (24: hands, then feet) imply, with the inverse named by ``first_term`` (see
+    velocities y (24, in J's row order: stacked_task_jacobian's is hands, then feet) imply, with the inverse named by ``first_term`` (see
     NullSpaceConfig). J: the stacked task Jacobian (24 x 31), J J^T when the caller has it."""
     if first_term == "adjoint":
         Ad = J[:, :6]
