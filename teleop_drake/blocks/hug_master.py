@@ -3,8 +3,8 @@
 import dataclasses
 
 import numpy as np
-from pydrake.math import RigidTransform
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex, ValueProducer
 
 from teleop_drake.common.errors import UserError

@@ -112,7 +112,9 @@ def stacked_task_jacobian(kin: KinematicsResults) -> np.ndarray:
     return np.vstack([kin.end_effectors[name].J_nu for name in HANDS + FEET])
 
 
-def _task_jacobian_and_velocities(kin: KinematicsResults, v_hands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _task_jacobian_and_velocities(
+    kin: KinematicsResults, v_hands: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(J (24 x 31), y (24)): the end effectors' J_nu rows and their commanded twists (the hands'
     v_hands, the feet held), in the kinematics' own stack order when it has one (no copy; the
     order of the rows does not change eq. (19)), else stacked_task_jacobian's."""
