@@ -16,6 +16,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from teleop_drake.apps.keyframe import compute_standing_keyframe
 from teleop_drake.blocks.haptic_feedback import HapticFeedback
 from teleop_drake.common.errors import UserError
+from teleop_drake.maths import haptics
 from teleop_drake.maths.haptics import (
     HapticConfig,
     activation,
@@ -25,6 +26,11 @@ from teleop_drake.maths.haptics import (
     desired_state_velocity,
     guidance_directions,
     master_to_robot,
+    polygon_geometry,
+    reference_balance_terms,
+    reference_cue_forces,
+    reference_scale_commands,
+    reference_workspace_terms,
     scale_commands,
     validate_haptic_config,
     workspace_potential,
@@ -681,3 +687,61 @@ def test_system_keeps_the_polygon_geometry_only_while_the_polygon_is_unchanged(k
         compute_haptics(kin_forward, moved, v_m, v_m, cfg).H_b
         != compute_haptics(kin_forward, paper_polygon, v_m, v_m, cfg).H_b
     )
+
+
+def test_fast_cue_forces_and_scaling_equal_their_numpy_references():
+    """cue_forces and scale_commands (floats) give reference_cue_forces and
+    reference_scale_commands (the equations in numpy) to 1e-9 of size on random twists, gains,
+    yaws, both damping signs, guidance on and off, a zero guidance direction and saturated cues."""
+    rng = np.random.default_rng(13)
+    for i in range(300):
+        config = HapticConfig(
+            master_to_robot_yaw_rad=float(rng.uniform(-math.pi, math.pi)),
+            damping_sign="corrected" if i % 2 else "printed",
+            guidance_enabled=bool(i % 3),
+        )
+        v_tilde = rng.normal(size=12)
+        if i % 7 == 0:
+            v_tilde[3:6] = 0.0
+        v_m = rng.normal(size=12) * rng.uniform(0.0, 20.0)  # fast handles saturate the damping
+        alpha = float(rng.uniform())
+        expected = reference_cue_forces(v_tilde, alpha, v_m, config)
+        np.testing.assert_allclose(
+            cue_forces(v_tilde, alpha, v_m, config),
+            expected,
+            rtol=0,
+            atol=1e-9 * max(1.0, np.abs(expected).max()),
+        )
+        np.testing.assert_allclose(
+            scale_commands(v_m, v_tilde, alpha),
+            reference_scale_commands(v_m, v_tilde, alpha),
+            rtol=0,
+            atol=1e-9,
+        )
+
+
+def test_fast_potential_terms_equal_their_numpy_references():
+    """The loop's float potentials (balance: H_b, its gradient, the edge distances; workspace: h,
+    dh/dp_H, the distances per hand) equal reference_balance_terms and reference_workspace_terms
+    to 1e-9 of size, for CoMs inside, near and beyond the edges (past the clamp) and hands
+    inside d_s, between and beyond the limit, on random polygons."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        angles = np.sort(rng.uniform(0.0, 2.0 * math.pi, int(rng.integers(3, 8))))
+        vertices = np.column_stack([np.cos(angles), np.sin(angles)]) * rng.uniform(0.05, 0.3)
+        if haptics.polygon_area(vertices) <= 1e-6:
+            continue
+        p = rng.normal(size=2) * 0.2
+        mu, clamp = float(rng.uniform(0.001, 0.1)), float(rng.uniform(0.01, 0.2))
+        geometry = polygon_geometry(vertices)
+        for fast, ref in zip(
+            haptics._balance_terms(p, vertices, mu, clamp, geometry),
+            reference_balance_terms(p, vertices, mu, clamp, geometry),
+            strict=True,
+        ):
+            np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9 * max(1.0, np.abs(ref).max()))
+        p_WCm = rng.normal(size=3)
+        P_WH = p_WCm + rng.normal(size=(2, 3)) * rng.uniform(0.1, 1.0)
+        args = (p_WCm, P_WH, 0.55, 0.85, float(rng.uniform(0.01, 1.0)), clamp)
+        for fast, ref in zip(haptics._workspace_terms(*args), reference_workspace_terms(*args), strict=True):
+            np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9 * max(1.0, np.abs(ref).max()))

@@ -22,6 +22,8 @@ from teleop_drake.maths.human_arm import (
     advance_human_goals,
     gamepad_goal_velocities,
     hands_held,
+    human_arm_force,
+    reference_human_arm_force,
     validate_human_operator_config,
     validate_scripted_operator_config,
 )
@@ -510,3 +512,23 @@ def test_human_ends_the_task_once_its_hand_gains_no_ground():
     goals = operator.goal_positions(context).copy()
     simulator.AdvanceTo(t + 1.0)
     np.testing.assert_array_equal(operator.goal_positions(context), goals)
+
+
+def test_fast_human_arm_force_equals_its_numpy_reference():
+    """human_arm_force (floats, the loop's fast path) gives reference_human_arm_force (numpy) to
+    1e-9 of size on random goals, poses, twists and gains, saturated or not."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        gains = np.abs(rng.normal(size=6)) * [300.0, 20.0, 5.0, 0.5, 40.0, 3.0]
+        args = (
+            rng.normal(size=6),
+            rng.normal(size=8),
+            rng.normal(size=6),
+            rng.normal(size=8),
+            rng.normal(size=12),
+            gains,
+        )
+        expected = reference_human_arm_force(*args)
+        np.testing.assert_allclose(
+            human_arm_force(*args), expected, rtol=0, atol=1e-9 * max(1.0, np.abs(expected).max())
+        )

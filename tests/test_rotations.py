@@ -12,6 +12,7 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from teleop_drake.maths.rotations import (
     integrate_pose,
     pose_to_vector,
+    rotation_error_floats,
     rotation_error_quaternion,
     turn_quaternion,
     vector_to_pose,
@@ -68,3 +69,16 @@ def test_pose_vector_round_trip_and_yaw():
         np.testing.assert_allclose(vector_to_pose(x).GetAsMatrix4(), X.GetAsMatrix4(), atol=1e-12)
     assert yaw_of(RotationMatrix.MakeZRotation(0.7)) == pytest.approx(0.7)
     assert yaw_of(RotationMatrix(RollPitchYaw(0.2, 0.1, -1.1))) == pytest.approx(-1.1)
+
+
+def test_float_rotation_error_equals_drakes():
+    """rotation_error_floats (the loop's fast path) gives rotation_error_quaternion (Drake's
+    AngleAxis of q_goal q^-1) to 1e-9 rad on random quaternions of any length, equal ones and
+    opposite signs of the same orientation (zero error)."""
+    rng = np.random.default_rng(7)
+    for i in range(500):
+        q_goal = rng.normal(size=4)
+        q = q_goal * rng.choice([-2.0, 0.5, 1.0]) if i % 5 == 0 else rng.normal(size=4)
+        np.testing.assert_allclose(
+            rotation_error_floats(q_goal, q), rotation_error_quaternion(q_goal, q), rtol=0, atol=1e-9
+        )

@@ -187,16 +187,60 @@ def polygon_geometry(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     return normals, offsets, offsets - normals @ centroid
 
 
-def _balance_terms(
+def reference_balance_terms(
     p_WCm_xy: np.ndarray, vertices: np.ndarray, mu: float, clamp: float, geometry=None
 ) -> tuple[float, np.ndarray, np.ndarray]:
     """(H_b, dH_b/dp (2,), signed edge distances d_i (N,)); see :func:`balance_potential`.
-    geometry: polygon_geometry(vertices) when the caller has it."""
+    geometry: polygon_geometry(vertices) when the caller has it. The equations in numpy: the
+    reference the loop's float version (_balance_terms) is tested against."""
     normals, offsets, d_l = polygon_geometry(vertices) if geometry is None else geometry
     d = offsets - normals @ p_WCm_xy
     h, dh_ds = _tan2_barrier(1.0 - d / d_l, mu, clamp)
     # s_i = 1 - d_i / d_l_i and d_i = offset_i - n_i . p, so ds_i/dp = n_i / d_l_i.
     return float(h.sum()), (dh_ds / d_l) @ normals, d
+
+
+def _tan2_barrier_float(s: float, gain: float, clamp: float) -> tuple[float, float]:
+    """_tan2_barrier of one float."""
+    s_max = 1.0 - clamp
+    t = math.tan((0.5 * math.pi) * min(max(s, 0.0), s_max))
+    slope = gain * math.pi * t * (1.0 + t * t)
+    return gain * t * t + slope * max(s - s_max, 0.0), slope
+
+
+def _balance_terms(
+    p_WCm_xy: np.ndarray, vertices: np.ndarray, mu: float, clamp: float, geometry=None
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """reference_balance_terms in floats (the polygon has a few edges)."""
+    normals, offsets, d_l = polygon_geometry(vertices) if geometry is None else geometry
+    x, y = (float(c) for c in p_WCm_xy[:2])
+    H, gx, gy, d = 0.0, 0.0, 0.0, []
+    for (nx, ny), o, dl in zip(normals.tolist(), offsets.tolist(), d_l.tolist(), strict=True):
+        di = o - (nx * x + ny * y)
+        h, dh_ds = _tan2_barrier_float(1.0 - di / dl, mu, clamp)
+        H += h
+        gx += dh_ds / dl * nx
+        gy += dh_ds / dl * ny
+        d.append(di)
+    return H, np.array((gx, gy)), np.array(d)
+
+
+def _workspace_terms(
+    p_WCm: np.ndarray, P_WH: np.ndarray, d_s: float, d_th: float, rho: float, clamp: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """reference_workspace_terms in floats."""
+    cx, cy, cz = (float(c) for c in p_WCm[:3])
+    span = d_th - d_s
+    h, grad, d = [], [], []
+    for px, py, pz in np.asarray(P_WH, float).reshape(-1, 3).tolist():
+        rx, ry, rz = px - cx, py - cy, pz - cz
+        di = math.sqrt(rx * rx + ry * ry + rz * rz)
+        hi, dh_ds = _tan2_barrier_float((di - d_s) / span, rho, clamp)
+        scale = dh_ds / (span * di) if di > 0.0 else 0.0
+        h.append(hi)
+        grad.append((scale * rx, scale * ry, scale * rz))
+        d.append(di)
+    return np.array(h), np.array(grad).reshape(-1, 3), np.array(d)
 
 
 def balance_potential(
@@ -222,10 +266,11 @@ def balance_potential(
     return H, grad
 
 
-def _workspace_terms(
+def reference_workspace_terms(
     p_WCm: np.ndarray, P_WH: np.ndarray, d_s: float, d_th: float, rho: float, clamp: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per hand (rows of P_WH (k, 3)): (h (k,), dh/dp_H (k, 3), distances (k,))."""
+    """Per hand (rows of P_WH (k, 3)): (h (k,), dh/dp_H (k, 3), distances (k,)). The equations in
+    numpy: the reference the loop's float version (_workspace_terms) is tested against."""
     r = P_WH - p_WCm
     d = np.sqrt(np.einsum("ij,ij->i", r, r))
     span = d_th - d_s
@@ -361,8 +406,9 @@ def guidance_directions(kin: KinematicsResults, nu_des: np.ndarray) -> np.ndarra
     return np.concatenate([kin.end_effectors[h].J_nu @ n for h in HANDS])
 
 
-def scale_commands(v_robot: np.ndarray, v_tilde: np.ndarray, alpha: float) -> np.ndarray:
-    """Eq. (22): each hand's command (robot frame) times (1 - alpha) where it opposes v_tilde.
+def reference_scale_commands(v_robot: np.ndarray, v_tilde: np.ndarray, alpha: float) -> np.ndarray:
+    """scale_commands written as the equation, in numpy (the reference its fast path is tested
+    against). Eq. (22): each hand's command (robot frame) times (1 - alpha) where it opposes v_tilde.
 
     Args:
         v_robot: (12,) the hands' commanded twists in the robot's world frame, R_k v_m.
@@ -394,8 +440,11 @@ def _damping_diagonal(config: HapticConfig) -> np.ndarray:
     return np.array(b * 2)
 
 
-def cue_forces(v_tilde: np.ndarray, alpha: float, v_m: np.ndarray, config: HapticConfig) -> np.ndarray:
-    """F_m (12,), eq. (23) corrected: f_m,h = F_max alpha R_k^T v_tilde_h / |v_tilde_h| - B v_m,h.
+def reference_cue_forces(
+    v_tilde: np.ndarray, alpha: float, v_m: np.ndarray, config: HapticConfig
+) -> np.ndarray:
+    """cue_forces written as the equation, in numpy (the reference its fast path is tested
+    against). F_m (12,), eq. (23) corrected: f_m,h = F_max alpha R_k^T v_tilde_h / |v_tilde_h| - B v_m,h.
 
     The cue is a force along the translational part of v_tilde only; its
     torque part is damping alone. The paper normalises the whole 6-D twist
@@ -431,6 +480,65 @@ def cue_forces(v_tilde: np.ndarray, alpha: float, v_m: np.ndarray, config: Hapti
             if norm > bound:
                 F[part] *= bound / norm
     return F
+
+
+def scale_commands(v_robot: np.ndarray, v_tilde: np.ndarray, alpha: float) -> np.ndarray:
+    """Eq. (22): each hand's command (robot frame) times (1 - alpha) where it opposes v_tilde.
+
+    Args:
+        v_robot: (12,) the hands' commanded twists in the robot's world frame, R_k v_m.
+        v_tilde: (12,) the guidance directions. alpha: the activation in [0, 1].
+
+    Returns:
+        (12,) v_h: hand h's 6-vector is scaled when v_tilde_h . v_robot_h < 0, else unchanged.
+        In floats (reference_scale_commands is the same in numpy).
+    """
+    v = np.asarray(v_robot, float).reshape(12).tolist()
+    g = np.asarray(v_tilde, float).reshape(12).tolist()
+    out = []
+    for k in (0, 6):
+        opposes = sum(v[k + j] * g[k + j] for j in range(6)) < 0.0
+        out += [x * (1.0 - alpha) for x in v[k : k + 6]] if opposes else v[k : k + 6]
+    return np.array(out)
+
+
+def cue_forces(v_tilde: np.ndarray, alpha: float, v_m: np.ndarray, config: HapticConfig) -> np.ndarray:
+    """F_m (12,), eq. (23) corrected: f_m,h = F_max alpha R_k^T v_tilde_h / |v_tilde_h| - B v_m,h.
+
+    The cue is a force along the translational part of v_tilde only; its torque part is damping
+    alone (see reference_cue_forces, the same in numpy, for the reasons and the arguments).
+    Returns the handles' wrenches [tau; f] per hand, master frame (N m, N); per hand the force is
+    scaled down to at most F_max and the torque to max_torque_N_m.
+    """
+    sign = -1.0 if config.damping_sign == "corrected" else 1.0
+    b_r = sign * config.damping_rotational_N_m_s_per_rad
+    b_t = sign * config.damping_translational_N_s_per_m
+    v = np.asarray(v_m, float).reshape(12).tolist()
+    F = [b * x for b, x in zip((b_r, b_r, b_r, b_t, b_t, b_t) * 2, v, strict=True)]
+    if config.guidance_enabled and alpha > 0.0:
+        g = np.asarray(v_tilde, float).reshape(12).tolist()
+        gain = config.max_force_N * alpha
+        # R_k^T: the yaw by -master_to_robot_yaw_rad.
+        c, s = math.cos(-config.master_to_robot_yaw_rad), math.sin(-config.master_to_robot_yaw_rad)
+        for k in (3, 9):
+            x, y, z = g[k], g[k + 1], g[k + 2]
+            norm = math.sqrt(x * x + y * y + z * z)
+            if norm > 0.0:
+                x, y, z = x / norm, y / norm, z / norm
+                F[k] += gain * (c * x - s * y)
+                F[k + 1] += gain * (s * x + c * y)
+                F[k + 2] += gain * z
+    for k, bound in (
+        (0, config.max_torque_N_m),
+        (3, config.max_force_N),
+        (6, config.max_torque_N_m),
+        (9, config.max_force_N),
+    ):
+        norm = math.sqrt(F[k] * F[k] + F[k + 1] * F[k + 1] + F[k + 2] * F[k + 2])
+        if norm > bound:
+            scale = bound / norm
+            F[k], F[k + 1], F[k + 2] = F[k] * scale, F[k + 1] * scale, F[k + 2] * scale
+    return np.array(F)
 
 
 @dataclass

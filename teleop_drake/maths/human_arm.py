@@ -10,7 +10,7 @@ import numpy as np
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import is_number
 from teleop_drake.maths.master import ARMS
-from teleop_drake.maths.rotations import rotation_error_quaternion
+from teleop_drake.maths.rotations import rotation_error_floats, rotation_error_quaternion
 
 TIME_EPSILON_S = 1e-9
 
@@ -248,7 +248,39 @@ def human_arm_force(
     twists: np.ndarray,
     gains: np.ndarray,
 ) -> np.ndarray:
-    """The compliant human arm's force F_h (12,) on both handles, [tau; f] per arm, world.
+    """The compliant human arm's force F_h (12,) on both handles, [tau; f] per arm, world: per
+    arm tau = K_r e_R - D_r w and f = K (p_goal - p) - D v, each scaled down to its bound.
+
+    goal_positions, positions: (6,) m; goal_quaternions, quaternions: (8,) wxyz;
+    twists: (12,) the handles' [w; v]; gains: (6,) the values of ARM_GAIN_FIELDS. In floats
+    (reference_human_arm_force is the same in numpy).
+    """
+    K, D, K_r, D_r, f_max, tau_max = (float(g) for g in gains)
+    goal_p, p, goal_q, q, V = (
+        np.asarray(x, float).ravel().tolist()
+        for x in (goal_positions, positions, goal_quaternions, quaternions, twists)
+    )
+    F = []
+    for k in range(2):
+        e = rotation_error_floats(goal_q[4 * k : 4 * k + 4], q[4 * k : 4 * k + 4])
+        tau = [K_r * e[j] - D_r * V[6 * k + j] for j in range(3)]
+        f = [K * (goal_p[3 * k + j] - p[3 * k + j]) - D * V[6 * k + 3 + j] for j in range(3)]
+        for x, bound in ((tau, tau_max), (f, f_max)):
+            norm = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+            F += [c * (bound / norm) for c in x] if norm > bound else x
+    return np.array(F)
+
+
+def reference_human_arm_force(
+    goal_positions: np.ndarray,
+    goal_quaternions: np.ndarray,
+    positions: np.ndarray,
+    quaternions: np.ndarray,
+    twists: np.ndarray,
+    gains: np.ndarray,
+) -> np.ndarray:
+    """human_arm_force written as the equations, in numpy (the reference its fast path is tested
+    against). The compliant human arm's force F_h (12,) on both handles, [tau; f] per arm, world.
 
     goal_positions, positions: (6,) m; goal_quaternions, quaternions: (8,) wxyz;
     twists: (12,) the handles' [w; v]; gains: (6,) the values of ARM_GAIN_FIELDS.

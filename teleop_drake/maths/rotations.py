@@ -39,6 +39,28 @@ def rotation_error_quaternion(q_goal_wxyz: np.ndarray, q_wxyz: np.ndarray) -> np
     return angle_axis.axis() * angle_axis.angle()
 
 
+def rotation_error_floats(q_goal_wxyz, q_wxyz) -> tuple[float, float, float]:
+    """rotation_error_quaternion in floats (q_goal and q as 4 floats, wxyz, not necessarily unit):
+    the vector part of q_goal q^-1 (taken with w >= 0), scaled to the angle 2 atan2(|v|, w)."""
+    a1, b1, c1, d1 = q_goal_wxyz
+    a2, b2, c2, d2 = q_wxyz
+    n1 = math.sqrt(a1 * a1 + b1 * b1 + c1 * c1 + d1 * d1)
+    n2 = math.sqrt(a2 * a2 + b2 * b2 + c2 * c2 + d2 * d2)
+    a1, b1, c1, d1 = a1 / n1, b1 / n1, c1 / n1, d1 / n1
+    a2, b2, c2, d2 = a2 / n2, -b2 / n2, -c2 / n2, -d2 / n2  # the inverse of a unit quaternion
+    w = a1 * a2 - b1 * b2 - c1 * c2 - d1 * d2
+    x = a1 * b2 + b1 * a2 + c1 * d2 - d1 * c2
+    y = a1 * c2 - b1 * d2 + c1 * a2 + d1 * b2
+    z = a1 * d2 + b1 * c2 - c1 * b2 + d1 * a2
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    if n == 0.0:
+        return 0.0, 0.0, 0.0
+    scale = 2.0 * math.atan2(n, w) / n
+    return x * scale, y * scale, z * scale
+
+
 def integrate_pose(
     p: np.ndarray, q_wxyz: np.ndarray, twist: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -233,6 +233,8 @@ class WrenchDistributionQP:
         self._s_max = 1.0
         q = np.tile(np.r_[[regularization_torque] * 3, [regularization_force] * 3], len(self.cops))
         self.Q = np.diag(q)
+        self._q_diagonal = q
+        self._identity = np.eye(len(q))
         n = len(self.F) + 1
         x = np.concatenate([self.F, self.s])
         self._cost = self.prog.AddQuadraticCost(np.eye(n), np.zeros(n), x, is_convex=True)
@@ -295,7 +297,7 @@ class WrenchDistributionQP:
         # H = 2 (B^T W B + diag(P Q P, w)), g = -2 (B^T W b + (P Q P F_def, w)), w = w_h |h|_W^2 + eps.
         n = A.shape[1]
         # The feet's mean forward direction: the sum of their sole x axes, A_k's force block R_WS.
-        forward = A[3:5, 3::6].sum(axis=1)
+        forward = (A[3, 3] + A[3, 9], A[4, 3] + A[4, 9]) if n == 12 else A[3:5, 3::6].sum(axis=1)
         W = equality_weight_matrix(forward, self.roll_moment_weight, self.pitch_moment_weight)
         WA = W @ A
         Wh = W @ h
@@ -303,9 +305,8 @@ class WrenchDistributionQP:
         w = HAND_YIELD_WEIGHT * hWh + _HAND_SCALE_REGULARIZATION
         H, g = self._H, self._g
         # P Q P, the regulariser on A's null space (P = I - A^T (A A^T)^-1 A).
-        P = -A.T @ np.linalg.solve(A @ A.T, A)
-        P[np.diag_indices(n)] += 1.0
-        PQP = P @ self.Q @ P
+        P = self._identity - A.T @ (np.linalg.inv(A @ A.T) @ A)
+        PQP = (P * self._q_diagonal) @ P  # P Q P, Q diagonal
         H[:n, :n] = A.T @ WA
         H[:n, :n] += PQP
         AtWh = A.T @ Wh
