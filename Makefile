@@ -17,5 +17,5 @@ bench: setup
 	.venv/bin/teleop-drake bench
 
 lint: setup
-	.venv/bin/ruff check teleop_drake tests notebooks
-	.venv/bin/ruff format --check teleop_drake tests notebooks
+	.venv/bin/ruff check teleop_drake tests notebooks benchmarks
+	.venv/bin/ruff format --check teleop_drake tests notebooks benchmarks

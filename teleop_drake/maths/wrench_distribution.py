@@ -183,6 +183,50 @@ def constraint_violation(F_S: np.ndarray, cops, f_min_N: float, mu: float, mu_to
     return worst
 
 
+def wrench_qp_cost(
+    A: np.ndarray,
+    b: np.ndarray,
+    h: np.ndarray,
+    F_def: np.ndarray,
+    q_diagonal: np.ndarray,
+    roll_weight: float,
+    pitch_weight: float,
+    H: np.ndarray | None = None,
+    g: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The QP's cost 0.5 x^T H x + g^T x over x = (F, s) (WrenchDistributionQP.solve).
+
+    The residual is B x - b with B = [A, -h]; H = 2 (B^T W B + diag(P Q P, w)) and
+    g = -2 (B^T W b + (P Q P F_def, w)), with W = equality_weight_matrix (along the feet's mean
+    forward direction, the sum of their sole x axes: A's force blocks), P = I - A^T (A A^T)^-1 A
+    the projector on A's null space, Q = diag(q_diagonal) and w = w_h |h|_W^2 + eps.
+    H (n+1 x n+1) and g (n+1) are written into the arrays given, else new ones.
+    """
+    n = A.shape[1]
+    H = np.zeros((n + 1, n + 1)) if H is None else H
+    g = np.zeros(n + 1) if g is None else g
+    forward = (A[3, 3] + A[3, 9], A[4, 3] + A[4, 9]) if n == 12 else A[3:5, 3::6].sum(axis=1)
+    W = equality_weight_matrix(forward, roll_weight, pitch_weight)
+    WA = W @ A
+    Wh = W @ h
+    hWh = float(h @ Wh)
+    w = HAND_YIELD_WEIGHT * hWh + _HAND_SCALE_REGULARIZATION
+    P = np.eye(n) - A.T @ (np.linalg.inv(A @ A.T) @ A)
+    PQP = (P * q_diagonal) @ P  # P Q P, Q diagonal
+    H[:n, :n] = A.T @ WA
+    H[:n, :n] += PQP
+    AtWh = A.T @ Wh
+    H[:n, n] = -AtWh
+    H[n, :n] = -AtWh
+    H[n, n] = hWh + w
+    H *= 2.0
+    g[:n] = PQP @ F_def
+    g[:n] += WA.T @ b
+    g[n] = w - float(Wh @ b)
+    g *= -2.0
+    return H, g
+
+
 class WrenchDistributionQP:
     """The QP, built once; :meth:`solve` updates the cost in place and solves.
 
@@ -234,7 +278,6 @@ class WrenchDistributionQP:
         q = np.tile(np.r_[[regularization_torque] * 3, [regularization_force] * 3], len(self.cops))
         self.Q = np.diag(q)
         self._q_diagonal = q
-        self._identity = np.eye(len(q))
         n = len(self.F) + 1
         x = np.concatenate([self.F, self.s])
         self._cost = self.prog.AddQuadraticCost(np.eye(n), np.zeros(n), x, is_convex=True)
@@ -293,31 +336,18 @@ class WrenchDistributionQP:
         A = np.asarray(A, float)
         b = np.asarray(b, float)
         h = np.zeros(6) if hand_wrench is None else np.asarray(hand_wrench, float)
-        # x = (F, s), the residual B x - b with B = [A, -h]; cost 0.5 x^T H x + g^T x with
-        # H = 2 (B^T W B + diag(P Q P, w)), g = -2 (B^T W b + (P Q P F_def, w)), w = w_h |h|_W^2 + eps.
         n = A.shape[1]
-        # The feet's mean forward direction: the sum of their sole x axes, A_k's force block R_WS.
-        forward = (A[3, 3] + A[3, 9], A[4, 3] + A[4, 9]) if n == 12 else A[3:5, 3::6].sum(axis=1)
-        W = equality_weight_matrix(forward, self.roll_moment_weight, self.pitch_moment_weight)
-        WA = W @ A
-        Wh = W @ h
-        hWh = float(h @ Wh)
-        w = HAND_YIELD_WEIGHT * hWh + _HAND_SCALE_REGULARIZATION
-        H, g = self._H, self._g
-        # P Q P, the regulariser on A's null space (P = I - A^T (A A^T)^-1 A).
-        P = self._identity - A.T @ (np.linalg.inv(A @ A.T) @ A)
-        PQP = (P * self._q_diagonal) @ P  # P Q P, Q diagonal
-        H[:n, :n] = A.T @ WA
-        H[:n, :n] += PQP
-        AtWh = A.T @ Wh
-        H[:n, n] = -AtWh
-        H[n, :n] = -AtWh
-        H[n, n] = hWh + w
-        H *= 2.0
-        g[:n] = PQP @ F_def
-        g[:n] += WA.T @ b
-        g[n] = w - float(Wh @ b)
-        g *= -2.0
+        H, g = wrench_qp_cost(
+            A,
+            b,
+            h,
+            F_def,
+            self._q_diagonal,
+            self.roll_moment_weight,
+            self.pitch_moment_weight,
+            self._H,
+            self._g,
+        )
         # H is symmetric (to round-off; Drake symmetrises the cost): pass its transpose, the same
         # matrix in the column-major order the binding wants, without a copy.
         self._cost_evaluator.UpdateCoefficients(H.T, g, 0.0, True)
