@@ -18,6 +18,7 @@ from teleop_drake.maths.command_limits import (
     limit_com_pose,
     limit_desired_poses,
     limit_hand_pose,
+    limit_rotation,
     project_into_polygon,
     shrink_polygon,
     validate_command_limits_config,
@@ -187,3 +188,25 @@ def test_bad_limit_is_an_error_naming_it(field):
     with pytest.raises(UserError, match=f"limits.{field}.*-1.0"):
         validate_command_limits_config(config)
     assert math.isfinite(CommandLimitsConfig().com_margin_m)
+
+
+def test_rotation_limit_holds_at_its_bound_with_the_fast_check():
+    """limit_rotation decides the usual case by the cosine of the angle: at random rotations whose
+    angle from the reference is just inside, at, and just beyond the bound (1e-7 rad either
+    way), it turns back exactly those beyond, onto the bound (Drake's AngleAxis angle)."""
+    from pydrake.common.eigen_geometry import AngleAxis
+
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        R_WB = RotationMatrix(RollPitchYaw(*rng.uniform(-math.pi, math.pi, 3)))
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        bound = float(rng.uniform(0.05, 3.0))
+        for delta in (-1e-7, 0.0, 1e-7):
+            R_WD = RotationMatrix(AngleAxis(bound + delta, axis)) @ R_WB
+            R, turned = limit_rotation(R_WD, R_WB, bound)
+            assert turned == (delta > 0.0)
+            angle = (R @ R_WB.inverse()).ToAngleAxis().angle()
+            assert angle <= bound * (1.0 + 1e-9) + 1e-12
+            if not turned:
+                assert R is R_WD

@@ -24,7 +24,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterI
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.operator_log import OperatorLog, load_operator_log
-from teleop_drake.common.validation import require_positive
+from teleop_drake.common.validation import all_finite, require_positive
 from teleop_drake.maths.human_arm import (
     ARM_GAIN_FIELDS,
     TIME_EPSILON_S,
@@ -295,7 +295,7 @@ class HumanOperator(_CompliantHumanArm):
         b = np.array(context.get_discrete_state(self.behaviour_index).get_value())
         handles = np.asarray(self.handle_positions_input.Eval(context), float)
         hands = np.asarray(self.end_effector_positions_input.Eval(context), float)[6:12]
-        if not (np.all(np.isfinite(handles)) and np.all(np.isfinite(hands))):
+        if not (all_finite(handles) and all_finite(hands)):
             return  # the state stays as it is
         if b[1] < 0.5:
             b[1], b[2:8], b[8:14] = 1.0, handles, hands

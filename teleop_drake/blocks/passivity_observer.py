@@ -6,6 +6,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.validation import all_finite
 from teleop_drake.maths.passivity import (
     check_port_arguments,
     passivity_observer_step,
@@ -112,7 +113,7 @@ class PassivityObserver(LeafSystem):
             self._time_step_s,
         )
         force = np.asarray(self.port_force_input.Eval(context), float)
-        if not np.all(np.isfinite(force)):
+        if not all_finite(force):
             force = np.zeros(self._size)  # what the master applies for a non-finite operator force
         discrete_state.get_mutable_vector(self.previous_force_state_index).SetFromVector(force)
         discrete_state.get_mutable_vector(self.energy_state_index).SetFromVector([E])

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.common.validation import is_number
+from teleop_drake.common.validation import all_finite, is_number
 from teleop_drake.maths.polygon import polygon_area, polygon_centroid, polygon_edges, simplify_convex_polygon
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
@@ -615,7 +615,7 @@ def compute_haptics(
         config.hand_limit_m,
         config.polygon_limit_distance_m,
     )
-    if desired_positions_W is not None and np.all(np.isfinite(desired_positions_W)):
+    if desired_positions_W is not None and all_finite(desired_positions_W):
         p = np.asarray(desired_positions_W, float).reshape(3, 3)
         _, dHb, _ = _balance_terms(p[0, :2], vertices, config.balance_gain_mu, clamp, geometry)
         _, dHd, _ = _workspace_terms(
