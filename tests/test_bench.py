@@ -3,9 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from pydrake.systems.analysis import Simulator
 
-from teleop_drake.apps.bench import StepProfiler, build_plant_alone
+from teleop_drake.apps.bench import (
+    WARM_UP_S,
+    WINDOW_S,
+    StepProfiler,
+    build_plant_alone,
+    windowed_real_time_factors,
+)
 from teleop_drake.blocks.passivity_observer import PassivityObserver
 
 
@@ -46,3 +53,14 @@ def test_plant_alone_has_no_continuous_state():
     assert simulator.get_context().num_continuous_states() == 0
     simulator.AdvanceTo(0.5)
     assert plant.GetPositions(plant.GetMyContextFromRoot(simulator.get_context()))[6] > 0.9
+
+
+def test_windows_cover_the_run_after_the_warm_up():
+    """The bench's windows: a 0.5 s run is timed as two windows of 0.25 s after the warm-up, each
+    a positive real-time factor, and the simulation ends at warm-up + 2 windows."""
+    diagram, plant = build_plant_alone()
+    factors, pelvis_z, context = windowed_real_time_factors(diagram, plant, 0.5)
+    assert len(factors) == round(0.5 / WINDOW_S) == 2
+    assert all(f > 0.0 for f in factors)
+    assert context.get_time() == pytest.approx(WARM_UP_S + 2 * WINDOW_S)
+    assert pelvis_z > 0.9

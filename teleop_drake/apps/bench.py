@@ -2,7 +2,8 @@
 
 Each figure is simulated time divided by wall time (higher is faster; 1.0 is
 real time), for the robot standing over the same simulated duration, without
-Meshcat. The baseline, "plant alone", is the plant with a stateless joint PD made of
+Meshcat: the fastest of several windows of the run (these machines are noisy, and
+another process only ever slows a window down), with the median beside it. The baseline, "plant alone", is the plant with a stateless joint PD made of
 Drake's C++ systems (no Python in the loop, no continuous state); later loops are
 compared with it.
 The foot-wrench QP's solve times are measured inside the balancer's loop and,
@@ -233,6 +234,31 @@ def real_time_factor(diagram, plant, duration_s: float):
     return duration_s / wall, float(plant.GetPositions(plant_context)[6]), simulator.get_context()
 
 
+#: The bench's windows: after WARM_UP_S, the simulated time is cut into windows of WINDOW_S.
+WARM_UP_S = 0.2
+WINDOW_S = 0.25
+
+
+def windowed_real_time_factors(diagram, plant, duration_s: float) -> tuple[list[float], float, object]:
+    """(the real-time factor of each window, final pelvis height in m, final context): the
+    simulation after WARM_UP_S timed in windows of WINDOW_S (at least one). The fastest window
+    is the figure least disturbed by the rest of the machine (these machines are noisy: what
+    another process takes only ever slows a window down)."""
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(WARM_UP_S)
+    context = simulator.get_context()
+    factors = []
+    windows = max(1, round(duration_s / WINDOW_S))
+    for _ in range(windows):
+        t0 = context.get_time()
+        start = time.perf_counter()
+        simulator.AdvanceTo(t0 + WINDOW_S)
+        factors.append(WINDOW_S / (time.perf_counter() - start))
+    plant_context = plant.GetMyContextFromRoot(context)
+    return factors, float(plant.GetPositions(plant_context)[6]), context
+
+
 def analysis_costs(full_loop_rtf: float | None = None) -> dict[str, float]:
     """Wall time of one linearisation of the full loop and of one sine-sweep point (admittance, 8 Hz,
     2 s settle + 1 s fit), printed with ratios measured in this run."""
@@ -267,7 +293,9 @@ def analysis_costs(full_loop_rtf: float | None = None) -> dict[str, float]:
 
 
 def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, float]:
-    """Prints and returns the real-time factors of the loops, measured in this one run; with
+    """Prints and returns the real-time factors of the loops, measured in this one run (each the
+    fastest of its windows, see windowed_real_time_factors; the median beside it); then the cost
+    per step of each block of the full loop, from a second, profiled run of it; with
     ``analysis`` also the cost of a linearisation and of a sine-sweep point (analysis_costs)."""
     loops = {
         "plant alone (stateless C++ joint PD)": build_plant_alone,
@@ -275,55 +303,62 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
         "plant + kinematics + balancer QP": _build_balancer,
         "full teleoperation loop (experiment3)": _build_teleop,
     }
+    full = "full teleoperation loop (experiment3)"
     results: dict[str, float] = {}
-    print(f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster)")
+    print(
+        f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster): "
+        f"the fastest of {max(1, round(duration_s / WINDOW_S))} windows of {WINDOW_S:g} s, the median beside it"
+    )
     in_loop_qp = None
-    block_us: dict[str, float] = {}
-    block_calls: dict[str, float] = {}
-    evals_per_step = 0.0
     for name, build in loops.items():
-        # The full loop's blocks are profiled; the others run as they are.
-        profiler = StepProfiler() if name.startswith("full") else None
-        if profiler is not None:
-            with profiler:
-                built = build()
-            # The profiler counts what the simulation calls, not what building it did.
-            profiler.seconds.clear()
-            profiler.calls.clear()
-            profiler.evals = 0
-            with profiler:
-                rtf, pelvis_z, context = real_time_factor(built[0], built[1], duration_s)
-            steps = duration_s / 0.001
-            block_us = {label: seconds / steps * 1e6 for label, seconds in profiler.seconds.items()}
-            block_calls = {label: count / steps for label, count in profiler.calls.items()}
-            evals_per_step = profiler.evals / steps
-        else:
-            built = build()
-            rtf, pelvis_z, context = real_time_factor(built[0], built[1], duration_s)
+        built = build()
+        factors, pelvis_z, context = windowed_real_time_factors(built[0], built[1], duration_s)
         if len(built) > 2:
             in_loop_qp = built[2].FindLog(context).data()[2]
-        results[name] = rtf
-        print(f"  {name:40s} {rtf:6.2f}x real time   (pelvis at {pelvis_z:.3f} m at the end)")
+        results[name] = max(factors)
+        results[name + " (median)"] = float(np.median(factors))
+        print(
+            f"  {name:40s} {max(factors):6.2f}x real time  (median {np.median(factors):.2f}x; "
+            f"pelvis at {pelvis_z:.3f} m at the end)"
+        )
     base = results["plant alone (stateless C++ joint PD)"]
-    for name, rtf in results.items():
-        print(f"  {name:40s} {rtf / base:6.2f} of plant alone")
-    if block_us:
-        step_us = 1e6 * 0.001 / results["full teleoperation loop (experiment3)"]
-        base_step_us = 1e6 * 0.001 / base
+    for name in loops:
+        print(f"  {name:40s} {results[name] / base:6.2f} of plant alone")
+    # The blocks' costs, from a profiled run of the full loop (the profiler's own cost is in it,
+    # so its step is slower than the figure above).
+    profiler = StepProfiler()
+    with profiler:
+        built = _build_teleop()
+    profiler.seconds.clear()
+    profiler.calls.clear()
+    profiler.evals = 0
+    with profiler:
+        profiled_rtf, _, _ = real_time_factor(built[0], built[1], duration_s)
+    steps = duration_s / 0.001
+    block_us = {label: seconds / steps * 1e6 for label, seconds in profiler.seconds.items()}
+    block_calls = {label: count / steps for label, count in profiler.calls.items()}
+    evals_per_step = profiler.evals / steps
+    step_us = 1e6 * 0.001 / profiled_rtf
+    base_step_us = 1e6 * 0.001 / base
+    print(
+        f"cost per 1 ms step in a profiled run of the full loop ({step_us:.0f} us in all, "
+        f"{step_us / base_step_us:.1f}x the plant alone's {base_step_us:.0f} us), by block (its output "
+        "ports, cache entries and events):"
+    )
+    for label, us in sorted(block_us.items(), key=lambda item: -item[1]):
         print(
-            f"cost per 1 ms step in the full loop ({step_us:.0f} us in all, {step_us / base_step_us:.1f}x the "
-            f"plant alone's {base_step_us:.0f} us), by block (its output ports, cache entries and events):"
+            f"  {label:28s} {us:7.1f} us  {us / base_step_us:5.2f}x plant alone  "
+            f"{block_calls[label]:4.1f} calls from Drake per step"
         )
-        for label, us in sorted(block_us.items(), key=lambda item: -item[1]):
-            print(f"  {label:28s} {us:7.1f} us  {block_calls[label]:4.1f} calls from Drake per step")
-        rest = step_us - sum(block_us.values())
-        print(f"  {'plant, framework and rest':28s} {rest:7.1f} us")
-        print(
-            f"  calls from Drake into Python: {sum(block_calls.values()):.1f} per step; Evals from Python "
-            f"into Drake: {evals_per_step:.1f} per step"
-        )
-        results["calls_from_drake_per_step"] = sum(block_calls.values())
-        results["evals_per_step"] = evals_per_step
+    rest = step_us - sum(block_us.values())
+    print(f"  {'plant, framework and rest':28s} {rest:7.1f} us  {rest / base_step_us:5.2f}x plant alone")
+    print(
+        f"  calls from Drake into Python: {sum(block_calls.values()):.1f} per step; Evals from Python "
+        f"into Drake: {evals_per_step:.1f} per step"
+    )
+    results["calls_from_drake_per_step"] = sum(block_calls.values())
+    results["evals_per_step"] = evals_per_step
+    results["block_us"] = block_us
     if in_loop_qp is not None:
         print(
             f"foot-wrench QP inside the balancer loop ({len(in_loop_qp)} solves): "
@@ -333,5 +368,5 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     for solver, (median, p99) in qp_solve_times().items():
         print(f"  {solver:10s} median {median:7.1f} us   99th percentile {p99:7.1f} us")
     if analysis:
-        results.update(analysis_costs(results.get("full teleoperation loop (experiment3)")))
+        results.update(analysis_costs(results.get(full)))
     return results
