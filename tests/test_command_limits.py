@@ -190,10 +190,10 @@ def test_bad_limit_is_an_error_naming_it(field):
     assert math.isfinite(CommandLimitsConfig().com_margin_m)
 
 
-def test_rotation_limit_holds_at_its_bound_with_the_fast_check():
-    """limit_rotation decides the usual case by the cosine of the angle: at random rotations whose
-    angle from the reference is just inside, at, and just beyond the bound (1e-7 rad either
-    way), it turns back exactly those beyond, onto the bound (Drake's AngleAxis angle)."""
+def test_rotation_limit_holds_at_its_bound():
+    """At random rotations whose angle from the reference is just inside, at, and just beyond the
+    bound (1e-7 rad either way), limit_rotation turns back exactly those beyond, onto the bound,
+    and returns the others unchanged (the same object)."""
     from pydrake.common.eigen_geometry import AngleAxis
 
     rng = np.random.default_rng(11)

@@ -200,18 +200,7 @@ def _edge_vectors(V: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def limit_rotation(
     R_WD: RotationMatrix, R_WB: RotationMatrix, max_angle_rad: float
 ) -> tuple[RotationMatrix, bool]:
-    """(R_WD turned back toward R_WB so that they differ by at most max_angle_rad, whether it was).
-
-    The usual case, within the bound, is decided by the cosine of the angle between them,
-    (trace(R_WD R_WB^T) - 1) / 2, the entries' inner product: no rotation is formed.
-    """
-    bound = max_angle_rad * (1.0 + _ROUND_OFF) + 1e-12
-    if bound < math.pi:
-        D, B = R_WD.matrix().ravel().tolist(), R_WB.matrix().ravel().tolist()
-        cosine = 0.5 * (sum(d * b for d, b in zip(D, B, strict=True)) - 1.0)
-        # Within the bound with a margin far above the cosine's round-off (1e-15).
-        if cosine >= math.cos(bound) + 1e-12:
-            return R_WD, False
+    """(R_WD turned back toward R_WB so that they differ by at most max_angle_rad, whether it was)."""
     angle_axis = (R_WD @ R_WB.inverse()).ToAngleAxis()
     if angle_axis.angle() <= max_angle_rad * (1.0 + _ROUND_OFF) + 1e-12:
         return R_WD, False
