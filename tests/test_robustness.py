@@ -281,3 +281,14 @@ def test_teleop_loop_joints_come_to_rest(tmp_path_factory):
     scenario.duration_s = 4.0
     _, log = _run(tmp_path_factory, scenario, "rest_teleop")
     assert np.abs(log["v"][log["time_s"] >= 3.0, 6:]).max() < 1e-3
+
+
+def test_push_envelope_command_help_is_help(capsys):
+    """``python -m teleop_drake.analysis.robustness --help`` prints its options and exits 0
+    without running a single push."""
+    from teleop_drake.analysis.robustness import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    assert "--directions" in capsys.readouterr().out

@@ -100,14 +100,32 @@ def polygon_margin_m(direction_deg: float, polygon_W: np.ndarray, p_WCm_xy: np.n
     return float(min(s / r for s, r in zip(slack, rates, strict=True) if r > 1e-12))
 
 
-if __name__ == "__main__":
+def main(argv: list[str] | None = None) -> int:
+    """``python -m teleop_drake.analysis.robustness``: prints the push envelope's table."""
+    import argparse
+
     from teleop_drake.blocks.support_polygon import foot_contacts_from_kinematics
     from teleop_drake.builders.balancing import build_balancing_diagram
     from teleop_drake.builders.scenario import load_scenario
     from teleop_drake.maths.compliance import GRAVITY_M_S2
     from teleop_drake.maths.polygon import support_polygon
 
-    scenario = load_scenario("stand")
+    parser = argparse.ArgumentParser(
+        prog="python -m teleop_drake.analysis.robustness",
+        description="The push envelope of a standing scenario: per direction, the largest 0.1 s push "
+        "at the pelvis the robot survives (bisection to --tolerance), beside the ankle strategy's bound.",
+    )
+    parser.add_argument("--scenario", default="stand", help="a standing scenario (default stand)")
+    parser.add_argument(
+        "--directions",
+        default=",".join(f"{d:g}" for d in PUSH_DIRECTIONS_DEG),
+        help="directions in degrees, counter-clockwise from forward, comma-separated (default all eight)",
+    )
+    parser.add_argument("--tolerance", type=float, default=10.0, help="bisection tolerance, N (default 10)")
+    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    args = parser.parse_args(argv)
+    directions = tuple(float(d) for d in args.directions.split(",") if d.strip())
+    scenario = load_scenario(args.scenario)
     _, systems = build_balancing_diagram(scenario)
     kin = systems.initial_kinematics
     polygon = support_polygon(
@@ -115,7 +133,7 @@ if __name__ == "__main__":
         scenario.balancer.f_min_N,
         kin.mass_kg * GRAVITY_M_S2,
     )
-    envelope = push_envelope()
+    envelope = push_envelope(args.scenario, directions, tolerance_N=args.tolerance, workers=args.workers)
     print("| direction | survived (N, 0.1 s at the pelvis) | ankle-strategy bound (N) |")
     print("|---|---|---|")
     for d, f in envelope.items():
@@ -123,3 +141,8 @@ if __name__ == "__main__":
             polygon_margin_m(d, polygon, kin.p_WCm[:2]), mass_kg=kin.mass_kg, com_height_m=kin.p_WCm[2]
         )
         print(f"| {d:g} deg | {f:.0f} | {bound:.0f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
