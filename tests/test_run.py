@@ -97,3 +97,29 @@ def test_balance_events_tell_each_ending_with_its_time():
     assert seen["lost_balance"] == pytest.approx(0.3, abs=1e-9)
     assert seen["fell"] == pytest.approx(0.35, abs=1e-9)
     assert events.first_time_s == seen
+
+
+def test_progress_is_a_live_bar_on_a_terminal_and_plain_lines_in_a_file():
+    """Progress written to a file (not a terminal) is plain lines, at most one per line period, with
+    no carriage return; on a terminal it is one bar redrawn in place with carriage returns."""
+    import io
+
+    from teleop_drake.simulation.run import _Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    to_file = io.StringIO()
+    progress = _Progress(10.0, enabled=True, after_s=0.0, stream=to_file, line_period_s=60.0)
+    for k in range(1000):
+        progress(k * 0.01)
+    progress.close()
+    assert "\r" not in to_file.getvalue()
+    assert len(to_file.getvalue().splitlines()) == 1  # 1000 updates within one line period
+
+    terminal = Terminal()
+    bar = _Progress(10.0, enabled=True, after_s=0.0, stream=terminal)
+    bar(1.0)
+    bar.close()
+    assert terminal.getvalue().startswith("\r[") and terminal.getvalue().endswith("\n")

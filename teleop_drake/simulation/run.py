@@ -204,10 +204,25 @@ def check_options(options: RunOptions) -> None:
 
 
 class _Progress:
-    """A one-line progress bar on stderr, shown once a run has taken more than ``after_s`` of wall time."""
+    """Progress on stderr, once a run has taken more than ``after_s`` of wall time: on a terminal a
+    live one-line bar (redrawn every 0.25 s); otherwise (a file, a pipe, a CI log) a plain line
+    every ``line_period_s`` of wall time, so that a log holds a few lines, not thousands of
+    carriage-return updates."""
 
-    def __init__(self, duration_s: float, enabled: bool, after_s: float = 2.0, width: int = 30):
+    def __init__(
+        self,
+        duration_s: float,
+        enabled: bool,
+        after_s: float = 2.0,
+        width: int = 30,
+        stream=None,
+        line_period_s: float = 5.0,
+    ):
         self.duration_s, self.enabled, self.after_s, self.width = duration_s, enabled, after_s, width
+        self.stream = sys.stderr if stream is None else stream
+        isatty = getattr(self.stream, "isatty", None)
+        self.live = bool(isatty and isatty())
+        self.period_s = 0.25 if self.live else line_period_s
         self.start = time.perf_counter()
         self.last = 0.0
         self.shown = False
@@ -216,23 +231,21 @@ class _Progress:
         if not self.enabled:
             return
         now = time.perf_counter() - self.start
-        if now < self.after_s or now - self.last < 0.25:
+        if now < self.after_s or (self.shown and now - self.last < self.period_s):
             return
         self.last, self.shown = now, True
         fraction = min(t / self.duration_s, 1.0)
-        filled = int(round(fraction * self.width))
-        bar = "#" * filled + "-" * (self.width - filled)
-        print(
-            f"\r[{bar}] {100 * fraction:5.1f}%  t = {t:6.2f} / {self.duration_s:g} s  "
-            f"({t / now:4.2f}x real time)",
-            end="",
-            file=sys.stderr,
-            flush=True,
-        )
+        figures = f"{100 * fraction:5.1f}%  t = {t:6.2f} / {self.duration_s:g} s  ({t / now:4.2f}x real time)"
+        if self.live:
+            filled = int(round(fraction * self.width))
+            bar = "#" * filled + "-" * (self.width - filled)
+            print(f"\r[{bar}] {figures}", end="", file=self.stream, flush=True)
+        else:
+            print(f"progress: {figures}", file=self.stream, flush=True)
 
     def close(self) -> None:
-        if self.shown:
-            print(file=sys.stderr, flush=True)
+        if self.shown and self.live:
+            print(file=self.stream, flush=True)
 
 
 class _Events:
