@@ -235,3 +235,27 @@ def test_analyze_frequency_sweeps_at_standing_only_when_it_is_analysed():
     assert options().sweep_operating_points == ["standing"]
     assert options("--operating-points", "reaching").sweep_operating_points == []
     assert options("--sweep-at", "standing,reaching").sweep_operating_points == ["standing", "reaching"]
+
+
+def test_run_exit_code_tells_a_fall(tmp_path):
+    """``run fall`` (no controller) exits 3, the fall's code, and still writes its summary; a
+    standing run exits 0."""
+    from teleop_drake.simulation.run import EXIT_FELL
+
+    common = ["--no-meshcat", "--realtime", "0", "--duration", "1.5"]
+    assert main(["run", "fall", *common, "--output", str(tmp_path / "fall")]) == EXIT_FELL == 3
+    assert json.loads((tmp_path / "fall" / "summary.json").read_text())["fell"] is True
+    assert main(["run", "stand", *common, "--output", str(tmp_path / "stand")]) == 0
+
+
+def test_exit_code_is_the_first_outcome_that_applies():
+    """The exit code from a summary: a failed simulation over a fall over a lost balance over an
+    operator fault; 0 for a balanced finish."""
+    from teleop_drake.simulation import run
+
+    base = {"ending": "finished", "fell": False, "lost_balance": False, "contact_lost": False}
+    assert run.exit_code(base) == 0
+    assert run.exit_code({**base, "contact_lost": True}) == run.EXIT_LOST_BALANCE
+    assert run.exit_code({**base, "lost_balance": True, "fell": True}) == run.EXIT_FELL
+    assert run.exit_code({**base, "ending": "operator_fault"}) == run.EXIT_OPERATOR_FAULT
+    assert run.exit_code({**base, "ending": "non_finite_state", "fell": True}) == run.EXIT_SIMULATION_FAILED

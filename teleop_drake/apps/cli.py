@@ -6,7 +6,10 @@
     teleop-drake bench [--duration S]
 
 A user's mistake (a bad file, field or value) is printed on one line, with
-exit code 2 and no traceback.
+exit code 2 and no traceback. ``run`` exits with what the run showed: 0 finished balanced,
+1 the simulation failed (a state that is not finite), 3 the robot fell, 4 it lost balance
+(the CoM left the polygon or a foot lost contact) without falling, 5 it stopped on an
+operator fault (teleop_drake.simulation.run.exit_code).
 """
 
 from __future__ import annotations
@@ -286,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
             from pathlib import Path
 
             from teleop_drake.builders.scenario import load_scenario
-            from teleop_drake.simulation.run import RunOptions, run_scenario
+            from teleop_drake.simulation.run import RunOptions, exit_code, run_scenario
 
             scenario = load_scenario(args.scenario)
             if args.model:
@@ -300,13 +303,7 @@ def main(argv: list[str] | None = None) -> int:
                 meshcat=not args.no_meshcat,
                 progress=True,
             )
-            result = run_scenario(scenario, options)
-            return (
-                0
-                if result.summary["ending"]
-                in ("finished", "fell", "lost_balance", "contact_lost", "operator_fault")
-                else 1
-            )
+            return exit_code(run_scenario(scenario, options).summary)
         if args.command == "experiments":
             from teleop_drake.analysis.experiments import run_experiments
 

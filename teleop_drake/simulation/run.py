@@ -203,6 +203,27 @@ def check_options(options: RunOptions) -> None:
         raise UserError(f"log_period_s must be positive, got {options.log_period_s!r}")
 
 
+#: ``teleop-drake run``'s exit codes, by what the run showed (the first that applies).
+EXIT_SIMULATION_FAILED = 1  # the state turned non-finite, or the simulation raised
+EXIT_USER_ERROR = 2  # a bad file, field or value (nothing ran)
+EXIT_FELL = 3  # the pelvis dropped below the fall height
+EXIT_LOST_BALANCE = 4  # the CoM left the support polygon or a foot lost contact, without a fall
+EXIT_OPERATOR_FAULT = 5  # the master stopped on an operator fault (on_operator_fault: stop)
+
+
+def exit_code(summary: dict) -> int:
+    """The exit code of a run from its summary: 0 when it finished balanced, else EXIT_*."""
+    if summary["ending"] in ("non_finite_state", "simulation_error"):
+        return EXIT_SIMULATION_FAILED
+    if summary.get("fell"):
+        return EXIT_FELL
+    if summary.get("lost_balance") or summary.get("contact_lost"):
+        return EXIT_LOST_BALANCE
+    if summary["ending"] == "operator_fault":
+        return EXIT_OPERATOR_FAULT
+    return 0
+
+
 class _Progress:
     """Progress on stderr, once a run has taken more than ``after_s`` of wall time: on a terminal a
     live one-line bar (redrawn every 0.25 s); otherwise (a file, a pipe, a CI log) a plain line
