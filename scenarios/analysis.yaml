@@ -3,6 +3,7 @@
 # the operator port, the hand command and a push at the pelvis.
 base: experiment3
 name: analysis
+description: "Experiment III's loop for analysis: the operator's force an input port (teleop-drake analyze)."
 duration_s: 5.0
 teleop:
   operator: external

@@ -7,6 +7,7 @@
 # The same loop, operator and run as experiment III: only the two switches differ.
 base: experiment3
 name: experiment1
+description: "Paper experiment I: no guidance, no command scaling, no null-space balancer; the robot tips."
 teleop:
   haptics:
     guidance_enabled: false

@@ -4,6 +4,7 @@
 # The same loop, operator and run as experiment III: only the null-space switch differs.
 base: experiment3
 name: experiment2
+description: "Paper experiment II: guidance and command scaling on, the null-space balancer off."
 teleop:
   nullspace:
     enabled: false

@@ -3,6 +3,7 @@
 # 60 cm; both hands reached 91.4 cm; cue forces were negligible except when the hands were
 # beyond about 85 cm.
 name: experiment3
+description: "Paper experiment III: guidance, command scaling and the null-space balancer on (the main job)."
 duration_s: 50.0
 # The run goes on past a loss of balance (the CoM leaving the polygon), so that what follows
 # it (a foot losing contact, a fall) is seen; a fall ends it.

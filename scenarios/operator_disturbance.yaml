@@ -3,6 +3,7 @@
 # handles, no grip model. The robot must keep its balance (issue: balance no operator can break).
 base: experiment3
 name: operator_disturbance
+description: "Experiment III's loop with band-limited random forces on both handles instead of a human."
 duration_s: 20.0
 teleop:
   operator: disturbance

@@ -2,6 +2,7 @@
 # x in [-0.03, 0.07] m and y in [-0.05, 0.05] m in each sole frame, f_min = 50 N:
 # the support polygon spans x = -3 cm to +7 cm.
 name: paper_stance
+description: "The paper's stance: feet side by side 0.20 m apart, its CoP rectangles, f_min = 50 N."
 duration_s: 10.0
 controller: balancer
 stance:

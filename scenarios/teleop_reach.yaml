@@ -2,6 +2,7 @@
 # (2 cm/s) through the HUG master, with haptic guidance, command scaling and the
 # null-space balancer on.
 name: teleop_reach
+description: "Teleoperation: the scripted operator reaches forward slowly with both hands."
 duration_s: 20.0
 teleop:
   enabled: true

@@ -259,3 +259,15 @@ def test_exit_code_is_the_first_outcome_that_applies():
     assert run.exit_code({**base, "lost_balance": True, "fell": True}) == run.EXIT_FELL
     assert run.exit_code({**base, "ending": "operator_fault"}) == run.EXIT_OPERATOR_FAULT
     assert run.exit_code({**base, "ending": "non_finite_state", "fell": True}) == run.EXIT_SIMULATION_FAILED
+
+
+def test_scenarios_lists_every_shipped_scenario_with_its_description(capsys):
+    """``teleop-drake scenarios`` prints one line per file in scenarios/, its name then its
+    one-line description, and no shipped scenario lacks a description."""
+    from teleop_drake.builders.scenario import known_scenarios
+
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    names = known_scenarios()
+    assert [line.split()[0] for line in lines] == names
+    assert all(len(line.split(maxsplit=1)) == 2 for line in lines)

@@ -1,6 +1,7 @@
 """The ``teleop-drake`` command line.
 
     teleop-drake run [SCENARIO] [--duration S] [--output DIR] [--realtime R] [--no-meshcat]
+    teleop-drake scenarios
     teleop-drake experiments [--output DIR] [--duration S]
     teleop-drake diagram [--output DIR] [--no-svg]
     teleop-drake bench [--duration S]
@@ -93,6 +94,8 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-meshcat", action="store_true", help="no live view and no recording.html")
     run.add_argument("--model", default=None, help="robot model file (URDF)")
     run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
+
+    sub.add_parser("scenarios", help="list the shipped scenarios (scenarios/*.yaml), one line each")
 
     experiments = sub.add_parser(
         "experiments",
@@ -304,6 +307,14 @@ def main(argv: list[str] | None = None) -> int:
                 progress=True,
             )
             return exit_code(run_scenario(scenario, options).summary)
+        if args.command == "scenarios":
+            from teleop_drake.builders.scenario import known_scenarios, load_scenario
+
+            names = known_scenarios()
+            width = max(len(n) for n in names)
+            for name in names:
+                print(f"{name:{width}s}  {load_scenario(name).description}")
+            return 0
         if args.command == "experiments":
             from teleop_drake.analysis.experiments import run_experiments
 

@@ -137,6 +137,7 @@ class Scenario:
 
     Fields:
         name: a label for logs.
+        description: what the scenario shows, one line (``teleop-drake scenarios`` lists them).
         duration_s: simulated time, s.
         controller: "balancer" (the compliance balancer), "stand_in" (joint PD) or "none".
         stance: feet and CoP rectangles.
@@ -153,6 +154,7 @@ class Scenario:
     """
 
     name: str = "stand"
+    description: str = ""
     duration_s: float = 5.0
     controller: str = "balancer"
     stance: StanceConfig = field(default_factory=StanceConfig)
