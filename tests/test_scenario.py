@@ -253,3 +253,27 @@ def test_value_errors_name_the_line(tmp_path):
     path = _write(tmp_path, "name: x\npushes:\n  - body: pelvis\n    force_N: [1, 2]\n")
     with pytest.raises(UserError, match=r"line 4: pushes\[0\]\.force_N"):
         load_scenario(path)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            "duration_s: 2.0\npushes:\n  - {force_N: [100, 0, 0], start_s: -0.5}\n",
+            r"line 3: pushes\[0\]\.start_s must be >= 0 s, got -0\.5",
+        ),
+        (
+            "duration_s: 2.0\npushes:\n  - {force_N: [100, 0, 0], start_s: 2.5}\n",
+            r"line 3: pushes\[0\]\.start_s = 2\.5 s is at or after the end of the run \(duration_s = 2\.0 s\)",
+        ),
+        (
+            "duration_s: 2.0\ntarget_moves:\n  - {target: com, offset_m: [0.01, 0, 0], start_s: 1.5, duration_s: 1.0}\n",
+            r"line 3: target_moves\[0\]\.duration_s: the move ends at 2\.5 s, after the end of the run",
+        ),
+    ],
+)
+def test_timed_events_outside_the_run_are_refused(tmp_path, text, message):
+    """A push that starts before 0 or at or after the end of the run (it would never act), and a
+    target move that ends after the run, are errors that name the file, the line and the field."""
+    with pytest.raises(UserError, match=message):
+        load_scenario(_write(tmp_path, text))

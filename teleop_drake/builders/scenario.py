@@ -324,6 +324,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     scenario = _read_scenario(path)
     try:
         validate_scenario(scenario, source=str(path))
+        validate_scenario_times(scenario, source=str(path))
     except UserError as e:
         # The line of the field the message names, where this file sets it.
         message = str(e)
@@ -334,6 +335,28 @@ def load_scenario(name_or_path: str) -> Scenario:
             raise
         raise UserError(f"{path}: line {line}: {rest}") from None
     return scenario
+
+
+def validate_scenario_times(scenario: Scenario, source: str = "scenario") -> None:
+    """Checks that the file's timed events fall within its run: a push starts at or after 0 and
+    before the end (one that starts later never acts), and a target move ends by the end (one
+    longer than the run is cut short). A run shortened on purpose (``--duration``) is not
+    checked against these."""
+    end = scenario.duration_s
+    for i, push in enumerate(scenario.pushes):
+        if not (math.isfinite(push.start_s) and push.start_s >= 0.0):
+            raise UserError(f"{source}: pushes[{i}].start_s must be >= 0 s, got {push.start_s!r}")
+        if push.start_s >= end:
+            raise UserError(
+                f"{source}: pushes[{i}].start_s = {push.start_s!r} s is at or after the end of the run "
+                f"(duration_s = {end!r} s): the push would never act"
+            )
+    for i, move in enumerate(scenario.target_moves):
+        if move.start_s + move.duration_s > end + 1e-9:
+            raise UserError(
+                f"{source}: target_moves[{i}].duration_s: the move ends at "
+                f"{move.start_s + move.duration_s!r} s, after the end of the run (duration_s = {end!r} s)"
+            )
 
 
 def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
