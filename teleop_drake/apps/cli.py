@@ -2,6 +2,7 @@
 
     teleop-drake run [SCENARIO] [--duration S] [--output DIR] [--realtime R] [--no-meshcat]
     teleop-drake scenarios
+    teleop-drake keyframe SCENARIO --output FILE
     teleop-drake experiments [--output DIR] [--duration S]
     teleop-drake diagram [--output DIR] [--no-svg]
     teleop-drake bench [--duration S]
@@ -96,6 +97,13 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--keyframe", default=None, help="initial configuration (YAML)")
 
     sub.add_parser("scenarios", help="list the shipped scenarios (scenarios/*.yaml), one line each")
+
+    keyframe = sub.add_parser(
+        "keyframe",
+        help="solve the standing keyframe for a scenario's stance and write it (a file for its keyframe: field)",
+    )
+    keyframe.add_argument("scenario", help="a scenario name or YAML file")
+    keyframe.add_argument("--output", required=True, help="the keyframe file to write (YAML)")
 
     experiments = sub.add_parser(
         "experiments",
@@ -314,6 +322,31 @@ def main(argv: list[str] | None = None) -> int:
             width = max(len(n) for n in names)
             for name in names:
                 print(f"{name:{width}s}  {load_scenario(name).description}")
+            return 0
+        if args.command == "keyframe":
+            from pathlib import Path
+
+            from teleop_drake.builders.balancing import resolve_repo_path
+            from teleop_drake.builders.scenario import load_scenario
+            from teleop_drake.builders.stance_keyframe import keyframe_text, solve_stance_keyframe
+            from teleop_drake.robot.model import DEFAULT_URDF
+
+            scenario = load_scenario(args.scenario)
+            urdf = resolve_repo_path(scenario.model) if scenario.model else DEFAULT_URDF
+            solved = solve_stance_keyframe(scenario.stance, scenario.balancer.f_min_N, urdf=urdf)
+            output = Path(args.output)
+            try:
+                output.parent.mkdir(parents=True, exist_ok=True)
+                output.write_text(
+                    keyframe_text(
+                        solved,
+                        f"Standing keyframe for the stance of scenario {scenario.name}\n"
+                        f"(teleop-drake keyframe {args.scenario} --output {args.output}).",
+                    )
+                )
+            except OSError as e:
+                raise UserError(f"--output {args.output}: cannot write it ({e.strerror})") from None
+            print(f"wrote {output}")
             return 0
         if args.command == "experiments":
             from teleop_drake.analysis.experiments import run_experiments

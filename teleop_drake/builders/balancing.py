@@ -67,6 +67,29 @@ def stance_cops(stance: StanceConfig) -> list[CopRectangle]:
     ]
 
 
+def feet_match(a: StanceConfig, b: StanceConfig) -> bool:
+    """Whether two stances put both feet at the same planar poses (within STANCE_TOLERANCE)."""
+    return all(
+        abs(getattr(getattr(a, side), name) - getattr(getattr(b, side), name)) <= STANCE_TOLERANCE
+        for side in ("right_foot", "left_foot")
+        for name in ("x_m", "y_m", "yaw_rad")
+    )
+
+
+def scenario_keyframe(scenario: Scenario) -> Path:
+    """The keyframe file a scenario starts from: its ``keyframe`` when it names one; else the
+    shipped keyframe when the stance's feet are where it puts them (the default stance's), and
+    otherwise the keyframe solved for the stance (teleop_drake.builders.stance_keyframe, cached)."""
+    if scenario.keyframe:
+        return resolve_repo_path(scenario.keyframe)
+    if feet_match(scenario.stance, StanceConfig()):
+        return DEFAULT_KEYFRAME
+    from teleop_drake.builders.stance_keyframe import stance_keyframe
+
+    urdf = resolve_repo_path(scenario.model) if scenario.model else DEFAULT_URDF
+    return stance_keyframe(scenario.stance, scenario.balancer.f_min_N, DEFAULT_KEYFRAME, urdf)
+
+
 def check_stance_matches(kin: KinematicsResults, stance: StanceConfig) -> None:
     """The stance's feet must be where the keyframe puts them (UserError naming the field otherwise)."""
     for name, side in zip(FEET, ("right_foot", "left_foot"), strict=True):
@@ -81,7 +104,8 @@ def check_stance_matches(kin: KinematicsResults, stance: StanceConfig) -> None:
             if abs(want - have) > STANCE_TOLERANCE:
                 raise UserError(
                     f"stance.{side}.{field_name} = {want} but the keyframe puts that foot at {have:.4f}; "
-                    "give a keyframe with the feet there"
+                    "give a keyframe with the feet there (teleop-drake keyframe SCENARIO --output FILE "
+                    "writes one), or leave keyframe unset to have it solved for the stance"
                 )
 
 
@@ -119,7 +143,7 @@ def add_balancing_systems(
         controller=controller,
         plant_config=scenario.plant,
         urdf=resolve_repo_path(scenario.model) if scenario.model else DEFAULT_URDF,
-        keyframe=resolve_repo_path(scenario.keyframe) if scenario.keyframe else DEFAULT_KEYFRAME,
+        keyframe=scenario_keyframe(scenario),
         meshcat=meshcat,
     )
     plant = standing.plant
