@@ -277,3 +277,18 @@ def test_timed_events_outside_the_run_are_refused(tmp_path, text, message):
     target move that ends after the run, are errors that name the file, the line and the field."""
     with pytest.raises(UserError, match=message):
         load_scenario(_write(tmp_path, text))
+
+
+def test_the_readme_tutorials_scenarios_load(tmp_path):
+    """Every YAML block of the README that is a scenario file (its first line ``# NAME.yaml``)
+    loads and validates, under its own name: the tutorial's files are real files."""
+    import re
+
+    from teleop_drake.robot.model import REPO_ROOT
+
+    blocks = re.findall(r"```yaml\n(# (\w+)\.yaml\n.*?)```", (REPO_ROOT / "README.md").read_text(), re.S)
+    assert len(blocks) >= 2
+    for text, name in blocks:
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(text)
+        assert load_scenario(str(path)).name == name
