@@ -146,3 +146,20 @@ def test_standing_keyframe_puts_the_com_over_the_default_polygon_centroid(plant_
     weight = plant.CalcTotalMass(context) * GRAVITY_M_S2
     centroid = polygon_centroid(support_polygon(feet, 50.0, weight))
     np.testing.assert_allclose(plant.CalcCenterOfMassPositionInWorld(context)[:2], centroid, atol=1e-3)
+
+
+def test_a_keyframe_file_outside_the_limits_names_the_file_and_line(tmp_path):
+    """A keyframe file with a joint beyond its limit, given to a scenario run, is an error naming
+    the file, the joint's line, the value and the limits."""
+    from teleop_drake.builders.plant import build_standing_diagram
+
+    lines = DEFAULT_KEYFRAME.read_text().splitlines()
+    number = next(i for i, line in enumerate(lines) if line.strip().startswith("r_knee:"))
+    lines[number] = "  r_knee: 9.0"
+    path = tmp_path / "bad_keyframe.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(
+        UserError,
+        match=rf"bad_keyframe\.yaml: line {number + 1}: joint_positions_rad\.r_knee = 9\.0 is outside",
+    ):
+        build_standing_diagram(keyframe=path)

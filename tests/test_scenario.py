@@ -292,3 +292,13 @@ def test_the_readme_tutorials_scenarios_load(tmp_path):
         path = tmp_path / f"{name}.yaml"
         path.write_text(text)
         assert load_scenario(str(path)).name == name
+
+
+def test_a_push_on_a_body_the_model_lacks_names_the_file_line_and_bodies(tmp_path):
+    """A push on a body that is not in the model is an error at load, naming the file, the line,
+    the field and the value, and listing the model's bodies."""
+    text = "duration_s: 2.0\npushes:\n  - {body: no_such_body, force_N: [100, 0, 0], start_s: 1.0}\n"
+    with pytest.raises(
+        UserError, match=r"scenario\.yaml: line 3: pushes\[0\]\.body .*'no_such_body' \(its bodies: pelvis"
+    ):
+        load_scenario(_write(tmp_path, text))

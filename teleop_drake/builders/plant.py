@@ -1,5 +1,6 @@
 """Builds the simulation Diagram: plant, scene graph, ground, robot, controller, Meshcat."""
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -117,6 +118,16 @@ class StandingSystems:
     keyframe: Keyframe
 
 
+def _with_line(message: str, path: Path) -> str:
+    """``message`` (``keyframe: joint_positions_rad.NAME ...``) with the line of NAME in the file."""
+    match = re.search(r"joint_positions_rad\.(\w+)", message)
+    if match:
+        for number, line in enumerate(path.read_text().splitlines(), start=1):
+            if re.match(rf"\s+{match.group(1)}\s*:", line):
+                return f"line {number}: {message.removeprefix('keyframe: ')}"
+    return message
+
+
 def add_standing_systems(
     builder: DiagramBuilder,
     *,
@@ -138,11 +149,18 @@ def add_standing_systems(
     The plant's default state is the keyframe, so a fresh context starts there.
     """
     plant_config = plant_config or default_plant_config()
+    source = None
     if not isinstance(keyframe, Keyframe):
+        source = Path(keyframe)
         keyframe = load_keyframe(keyframe)
     plant, scene_graph = make_plant(builder, plant_config, urdf)
     plant_context = plant.CreateDefaultContext()
-    set_keyframe(plant, plant_context, keyframe)
+    try:
+        set_keyframe(plant, plant_context, keyframe)
+    except UserError as e:
+        if source is None:
+            raise
+        raise UserError(f"{source}: {_with_line(str(e), source)}") from None
     plant.SetDefaultPositions(plant.GetPositions(plant_context))
 
     stand_in = None

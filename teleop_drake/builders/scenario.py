@@ -33,7 +33,7 @@ from teleop_drake.maths.operator_disturbance import (
     validate_operator_disturbance_config,
 )
 from teleop_drake.maths.passivity import PassivityConfig, validate_passivity_config
-from teleop_drake.robot.model import REPO_ROOT
+from teleop_drake.robot.model import DEFAULT_URDF, REPO_ROOT, model_body_names
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
 
@@ -325,6 +325,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     try:
         validate_scenario(scenario, source=str(path))
         validate_scenario_times(scenario, source=str(path))
+        validate_scenario_bodies(scenario, source=str(path))
     except UserError as e:
         # The line of the field the message names, where this file sets it.
         message = str(e)
@@ -335,6 +336,22 @@ def load_scenario(name_or_path: str) -> Scenario:
             raise
         raise UserError(f"{path}: line {line}: {rest}") from None
     return scenario
+
+
+def validate_scenario_bodies(scenario: Scenario, source: str = "scenario") -> None:
+    """Checks that every push acts on a body of the scenario's model (its URDF's links)."""
+    if not scenario.pushes:
+        return
+    model = Path(scenario.model) if scenario.model else DEFAULT_URDF
+    if scenario.model and not model.is_absolute() and not model.exists():
+        model = REPO_ROOT / model
+    bodies = model_body_names(model)
+    for i, push in enumerate(scenario.pushes):
+        if push.body not in bodies:
+            raise UserError(
+                f"{source}: pushes[{i}].body must be a body of the model {model.name}, got {push.body!r} "
+                f"(its bodies: {', '.join(bodies)})"
+            )
 
 
 def validate_scenario_times(scenario: Scenario, source: str = "scenario") -> None:

@@ -98,6 +98,19 @@ def validate_keyframe(keyframe: Keyframe, source: str = "keyframe") -> None:
             raise UserError(f"{source}: joint_positions_rad.{name} is not finite: {value!r}")
 
 
+def model_body_names(urdf: Path | str = DEFAULT_URDF) -> list[str]:
+    """The bodies (URDF links) of a model file, in file order, read without building a plant;
+    UserError naming the file when it is missing or not valid XML."""
+    import xml.etree.ElementTree as ElementTree
+
+    path = Path(urdf)
+    try:
+        root = ElementTree.parse(path).getroot()
+    except (OSError, ElementTree.ParseError) as e:
+        raise UserError(f"model file {path}: cannot read it ({e})") from None
+    return [link.get("name") for link in root.iter("link") if link.get("name")]
+
+
 def add_toro(plant: MultibodyPlant, urdf: Path | str = DEFAULT_URDF) -> ModelInstanceIndex:
     """Adds the robot to a (not yet finalized) plant, with the hand and sole frames.
 
