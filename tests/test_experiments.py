@@ -31,7 +31,7 @@ def test_experiment_files_differ_only_in_the_two_switches():
     switches = [(s.teleop.haptics.guidance_enabled, s.teleop.nullspace.enabled) for s in scenarios]
     assert switches == [(False, False), (True, False), (True, True)]
     for s in scenarios:
-        s.name = "x"
+        s.name = s.description = "x"
         s.teleop.haptics.guidance_enabled = s.teleop.nullspace.enabled = False
     as_data = [scenario_to_dict(s) for s in scenarios]
     assert as_data[0] == as_data[1] == as_data[2]
