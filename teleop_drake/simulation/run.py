@@ -169,9 +169,7 @@ class RunOptions:
         output_dir: folder for the recording, log and summary.
         realtime_rate: target real-time rate (1.0: live; 0: as fast as possible).
         meshcat: serve the scene live in Meshcat and record it.
-        log_period_s: sampling period of log.npz, s; the run's checks (a fall, a lost contact,
-            the CoM leaving the polygon, an operator fault, a state that is not finite) are made
-            at the same instants.
+        log_period_s: sampling period of log.npz, s.
         duration_s: overrides the scenario's duration when set (> 0).
         progress: show a progress bar on stderr once a run takes more than 2 s of wall time.
     """
@@ -516,7 +514,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
                 return EventStatus.ReachedTermination(diagram, message)
         return EventStatus.Succeeded()
 
-    checks = monitor
+    simulator.set_monitor(monitor)
     if systems.visualizer is not None:
         systems.visualizer.StartRecording(set_transforms_while_recording=True)
     events(0.0, f"start: scenario {scenario.name}, controller {scenario.controller}, {scenario.duration_s} s")
@@ -542,19 +540,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
                     return EventStatus.ReachedTermination(diagram, "operator fault")
             return base(context)
 
-        checks = teleop_monitor
-    # The checks run at the log's instants, not at every step: they are the run's own Python
-    # (state, contact forces, polygon margin, faults), and cost a block's worth a step.
-    due = {"t_s": 0.0}
-
-    def monitor_at_log_rate(context):
-        t = context.get_time()
-        if t < due["t_s"] - 1e-9:
-            return EventStatus.Succeeded()
-        due["t_s"] = (math.floor(t / period + 1e-6) + 1) * period
-        return checks(context)
-
-    simulator.set_monitor(monitor_at_log_rate)
+        simulator.set_monitor(teleop_monitor)
     wall_start = time.perf_counter()
     try:
         simulator.Initialize()
