@@ -276,7 +276,6 @@ class WrenchDistributionQP:
         self._s_bounds = self.prog.AddBoundingBoxConstraint(0.0, 1.0, self.s)
         self._s_max = 1.0
         q = np.tile(np.r_[[regularization_torque] * 3, [regularization_force] * 3], len(self.cops))
-        self.Q = np.diag(q)
         self._q_diagonal = q
         n = len(self.F) + 1
         x = np.concatenate([self.F, self.s])
