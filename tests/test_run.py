@@ -40,6 +40,41 @@ def test_run_writes_log_recording_summary(short_run):
     assert "<html" in html.lower() and len(html) > 100_000
 
 
+def test_the_camera_frames_the_feet_the_polygon_and_the_hands(short_run):
+    """The run's Meshcat camera (as its saved page sets it) has the feet, the support polygon's
+    vertices, the CoM and both hands in front of it and inside Meshcat's 75 deg view (at a
+    4:3 window), and the world triad that hid the polygon is switched off."""
+    from meshcat_scene import scene_messages, scene_property
+
+    from teleop_drake.maths.camera_framing import MESHCAT_VERTICAL_FIELD_OF_VIEW_RAD, camera_basis
+
+    out, result = short_run
+    messages = scene_messages(result.meshcat)
+    # Meshcat's messages are in three.js's y-up frame: (x, z, -y) of Drake's world.
+    x, z, minus_y = scene_property(result.meshcat, "/Cameras/default/rotated/<object>", "position")
+    p_WC = np.array([x, -minus_y, z])
+    x, z, minus_y = [m for m in messages if m["type"] == "set_target"][-1]["value"]
+    p_WT = np.array([x, -minus_y, z])
+    log = np.load(out / "log.npz")
+    polygon = log["support_polygon_vertices_W_m"][0].reshape(-1, 2)
+    polygon = polygon[np.all(np.isfinite(polygon), axis=1)]
+    points = np.vstack(
+        [
+            np.column_stack([polygon, np.zeros(len(polygon))]),
+            log["end_effector_positions_W_m"][0].reshape(4, 3),
+            log["com_position_W_m"][0],
+        ]
+    )
+    forward, right, up = camera_basis(p_WC - p_WT)
+    relative = points - p_WC
+    depth = relative @ forward
+    assert np.all(depth > 0.3)
+    tan_vertical = np.tan(0.5 * MESHCAT_VERTICAL_FIELD_OF_VIEW_RAD)
+    assert np.all(np.abs(relative @ up) / depth < tan_vertical)
+    assert np.all(np.abs(relative @ right) / depth < tan_vertical * 4.0 / 3.0)
+    assert scene_property(result.meshcat, "/Axes", "visible") is False
+
+
 def test_recording_renders_offline_in_headless_chromium(short_run, tmp_path):
     """The saved recording, opened from disk with no network, draws a non-blank picture."""
     if find_chromium() is None:

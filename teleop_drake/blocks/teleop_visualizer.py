@@ -5,13 +5,18 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
-from pydrake.geometry import Box, Cylinder, Meshcat, Rgba, Sphere
+from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatCone, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
 ARMS = ("right", "left")
-#: Length (m) of a cue arrow per newton of cue force.
-ARROW_M_PER_N = 0.01
+#: Length (m) of a cue arrow per newton of cue force: F_max (15 N) draws 30 cm.
+ARROW_M_PER_N = 0.02
+#: The cue arrow's shaft radius and its head's length and base radius (m).
+ARROW_SHAFT_RADIUS_M = 0.012
+ARROW_HEAD_LENGTH_M = 0.06
+ARROW_HEAD_RADIUS_M = 0.03
+ARROW_RGBA = Rgba(1.0, 0.45, 0.0, 0.95)
 
 
 def rotation_z_to(direction: np.ndarray) -> RotationMatrix:
@@ -42,8 +47,9 @@ class TeleopVisualizer(LeafSystem):
         handle_positions: 6, the master handles' positions (m; the master's workspace
             is drawn where the robot's is: no scaling).
         handle_quaternions: 8, their orientations (wxyz, right then left).
-        feedback_force: 12, F_m per arm [tau; f] (N m, N); the arrow shows f,
-            ARROW_M_PER_N long per newton.
+        feedback_force: 12, F_m per arm [tau; f] (N m, N); the arrow shows f from the
+            handle, its shaft ARROW_M_PER_N long per newton, its head on the shaft's end
+            (no head below 0.5 N).
 
     Objects are created once and moved every ``publish_period_s`` (with the
     context time as time_in_recording, so a Meshcat recording replays them).
@@ -66,9 +72,20 @@ class TeleopVisualizer(LeafSystem):
             )
             # The arrow's length is a scale on a child node (SetTransform resets scale).
             meshcat.SetObject(
-                f"{self._prefix}/cue/{arm}/length/shaft", Cylinder(0.006, 1.0), Rgba(1.0, 0.45, 0.0, 0.9)
+                f"{self._prefix}/cue/{arm}/length/shaft", Cylinder(ARROW_SHAFT_RADIUS_M, 1.0), ARROW_RGBA
             )
             meshcat.SetTransform(f"{self._prefix}/cue/{arm}/length/shaft", RigidTransform([0.0, 0.0, 0.5]))
+            # A cone with its apex at the origin, opening along +z: turned so that its apex
+            # points along the arrow, its base on the shaft's end.
+            meshcat.SetObject(
+                f"{self._prefix}/cue/{arm}/tip/head/cone",
+                MeshcatCone(ARROW_HEAD_LENGTH_M, ARROW_HEAD_RADIUS_M, ARROW_HEAD_RADIUS_M),
+                ARROW_RGBA,
+            )
+            meshcat.SetTransform(
+                f"{self._prefix}/cue/{arm}/tip/head/cone",
+                RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.0, 0.0, ARROW_HEAD_LENGTH_M]),
+            )
 
     def _publish(self, context):
         t = context.get_time()
@@ -92,3 +109,5 @@ class TeleopVisualizer(LeafSystem):
             rotation = rotation_z_to(f) if magnitude > 1e-9 else RotationMatrix()
             self._meshcat.SetTransform(f"{self._prefix}/cue/{arm}", RigidTransform(rotation, p), t)
             self._meshcat.SetProperty(f"{self._prefix}/cue/{arm}/length", "scale", [1.0, 1.0, length], t)
+            self._meshcat.SetTransform(f"{self._prefix}/cue/{arm}/tip", RigidTransform([0.0, 0.0, length]), t)
+            self._meshcat.SetProperty(f"{self._prefix}/cue/{arm}/tip", "visible", magnitude > 0.5, t)

@@ -32,6 +32,7 @@ from teleop_drake.common.errors import UserError
 from teleop_drake.common.files import prepare_output_dir
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.maths.wrench_distribution import constraint_violation
+from teleop_drake.simulation.view import frame_camera
 
 #: The pelvis below this height (m) means the robot fell (a fixed floor, for runs that do not
 #: know their keyframe: the passivity analysis).
@@ -186,6 +187,9 @@ class RunOptions:
 class RunResult:
     output_dir: Path
     summary: dict
+    #: The Meshcat the run drew in (None without Meshcat): its scene and recording stay, so a
+    #: caller can move the camera (SetCameraPose) and save another StaticHtml.
+    meshcat: Meshcat | None = None
 
 
 def check_options(options: RunOptions) -> None:
@@ -387,9 +391,6 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     meshcat = None
     if options.meshcat:
         meshcat = Meshcat()
-        meshcat.SetCameraPose(
-            camera_in_world=np.array([1.5, -1.7, 1.35]), target_in_world=np.array([0.1, 0.0, 0.8])
-        )
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
 
     builder = DiagramBuilder()
@@ -489,6 +490,16 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     feet_port = force_monitor.foot_normal_forces_output
     force_context = force_monitor.GetMyContextFromRoot(root)
 
+    if meshcat is not None:
+        frame_camera(
+            meshcat,
+            polygon_W=polygon_port.Eval(polygon_context),
+            end_effector_positions_W=systems.kinematics.end_effector_positions_output.Eval(
+                kinematics_context
+            ),
+            p_WCm=com_port.Eval(kinematics_context),
+            reaching=teleop is not None,
+        )
     pelvis_height0 = float(plant.GetPositions(plant_context)[6])
     balance = BalanceEvents(pelvis_height0)
 
@@ -608,4 +619,4 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         (output_dir / "recording.html").write_text(meshcat.StaticHtml())
     written = sorted(p.name for p in output_dir.iterdir() if p.name in _OUTPUT_FILES)
     print(f"wrote {output_dir}/ ({', '.join(written)})", flush=True)
-    return RunResult(output_dir, summary)
+    return RunResult(output_dir, summary, meshcat)
