@@ -39,3 +39,26 @@ def standing_5s():
         "f_W": f_W,
         "weight_N": plant.CalcTotalMass(plant_context) * 9.81,
     }
+
+
+@pytest.fixture(scope="session")
+def loopback_dask_scheduler():
+    """A Dask scheduler and two worker processes on 127.0.0.1, shared by the sweep and robustness
+    tests and stopped after the session. A task whose worker dies is not retried, as on the
+    sweep's own local cluster (LOCAL_CLUSTER_CONFIG)."""
+    import dask
+    from distributed import LocalCluster
+
+    from teleop_drake.analysis.sweep import LOCAL_CLUSTER_CONFIG
+
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        cluster = LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+        )
+    assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+    yield cluster.scheduler_address
+    cluster.close()

@@ -292,3 +292,46 @@ def test_push_envelope_command_help_is_help(capsys):
         main(["--help"])
     assert exit_info.value.code == 0
     assert "--directions" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------------------------------
+# analyze robustness (on the loopback Dask cluster).
+
+
+def test_analyze_robustness_short(loopback_dask_scheduler, tmp_path):
+    """The default suite's case of ``analyze robustness``, small: two push directions bisected
+    coarsely, one disturbance level, one setting of experiment III, run briefly. Each direction's
+    envelope is the largest force it survived, below the smallest it did not (the bisection's
+    invariant, checked against its own rows); the pass/fail maps are the runs' outcomes; the
+    figures and robustness.json are written."""
+    import json
+
+    from teleop_drake.analysis.robustness import RobustnessOptions, analyze_robustness
+    from teleop_drake.analysis.sweep import read_results_csv
+
+    options = RobustnessOptions(
+        output_dir=str(tmp_path),
+        directions_deg=(0.0, 180.0),
+        push_tolerance_N=200.0,
+        disturbance_rms_N=(10.0,),
+        disturbance_seeds=(0,),
+        disturbance_duration_s=1.0,
+        angular_speeds_rad_s=(0.2,),
+        reach_speeds_m_s=(0.03,),
+        experiment_duration_s=1.0,
+    )
+    summary = analyze_robustness(options, scheduler=loopback_dask_scheduler, echo=False)
+    for name in ("robustness.json", "push_envelope.png", "operator_disturbance.png", "experiment3_settings.png"):
+        assert (tmp_path / name).is_file(), name
+    assert json.loads((tmp_path / "robustness.json").read_text()) == json.loads(json.dumps(summary))
+    rows = read_results_csv(tmp_path / "push_envelope" / "results.csv")
+    for direction in ("0.0", "180.0"):
+        survived = [float(r["force_N"]) for r in rows if r["direction_deg"] == direction and r["balanced"] == "True"]
+        failed = [float(r["force_N"]) for r in rows if r["direction_deg"] == direction and r["balanced"] != "True"]
+        envelope = summary["push_envelope"]["survived_N"][f"{float(direction):g}"]
+        assert envelope == (max(survived) if survived else 0.0)
+        assert all(f > envelope for f in failed)
+    disturbance = read_results_csv(tmp_path / "operator_disturbance" / "results.csv")
+    assert summary["operator_disturbance"]["balanced"] == [[disturbance[0]["balanced"] == "True"]]
+    assert summary["runs"] == len(rows) + 2
+    assert summary["failed_to_run"] == []

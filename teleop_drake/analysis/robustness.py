@@ -1,22 +1,36 @@
-"""Robustness checks of the closed loop: the push envelope of a standing scenario.
+"""Robustness of the closed loop, on Dask (teleop_drake.analysis.sweep).
 
 :func:`push_envelope` finds, for each horizontal direction, the largest force of a 0.1 s push
 at the pelvis that the robot survives (balanced: no CoM outside the polygon, no foot losing
-contact, no fall), by bisection. :func:`capture_point_bound_N` is the physical bound for the
-ankle strategy alone (``shared/reference/balance-bounds.md``): the CoM's velocity jump I / m
-must leave the capture point inside the polygon, I_max = m w d.
+contact, no fall), by bisection: each round runs one push per direction still open, at the
+middle of its bracket, as one batch of variants. :func:`capture_point_bound_N` is the physical
+bound for the ankle strategy alone (``shared/reference/balance-bounds.md``): the CoM's velocity
+jump I / m must leave the capture point inside the polygon, I_max = m w d.
 
-``python -m teleop_drake.analysis.robustness`` prints the table for ``stand``.
+:func:`analyze_robustness` (``teleop-drake analyze robustness``) adds the operator-disturbance
+threshold (band-limited random handle forces of rising rms, several seeds: the largest rms at
+which every run up to it kept its balance) and experiment III's tolerance of its settings (a
+grid of the null-space angular saturation and the operator's reaching speed), and writes
+``robustness.json``, the figures ``push_envelope.png``, ``operator_disturbance.png`` and
+``experiment3_settings.png``, and each sweep's ``results.csv``.
+
+``python -m teleop_drake.analysis.robustness`` prints the push envelope's table for ``stand``.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
+
+from teleop_drake.analysis.sweep import dask_client, print_row, run_variants, write_results_csv
+from teleop_drake.common.errors import UserError
 
 #: The eight directions of the push envelope (deg, counter-clockwise from +x, forward).
 PUSH_DIRECTIONS_DEG = (0, 45, 90, 135, 180, 225, 270, 315)
@@ -50,20 +64,69 @@ def run_push(scenario_name: str, direction_deg: float, force_N: float, duration_
     return PushResult(direction_deg, force_N, bool(result.summary["balanced"]), result.summary["ending"])
 
 
-def _bisect(args) -> tuple[float, float]:
-    scenario_name, direction_deg, low_N, high_N, tolerance_N = args
-    # Invariant: low survives (checked), high does not (or is the search's ceiling).
-    if not run_push(scenario_name, direction_deg, low_N).balanced:
-        return direction_deg, 0.0
-    if run_push(scenario_name, direction_deg, high_N).balanced:
-        return direction_deg, high_N
-    while high_N - low_N > tolerance_N:
-        mid = 0.5 * (low_N + high_N)
-        if run_push(scenario_name, direction_deg, mid).balanced:
-            low_N = mid
-        else:
-            high_N = mid
-    return direction_deg, low_N
+def push_variant(direction_deg: float, force_N: float, duration_s: float = 0.1) -> dict[str, object]:
+    """The assignments of a push variant: ``force_N`` along ``direction_deg`` at the pelvis from
+    t = 1 s for ``duration_s``, 3 s in all, stopping on a loss of balance (as run_push)."""
+    angle = math.radians(direction_deg)
+    force = [force_N * math.cos(angle), force_N * math.sin(angle), 0.0]
+    return {
+        "pushes": [{"body": "pelvis", "force_N": force, "start_s": 1.0, "duration_s": duration_s}],
+        "duration_s": 3.0,
+        "stop_on_lost_balance": True,
+    }
+
+
+def push_envelope_on(
+    client,
+    base,
+    directions_deg: tuple[float, ...],
+    low_N: float,
+    high_N: float,
+    tolerance_N: float,
+    output_dir: Path,
+    echo: bool = False,
+) -> tuple[dict[float, float], list[dict]]:
+    """The bisection of :func:`push_envelope` on ``client``'s cluster: the first round runs
+    every direction's ``low_N`` and ``high_N``, each later round the middle of every open
+    bracket. A variant that fails to run counts as not survived. Returns the envelope and
+    every push's row (with ``direction_deg`` and ``force_N``)."""
+    rows: list[dict] = []
+    brackets = {d: [low_N, high_N] for d in directions_deg}
+    envelope: dict[float, float] = {}
+
+    def batch(pushes: list[tuple[float, float]]) -> list[bool]:
+        got = run_variants(
+            client,
+            base,
+            [push_variant(d, f) for d, f in pushes],
+            output_dir=output_dir,
+            first_index=len(rows),
+            on_result=print_row if echo else None,
+        )
+        for (d, f), row in zip(pushes, got, strict=True):
+            row.update(direction_deg=d, force_N=f)
+        rows.extend(got)
+        return [r["status"] == "ok" and bool(r["balanced"]) for r in got]
+
+    first = batch([(d, f) for d in directions_deg for f in (low_N, high_N)])
+    for k, d in enumerate(directions_deg):
+        low_ok, high_ok = first[2 * k], first[2 * k + 1]
+        if not low_ok:
+            envelope[d] = 0.0
+        elif high_ok:
+            envelope[d] = high_N
+    while True:
+        open_brackets = [
+            d for d in directions_deg if d not in envelope and np.diff(brackets[d])[0] > tolerance_N
+        ]
+        if not open_brackets:
+            break
+        middles = [(d, 0.5 * sum(brackets[d])) for d in open_brackets]
+        for (d, f), ok in zip(middles, batch(middles), strict=True):
+            brackets[d][0 if ok else 1] = f
+    for d in directions_deg:
+        envelope.setdefault(d, brackets[d][0])
+    return {d: envelope[d] for d in directions_deg}, rows
 
 
 def push_envelope(
@@ -73,12 +136,19 @@ def push_envelope(
     high_N: float = 400.0,
     tolerance_N: float = 10.0,
     workers: int = 2,
+    scheduler: str | None = None,
+    output_dir: str | Path = "/tmp/teleop_drake_push",
 ) -> dict[float, float]:
     """The largest survived 0.1 s pelvis push per direction (N), to within tolerance_N: the
-    bisection's last survived force (0 when even low_N is not survived, high_N when it is)."""
-    jobs = [(scenario_name, d, low_N, high_N, tolerance_N) for d in directions_deg]
-    with ProcessPoolExecutor(workers) as pool:
-        return dict(pool.map(_bisect, jobs))
+    bisection's last survived force (0 when even low_N is not survived, high_N when it is), on a
+    local Dask cluster of ``workers`` processes or on ``scheduler``."""
+    from teleop_drake.builders.scenario import load_scenario
+
+    base = load_scenario(scenario_name)
+    out = Path(output_dir) / f"{Path(scenario_name).stem}_{os.getpid()}"
+    with dask_client(scheduler, workers) as client:
+        envelope, _ = push_envelope_on(client, base, tuple(directions_deg), low_N, high_N, tolerance_N, out)
+    return envelope
 
 
 def capture_point_bound_N(
@@ -100,20 +170,277 @@ def polygon_margin_m(direction_deg: float, polygon_W: np.ndarray, p_WCm_xy: np.n
     return float(min(s / r for s, r in zip(slack, rates, strict=True) if r > 1e-12))
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m teleop_drake.analysis.robustness``: prints the push envelope's table."""
-    import argparse
+@dataclass
+class RobustnessOptions:
+    """``teleop-drake analyze robustness``'s settings (each has a flag of the same name).
 
+    Fields:
+        output_dir: where robustness.json, the figures and the sweeps' results go.
+        push_scenario: the standing scenario pushed. directions_deg: the pushes' directions
+            (deg, counter-clockwise from forward). push_low_N, push_high_N: the bisection's
+            bracket, N. push_tolerance_N: it stops when the bracket is this narrow, N.
+        disturbance_scenario: the loop with random handle forces (operator "disturbance").
+        disturbance_rms_N: the random forces' rms per axis, rising, N. disturbance_seeds: the
+            random forces' seeds at each level. disturbance_duration_s: simulated s per run.
+        experiment_scenario: experiment III. angular_speeds_rad_s: its null-space angular
+            saturation (teleop.nullspace.max_com_angular_speed_rad_s), rad/s. reach_speeds_m_s:
+            the operator's reaching speed (teleop.human.reach_speed_m_s), m/s.
+            experiment_duration_s: simulated s per run (the paper's experiment runs 50 s).
+    """
+
+    output_dir: str = "output/analysis/robustness"
+    push_scenario: str = "stand"
+    directions_deg: tuple[float, ...] = PUSH_DIRECTIONS_DEG
+    push_low_N: float = 40.0
+    push_high_N: float = 400.0
+    push_tolerance_N: float = 10.0
+    disturbance_scenario: str = "operator_disturbance"
+    disturbance_rms_N: tuple[float, ...] = (10.0, 20.0, 40.0, 80.0, 160.0)
+    disturbance_seeds: tuple[int, ...] = (0, 1)
+    disturbance_duration_s: float = 10.0
+    experiment_scenario: str = "experiment3"
+    angular_speeds_rad_s: tuple[float, ...] = (0.02, 0.06, 0.2)
+    reach_speeds_m_s: tuple[float, ...] = (0.02, 0.03, 0.05)
+    experiment_duration_s: float = 30.0
+
+
+def _number_list(kind):
+    def parse(text: str):
+        try:
+            values = tuple(kind(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be a comma-separated list of numbers, got {text!r}"
+            ) from None
+        if not values:
+            raise argparse.ArgumentTypeError(f"must name at least one value, got {text!r}")
+        return values
+
+    return parse
+
+
+def add_robustness_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``analyze robustness``: one per RobustnessOptions field, dashes for underscores."""
+    defaults = RobustnessOptions()
+    lists = {
+        "directions_deg": float,
+        "disturbance_rms_N": float,
+        "disturbance_seeds": int,
+        "angular_speeds_rad_s": float,
+        "reach_speeds_m_s": float,
+    }
+    for name, value in asdict(defaults).items():
+        flag = "--" + name.replace("_", "-")
+        if name in lists:
+            text = ",".join(f"{v:g}" for v in value)
+            parser.add_argument(
+                flag, type=_number_list(lists[name]), default=value, help=f"comma list (default {text})"
+            )
+        elif isinstance(value, float):
+            parser.add_argument(flag, type=float, default=value, help=f"(default {value:g})")
+        else:
+            parser.add_argument(flag, default=value, help=f"(default {value})")
+
+
+def robustness_options(args: argparse.Namespace) -> RobustnessOptions:
+    """The options from parsed ``analyze robustness`` flags, checked: a bad one names its flag."""
+    values = {name: getattr(args, name) for name in asdict(RobustnessOptions())}
+    options = RobustnessOptions(**values)
+    checks = {
+        "--push-tolerance-N": options.push_tolerance_N > 0,
+        "--push-low-N": 0 <= options.push_low_N < options.push_high_N,
+        "--disturbance-duration-s": options.disturbance_duration_s > 0,
+        "--experiment-duration-s": options.experiment_duration_s > 0,
+        "--disturbance-rms-N": all(v >= 0 for v in options.disturbance_rms_N),
+    }
+    for flag, ok in checks.items():
+        if not ok:
+            raise UserError(f"{flag} = {getattr(options, flag[2:].replace('-', '_'))!r} is out of range")
+    return options
+
+
+def disturbance_threshold(
+    levels: tuple[float, ...], balanced: np.ndarray
+) -> tuple[float | None, float | None]:
+    """From ``balanced[i, j]`` (level i, seed j): the largest level at which every run at it and
+    at every lower level kept its balance (None when the lowest did not), and the lowest level
+    at which a run did not (None when none failed)."""
+    order = np.argsort(levels)
+    held, first_failure = None, None
+    for i in order:
+        if np.all(balanced[i]):
+            if first_failure is None:
+                held = float(levels[i])
+        elif first_failure is None:
+            first_failure = float(levels[i])
+    return held, first_failure
+
+
+def push_bounds_N(scenario_name: str, directions_deg) -> dict[float, float]:
+    """The ankle strategy's bound per direction for the scenario's first state."""
     from teleop_drake.blocks.support_polygon import foot_contacts_from_kinematics
     from teleop_drake.builders.balancing import build_balancing_diagram
     from teleop_drake.builders.scenario import load_scenario
     from teleop_drake.maths.compliance import GRAVITY_M_S2
     from teleop_drake.maths.polygon import support_polygon
 
+    scenario = load_scenario(scenario_name)
+    _, systems = build_balancing_diagram(scenario)
+    kin = systems.initial_kinematics
+    polygon = support_polygon(
+        foot_contacts_from_kinematics(kin, systems.cops),
+        scenario.balancer.f_min_N,
+        kin.mass_kg * GRAVITY_M_S2,
+    )
+    return {
+        d: capture_point_bound_N(
+            polygon_margin_m(d, polygon, kin.p_WCm[:2]), mass_kg=kin.mass_kg, com_height_m=kin.p_WCm[2]
+        )
+        for d in directions_deg
+    }
+
+
+def analyze_robustness(
+    options: RobustnessOptions, *, scheduler: str | None = None, workers: int = 2, echo: bool = True
+) -> dict:
+    """Runs the three robustness sweeps on one Dask cluster and writes their results, figures and
+    robustness.json (returned)."""
+    from teleop_drake.analysis.robustness_plots import (
+        plot_disturbance_map,
+        plot_experiment_map,
+        plot_push_envelope,
+    )
+    from teleop_drake.builders.scenario import load_scenario
+
+    out = Path(options.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    say = (lambda text: print(text, flush=True)) if echo else (lambda text: None)
+    bounds = push_bounds_N(options.push_scenario, options.directions_deg)
+    pushes = load_scenario(options.push_scenario)
+    disturbance = load_scenario(options.disturbance_scenario)
+    experiment = load_scenario(options.experiment_scenario)
+    with dask_client(scheduler, workers) as client:
+        say(f"push envelope: {options.push_scenario}, {len(options.directions_deg)} directions")
+        envelope, push_rows = push_envelope_on(
+            client,
+            pushes,
+            tuple(options.directions_deg),
+            options.push_low_N,
+            options.push_high_N,
+            options.push_tolerance_N,
+            out / "push_envelope",
+            echo=echo,
+        )
+        say(f"operator disturbance: {options.disturbance_scenario}, rms {options.disturbance_rms_N} N")
+        grid = [(r, s) for r in options.disturbance_rms_N for s in options.disturbance_seeds]
+        disturbance_rows = run_variants(
+            client,
+            disturbance,
+            [{"teleop.disturbance.random_force_rms_N": r, "teleop.disturbance.seed": s} for r, s in grid],
+            output_dir=out / "operator_disturbance",
+            duration_s=options.disturbance_duration_s,
+            on_result=print_row if echo else None,
+        )
+        say(f"experiment III's settings: {options.experiment_scenario}")
+        settings = [(a, v) for a in options.angular_speeds_rad_s for v in options.reach_speeds_m_s]
+        experiment_rows = run_variants(
+            client,
+            experiment,
+            [
+                {"teleop.nullspace.max_com_angular_speed_rad_s": a, "teleop.human.reach_speed_m_s": v}
+                for a, v in settings
+            ],
+            output_dir=out / "experiment3_settings",
+            duration_s=options.experiment_duration_s,
+            on_result=print_row if echo else None,
+        )
+
+    def ok(row) -> bool:
+        return row["status"] == "ok" and bool(row["balanced"])
+
+    write_results_csv(push_rows, ["direction_deg", "force_N"], out / "push_envelope" / "results.csv")
+    write_results_csv(
+        disturbance_rows,
+        ["teleop.disturbance.random_force_rms_N", "teleop.disturbance.seed"],
+        out / "operator_disturbance" / "results.csv",
+    )
+    write_results_csv(
+        experiment_rows,
+        ["teleop.nullspace.max_com_angular_speed_rad_s", "teleop.human.reach_speed_m_s"],
+        out / "experiment3_settings" / "results.csv",
+    )
+    shape = (len(options.disturbance_rms_N), len(options.disturbance_seeds))
+    disturbance_ok = np.array([ok(r) for r in disturbance_rows]).reshape(shape)
+    held, failed_at = disturbance_threshold(tuple(options.disturbance_rms_N), disturbance_ok)
+    shape = (len(options.angular_speeds_rad_s), len(options.reach_speeds_m_s))
+    experiment_ok = np.array([ok(r) for r in experiment_rows]).reshape(shape)
+    reach = np.array(
+        [np.nan if r.get("max_reach_right_m") is None else r["max_reach_right_m"] for r in experiment_rows],
+        float,
+    ).reshape(shape)
+    every = [*push_rows, *disturbance_rows, *experiment_rows]
+    summary = {
+        "push_envelope": {
+            "scenario": options.push_scenario,
+            "push": "0.1 s at the pelvis from t = 1 s",
+            "survived_N": {f"{d:g}": f for d, f in envelope.items()},
+            "ankle_strategy_bound_N": {f"{d:g}": b for d, b in bounds.items()},
+            "tolerance_N": options.push_tolerance_N,
+            "bracket_N": [options.push_low_N, options.push_high_N],
+            "runs": len(push_rows),
+        },
+        "operator_disturbance": {
+            "scenario": options.disturbance_scenario,
+            "duration_s": options.disturbance_duration_s,
+            "rms_N": list(options.disturbance_rms_N),
+            "seeds": list(options.disturbance_seeds),
+            "balanced": disturbance_ok.tolist(),
+            "held_up_to_rms_N": held,
+            "first_failure_rms_N": failed_at,
+        },
+        "experiment3_settings": {
+            "scenario": options.experiment_scenario,
+            "duration_s": options.experiment_duration_s,
+            "max_com_angular_speed_rad_s": list(options.angular_speeds_rad_s),
+            "reach_speed_m_s": list(options.reach_speeds_m_s),
+            "balanced": experiment_ok.tolist(),
+            "max_reach_right_m": [[None if not np.isfinite(x) else float(x) for x in row] for row in reach],
+            "all_balanced": bool(experiment_ok.all()),
+        },
+        "runs": len(every),
+        "failed_to_run": [
+            {"variant_dir": r["output_dir"], "status": r["status"], "error": r["error"]}
+            for r in every
+            if r["status"] != "ok"
+        ],
+        "wall_s": time.perf_counter() - started,
+    }
+    plot_push_envelope(envelope, bounds, out / "push_envelope.png", options.push_scenario)
+    plot_disturbance_map(
+        options.disturbance_rms_N, options.disturbance_seeds, disturbance_ok, out / "operator_disturbance.png"
+    )
+    plot_experiment_map(
+        options.angular_speeds_rad_s,
+        options.reach_speeds_m_s,
+        experiment_ok,
+        reach,
+        out / "experiment3_settings.png",
+    )
+    (out / "robustness.json").write_text(json.dumps(summary, indent=2) + "\n")
+    say(
+        f"wrote {out}/ (robustness.json, push_envelope.png, operator_disturbance.png, experiment3_settings.png)"
+    )
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m teleop_drake.analysis.robustness``: prints the push envelope's table."""
     parser = argparse.ArgumentParser(
         prog="python -m teleop_drake.analysis.robustness",
         description="The push envelope of a standing scenario: per direction, the largest 0.1 s push "
-        "at the pelvis the robot survives (bisection to --tolerance), beside the ankle strategy's bound.",
+        "at the pelvis the robot survives (bisection to --tolerance), beside the ankle strategy's bound. "
+        "It runs on a local Dask cluster; teleop-drake analyze robustness does more.",
     )
     parser.add_argument("--scenario", default="stand", help="a standing scenario (default stand)")
     parser.add_argument(
@@ -122,25 +449,15 @@ def main(argv: list[str] | None = None) -> int:
         help="directions in degrees, counter-clockwise from forward, comma-separated (default all eight)",
     )
     parser.add_argument("--tolerance", type=float, default=10.0, help="bisection tolerance, N (default 10)")
-    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     args = parser.parse_args(argv)
     directions = tuple(float(d) for d in args.directions.split(",") if d.strip())
-    scenario = load_scenario(args.scenario)
-    _, systems = build_balancing_diagram(scenario)
-    kin = systems.initial_kinematics
-    polygon = support_polygon(
-        foot_contacts_from_kinematics(kin, systems.cops),
-        scenario.balancer.f_min_N,
-        kin.mass_kg * GRAVITY_M_S2,
-    )
+    bounds = push_bounds_N(args.scenario, directions)
     envelope = push_envelope(args.scenario, directions, tolerance_N=args.tolerance, workers=args.workers)
     print("| direction | survived (N, 0.1 s at the pelvis) | ankle-strategy bound (N) |")
     print("|---|---|---|")
     for d, f in envelope.items():
-        bound = capture_point_bound_N(
-            polygon_margin_m(d, polygon, kin.p_WCm[:2]), mass_kg=kin.mass_kg, com_height_m=kin.p_WCm[2]
-        )
-        print(f"| {d:g} deg | {f:.0f} | {bound:.0f} |")
+        print(f"| {d:g} deg | {f:.0f} | {bounds[d]:.0f} |")
     return 0
 
 

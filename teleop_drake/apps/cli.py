@@ -6,6 +6,8 @@
     teleop-drake experiments [--output DIR] [--duration S]
     teleop-drake diagram [--output DIR] [--no-svg]
     teleop-drake bench [--duration S]
+    teleop-drake sweep SCENARIO --vary FIELD=V1;V2 [--vary ...] --output DIR [--workers N | --scheduler ADDR]
+    teleop-drake analyze robustness [--output DIR] [--workers N | --scheduler ADDR]
 
 A user's mistake (a bad file, field or value) is printed on one line, with
 exit code 2 and no traceback. ``run`` exits with what the run showed: 0 finished balanced,
@@ -136,7 +138,26 @@ def make_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--no-analysis", action="store_true", help="skip the linearisation and sweep timings")
 
-    analyze = sub.add_parser("analyze", help="frequency response or passivity of the closed loop")
+    sweep = sub.add_parser(
+        "sweep",
+        help="run a grid of a scenario's variants on Dask (a local cluster or a scheduler); write results.csv",
+    )
+    sweep.add_argument("scenario", help="a scenario name or YAML file")
+    sweep.add_argument(
+        "--vary",
+        action="append",
+        required=True,
+        metavar="FIELD=V1;V2;...",
+        help="a dotted scenario field (list indices allowed: pushes.0.force_N) and its values, as YAML; "
+        "repeatable: the grid is every combination",
+    )
+    sweep.add_argument("--duration", type=_duration, default=None, help="simulated seconds per variant")
+    sweep.add_argument("--output", required=True, help="folder: results.csv and variants/NNNN/")
+    _cluster_arguments(sweep)
+
+    analyze = sub.add_parser(
+        "analyze", help="frequency response, passivity or robustness (on Dask) of the closed loop"
+    )
     kinds = analyze.add_subparsers(dest="analysis", metavar="ANALYSIS", parser_class=_Parser)
     kinds.required = True
     frequency = kinds.add_parser(
@@ -204,7 +225,38 @@ def make_parser() -> argparse.ArgumentParser:
     passivity.add_argument(
         "--settle", type=float, default=0.5, help="simulated s of standing before each run"
     )
+    robustness = kinds.add_parser(
+        "robustness",
+        help="push envelope, operator-disturbance threshold and experiment III's settings map, on Dask",
+    )
+    from teleop_drake.analysis.robustness import add_robustness_arguments
+
+    add_robustness_arguments(robustness)
+    _cluster_arguments(robustness)
     return parser
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--workers must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"--workers must be at least 1, got {text!r}")
+    return value
+
+
+def _cluster_arguments(parser: argparse.ArgumentParser) -> None:
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
+        "--scheduler", default=None, metavar="tcp://HOST:PORT", help="a running Dask scheduler to use"
+    )
+    where.add_argument(
+        "--workers",
+        type=_workers,
+        default=2,
+        help="worker processes of a local Dask cluster on 127.0.0.1 (default 2)",
+    )
 
 
 def _names(text: str) -> list[str]:
@@ -259,6 +311,11 @@ def frequency_options(args: argparse.Namespace) -> FrequencyOptions:
 
 
 def _analyze(args) -> int:
+    if args.analysis == "robustness":
+        from teleop_drake.analysis.robustness import analyze_robustness, robustness_options
+
+        analyze_robustness(robustness_options(args), scheduler=args.scheduler, workers=args.workers)
+        return 0
     if args.analysis == "frequency":
         from teleop_drake.analysis.frequency import analyze_frequency
 
@@ -371,6 +428,18 @@ def main(argv: list[str] | None = None) -> int:
 
             run_benchmarks(duration_s=args.duration, analysis=not args.no_analysis)
             return 0
+        if args.command == "sweep":
+            from teleop_drake.analysis.sweep import parse_vary, run_sweep
+
+            rows = run_sweep(
+                args.scenario,
+                [parse_vary(text) for text in args.vary],
+                output_dir=args.output,
+                duration_s=args.duration,
+                scheduler=args.scheduler,
+                workers=args.workers,
+            )
+            return 0 if all(r["status"] == "ok" for r in rows) else 1
         if args.command == "analyze":
             return _analyze(args)
     except UserError as e:

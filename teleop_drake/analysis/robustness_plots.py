@@ -1,0 +1,83 @@
+"""Figures of ``analyze robustness``: the push envelope as a polar plot, pass/fail maps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.patches import Rectangle
+
+from teleop_drake.common.figures import new_figure
+
+PASS_COLOUR = "#4caf50"
+FAIL_COLOUR = "#e53935"
+
+
+def plot_push_envelope(
+    envelope_N: dict[float, float], bound_N: dict[float, float], path: Path, scenario: str
+) -> Path:
+    """Survived push (N) per direction, beside the ankle strategy's bound, on polar axes (0 deg
+    forward, +x; 90 deg to the robot's left)."""
+    figure = new_figure(figsize=(6.0, 6.0))
+    ax = figure.add_subplot(projection="polar")
+    directions = sorted(envelope_N)
+    angles = np.deg2rad(directions + directions[:1])
+    survived = [envelope_N[d] for d in directions + directions[:1]]
+    bounds = [bound_N[d] for d in directions + directions[:1]]
+    ax.plot(angles, survived, "o-", color="C0", label="survived (0.1 s at the pelvis)")
+    ax.fill(angles, survived, color="C0", alpha=0.15)
+    ax.plot(angles, bounds, "--", color="C3", label="ankle strategy's bound m w d / 0.1 s")
+    for a, f in zip(angles[:-1], survived[:-1], strict=True):
+        ax.annotate(f"{f:.0f} N", (a, f), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax.set_theta_zero_location("N")  # forward up
+    ax.set_title(f"push envelope of {scenario} (N); 0 deg forward, 90 deg left", fontsize=10)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.18), fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    return path
+
+
+def _pass_fail_map(ax, ok: np.ndarray, labels: np.ndarray | None = None) -> None:
+    ny, nx = ok.shape
+    for i in range(ny):
+        for j in range(nx):
+            ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, color=PASS_COLOUR if ok[i, j] else FAIL_COLOUR))
+            text = "balanced" if ok[i, j] else "lost"
+            if labels is not None:
+                text += f"\n{labels[i, j]}"
+            ax.text(j, i, text, ha="center", va="center", fontsize=8, color="white")
+    ax.set_xlim(-0.5, nx - 0.5)
+    ax.set_ylim(-0.5, ny - 0.5)
+
+
+def plot_disturbance_map(rms_N, seeds, ok: np.ndarray, path: Path) -> Path:
+    """Pass/fail of the random handle forces: one cell per (rms, seed)."""
+    figure = new_figure(figsize=(1.4 * len(rms_N) + 1.5, 0.9 * len(seeds) + 1.6))
+    ax = figure.add_subplot()
+    _pass_fail_map(ax, ok.T)
+    ax.set_xticks(range(len(rms_N)), [f"{r:g}" for r in rms_N])
+    ax.set_yticks(range(len(seeds)), [str(s) for s in seeds])
+    ax.set_xlabel("random handle force, rms per axis (N)")
+    ax.set_ylabel("seed")
+    ax.set_title("operator disturbance: balance kept?", fontsize=10)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    return path
+
+
+def plot_experiment_map(
+    angular_speeds, reach_speeds, ok: np.ndarray, reach_m: np.ndarray, path: Path
+) -> Path:
+    """Pass/fail of experiment III over its settings, each cell with the right hand's reach."""
+    figure = new_figure(figsize=(1.6 * len(reach_speeds) + 2.0, 1.0 * len(angular_speeds) + 1.6))
+    ax = figure.add_subplot()
+    labels = np.vectorize(lambda r: "—" if not np.isfinite(r) else f"{100 * r:.1f} cm")(reach_m)
+    _pass_fail_map(ax, ok, labels)
+    ax.set_xticks(range(len(reach_speeds)), [f"{v:g}" for v in reach_speeds])
+    ax.set_yticks(range(len(angular_speeds)), [f"{a:g}" for a in angular_speeds])
+    ax.set_xlabel("operator's reaching speed (m/s)")
+    ax.set_ylabel("null-space angular saturation (rad/s)")
+    ax.set_title("experiment III: balance kept? (right hand's reach)", fontsize=10)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    return path
