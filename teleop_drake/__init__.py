@@ -19,6 +19,8 @@ The package's layers, lowest first (a module imports only from its own layer and
 The public API is importable from here (``from teleop_drake import load_scenario``).
 """
 
+from teleop_drake.analysis.robustness import RobustnessOptions, analyze_robustness
+from teleop_drake.analysis.sweep import Vary, parse_vary, run_sweep
 from teleop_drake.blocks.balance_visualizer import BalanceVisualizer
 from teleop_drake.blocks.compliance_balancer import ComplianceBalancer
 from teleop_drake.blocks.contact_force_monitor import ContactForceMonitor
@@ -66,6 +68,12 @@ __all__ = [
     "RunResult",
     "run_scenario",
     "UserError",
+    # Sweeps and robustness maps on Dask.
+    "Vary",
+    "parse_vary",
+    "run_sweep",
+    "RobustnessOptions",
+    "analyze_robustness",
     # The blocks.
     "BalanceVisualizer",
     "ComplianceBalancer",

@@ -171,6 +171,9 @@ def test_readme_main_command_runs(tmp_path):
         (["frequency", "--sweep", "admittance=1,900"], ["Nyquist", "admittance"]),
         (["passivity", "--inputs", "sinus"], ["inputs", "sinus"]),
         (["passivity", "--duration", "0"], ["--duration", "0"]),
+        (["robustness", "--push-tolerance-N", "0"], ["--push-tolerance-N", "0"]),
+        (["robustness", "--directions-deg", "front"], ["--directions-deg", "front"]),
+        (["robustness", "--push-scenario", "no_such"], ["no_such"]),
     ],
 )
 def test_analyze_bad_input_is_one_line(tmp_path, args, needles):

@@ -321,13 +321,22 @@ def test_analyze_robustness_short(loopback_dask_scheduler, tmp_path):
         experiment_duration_s=1.0,
     )
     summary = analyze_robustness(options, scheduler=loopback_dask_scheduler, echo=False)
-    for name in ("robustness.json", "push_envelope.png", "operator_disturbance.png", "experiment3_settings.png"):
+    for name in (
+        "robustness.json",
+        "push_envelope.png",
+        "operator_disturbance.png",
+        "experiment3_settings.png",
+    ):
         assert (tmp_path / name).is_file(), name
     assert json.loads((tmp_path / "robustness.json").read_text()) == json.loads(json.dumps(summary))
     rows = read_results_csv(tmp_path / "push_envelope" / "results.csv")
     for direction in ("0.0", "180.0"):
-        survived = [float(r["force_N"]) for r in rows if r["direction_deg"] == direction and r["balanced"] == "True"]
-        failed = [float(r["force_N"]) for r in rows if r["direction_deg"] == direction and r["balanced"] != "True"]
+        survived = [
+            float(r["force_N"]) for r in rows if r["direction_deg"] == direction and r["balanced"] == "True"
+        ]
+        failed = [
+            float(r["force_N"]) for r in rows if r["direction_deg"] == direction and r["balanced"] != "True"
+        ]
         envelope = summary["push_envelope"]["survived_N"][f"{float(direction):g}"]
         assert envelope == (max(survived) if survived else 0.0)
         assert all(f > envelope for f in failed)

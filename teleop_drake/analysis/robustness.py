@@ -95,13 +95,24 @@ def push_envelope_on(
     envelope: dict[float, float] = {}
 
     def batch(pushes: list[tuple[float, float]]) -> list[bool]:
+        first = len(rows)
+
+        def say(row, done, total):
+            d, f = pushes[row["variant"] - first]
+            outcome = row["ending"] if row["status"] == "ok" else f"{row['status']}: {row['error']}"
+            balanced = row["status"] == "ok" and row["balanced"]
+            print(
+                f"[{done}/{total}] push {d:g} deg, {f:.1f} N: {outcome}, {'balanced' if balanced else 'not balanced'}",
+                flush=True,
+            )
+
         got = run_variants(
             client,
             base,
             [push_variant(d, f) for d, f in pushes],
             output_dir=output_dir,
-            first_index=len(rows),
-            on_result=print_row if echo else None,
+            first_index=first,
+            on_result=say if echo else None,
         )
         for (d, f), row in zip(pushes, got, strict=True):
             row.update(direction_deg=d, force_N=f)
@@ -172,7 +183,8 @@ def polygon_margin_m(direction_deg: float, polygon_W: np.ndarray, p_WCm_xy: np.n
 
 @dataclass
 class RobustnessOptions:
-    """``teleop-drake analyze robustness``'s settings (each has a flag of the same name).
+    """``teleop-drake analyze robustness``'s settings (each has a flag of its name, dashes for
+    underscores: ``--push-tolerance-N``; ``--output`` for output_dir).
 
     Fields:
         output_dir: where robustness.json, the figures and the sweeps' results go.
@@ -230,7 +242,7 @@ def add_robustness_arguments(parser: argparse.ArgumentParser) -> None:
         "reach_speeds_m_s": float,
     }
     for name, value in asdict(defaults).items():
-        flag = "--" + name.replace("_", "-")
+        flag = "--output" if name == "output_dir" else "--" + name.replace("_", "-")
         if name in lists:
             text = ",".join(f"{v:g}" for v in value)
             parser.add_argument(
@@ -239,7 +251,7 @@ def add_robustness_arguments(parser: argparse.ArgumentParser) -> None:
         elif isinstance(value, float):
             parser.add_argument(flag, type=float, default=value, help=f"(default {value:g})")
         else:
-            parser.add_argument(flag, default=value, help=f"(default {value})")
+            parser.add_argument(flag, default=value, dest=name, help=f"(default {value})")
 
 
 def robustness_options(args: argparse.Namespace) -> RobustnessOptions:
