@@ -344,3 +344,26 @@ def test_analyze_robustness_short(loopback_dask_scheduler, tmp_path):
     assert summary["operator_disturbance"]["balanced"] == [[disturbance[0]["balanced"] == "True"]]
     assert summary["runs"] == len(rows) + 2
     assert summary["failed_to_run"] == []
+
+
+def assert_full_robustness(summary: dict) -> None:
+    """What the full analysis must show, from physics and the robust-loop issue: forward and
+    backward pushes beyond the ankle strategy's bound m w d (the hip strategy); random handle
+    forces of 15 N rms held (that issue's threshold, the analysis's first level); experiment III balanced across its settings (0.02-0.2 rad/s, 2-5 cm/s)."""
+    envelope = summary["push_envelope"]["survived_N"]
+    bound = summary["push_envelope"]["ankle_strategy_bound_N"]
+    for direction in ("0", "180"):
+        assert envelope[direction] > bound[direction], (direction, envelope, bound)
+    disturbance = summary["operator_disturbance"]
+    assert disturbance["held_up_to_rms_N"] is not None and disturbance["held_up_to_rms_N"] >= 15.0
+    assert summary["experiment3_settings"]["all_balanced"], summary["experiment3_settings"]
+    assert summary["failed_to_run"] == []
+
+
+@pytest.mark.acceptance
+def test_analyze_robustness_full(tmp_path):
+    """``teleop-drake analyze robustness`` with its defaults (about 20 minutes on 2 workers)
+    shows what assert_full_robustness asks."""
+    from teleop_drake.analysis.robustness import RobustnessOptions, analyze_robustness
+
+    assert_full_robustness(analyze_robustness(RobustnessOptions(output_dir=str(tmp_path)), echo=False))

@@ -207,7 +207,7 @@ class RobustnessOptions:
     push_high_N: float = 400.0
     push_tolerance_N: float = 10.0
     disturbance_scenario: str = "operator_disturbance"
-    disturbance_rms_N: tuple[float, ...] = (10.0, 20.0, 40.0, 80.0, 160.0)
+    disturbance_rms_N: tuple[float, ...] = (15.0, 30.0, 60.0, 120.0, 240.0)
     disturbance_seeds: tuple[int, ...] = (0, 1)
     disturbance_duration_s: float = 10.0
     experiment_scenario: str = "experiment3"

@@ -387,9 +387,9 @@ def run_sweep(
     runner: Callable = run_variant,
 ) -> list[dict[str, object]]:
     """``teleop-drake sweep``: runs the grid and writes ``output_dir/results.csv``; returns the
-    rows. The fields and every variant's values are checked before anything runs: a field the
-    scenario lacks is a UserError; a variant whose value the schema refuses is that variant's
-    error row."""
+    rows. The fields are checked before anything runs (a field the scenario lacks is a
+    UserError); a value is checked where its variant runs (one the schema or the scenario's
+    checks refuse is that variant's error row, naming the field)."""
     from teleop_drake.builders.scenario import load_scenario, scenario_to_dict
 
     base = load_scenario(scenario_name)
