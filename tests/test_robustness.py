@@ -367,3 +367,20 @@ def test_analyze_robustness_full(tmp_path):
     from teleop_drake.analysis.robustness import RobustnessOptions, analyze_robustness
 
     assert_full_robustness(analyze_robustness(RobustnessOptions(output_dir=str(tmp_path)), echo=False))
+
+
+@pytest.mark.parametrize(
+    "balanced, expected",
+    [
+        ([[True, True], [True, True], [True, True]], (40.0, None)),
+        ([[True, True], [True, False], [True, True]], (10.0, 20.0)),
+        ([[False, True], [True, True], [True, True]], (None, 10.0)),
+        ([[True, True], [True, True], [False, False]], (20.0, 40.0)),
+    ],
+)
+def test_disturbance_threshold_is_the_last_level_held_from_below(balanced, expected):
+    """The threshold is the largest level with every run at it and below balanced (a level held
+    above a failure does not count), and the first failure is the lowest level with a loss."""
+    from teleop_drake.analysis.robustness import disturbance_threshold
+
+    assert disturbance_threshold((10.0, 20.0, 40.0), np.array(balanced)) == expected

@@ -37,8 +37,22 @@ def plot_push_envelope(
     return path
 
 
-def _pass_fail_map(ax, ok: np.ndarray, labels: np.ndarray | None = None) -> None:
+def pass_fail_map(
+    ok: np.ndarray,
+    x_values,
+    y_values,
+    *,
+    x_label: str,
+    y_label: str,
+    title: str,
+    path: Path,
+    labels: np.ndarray | None = None,
+) -> Path:
+    """A map of ``ok[i, j]`` (row i: y_values[i], column j: x_values[j]), green where it held and
+    red where it did not, each cell with its optional label."""
     ny, nx = ok.shape
+    figure = new_figure(figsize=(1.5 * nx + 2.0, 0.9 * ny + 1.6))
+    ax = figure.add_subplot()
     for i in range(ny):
         for j in range(nx):
             ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, color=PASS_COLOUR if ok[i, j] else FAIL_COLOUR))
@@ -48,36 +62,42 @@ def _pass_fail_map(ax, ok: np.ndarray, labels: np.ndarray | None = None) -> None
             ax.text(j, i, text, ha="center", va="center", fontsize=8, color="white")
     ax.set_xlim(-0.5, nx - 0.5)
     ax.set_ylim(-0.5, ny - 0.5)
-
-
-def plot_disturbance_map(rms_N, seeds, ok: np.ndarray, path: Path) -> Path:
-    """Pass/fail of the random handle forces: one cell per (rms, seed)."""
-    figure = new_figure(figsize=(1.4 * len(rms_N) + 1.5, 0.9 * len(seeds) + 1.6))
-    ax = figure.add_subplot()
-    _pass_fail_map(ax, ok.T)
-    ax.set_xticks(range(len(rms_N)), [f"{r:g}" for r in rms_N])
-    ax.set_yticks(range(len(seeds)), [str(s) for s in seeds])
-    ax.set_xlabel("random handle force, rms per axis (N)")
-    ax.set_ylabel("seed")
-    ax.set_title("operator disturbance: balance kept?", fontsize=10)
+    ax.set_xticks(range(nx), [f"{v:g}" for v in x_values])
+    ax.set_yticks(range(ny), [f"{v:g}" for v in y_values])
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
+    ax.set_title(title, fontsize=10)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     return path
+
+
+def plot_disturbance_map(rms_N, seeds, ok: np.ndarray, path: Path) -> Path:
+    """Pass/fail of the random handle forces: one cell per (rms, seed); ``ok[i, j]`` is rms i, seed j."""
+    return pass_fail_map(
+        ok.T,
+        rms_N,
+        seeds,
+        x_label="random handle force, rms per axis (N)",
+        y_label="seed",
+        title="operator disturbance: balance kept?",
+        path=path,
+    )
 
 
 def plot_experiment_map(
     angular_speeds, reach_speeds, ok: np.ndarray, reach_m: np.ndarray, path: Path
 ) -> Path:
-    """Pass/fail of experiment III over its settings, each cell with the right hand's reach."""
-    figure = new_figure(figsize=(1.6 * len(reach_speeds) + 2.0, 1.0 * len(angular_speeds) + 1.6))
-    ax = figure.add_subplot()
-    labels = np.vectorize(lambda r: "—" if not np.isfinite(r) else f"{100 * r:.1f} cm")(reach_m)
-    _pass_fail_map(ax, ok, labels)
-    ax.set_xticks(range(len(reach_speeds)), [f"{v:g}" for v in reach_speeds])
-    ax.set_yticks(range(len(angular_speeds)), [f"{a:g}" for a in angular_speeds])
-    ax.set_xlabel("operator's reaching speed (m/s)")
-    ax.set_ylabel("null-space angular saturation (rad/s)")
-    ax.set_title("experiment III: balance kept? (right hand's reach)", fontsize=10)
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    return path
+    """Pass/fail of experiment III over its settings (row: angular saturation, column: reaching
+    speed), each cell with the right hand's reach."""
+    labels = np.vectorize(lambda r: "-" if not np.isfinite(r) else f"{100 * r:.1f} cm")(reach_m)
+    return pass_fail_map(
+        ok,
+        reach_speeds,
+        angular_speeds,
+        x_label="operator's reaching speed (m/s)",
+        y_label="null-space angular saturation (rad/s)",
+        title="experiment III: balance kept? (right hand's reach)",
+        path=path,
+        labels=labels,
+    )

@@ -44,14 +44,19 @@ def _duration(text: str) -> float:
     return value
 
 
-def _jobs(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--jobs must be a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"--jobs must be at least 1, got {text!r}")
-    return value
+def _count(flag: str):
+    """An argparse type: a whole number of at least 1, its errors naming ``flag``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} must be a whole number, got {text!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{flag} must be at least 1, got {text!r}")
+        return value
+
+    return parse
 
 
 def _rate(text: str) -> float:
@@ -118,7 +123,10 @@ def make_parser() -> argparse.ArgumentParser:
         "--duration", type=_duration, default=None, help="simulated seconds per experiment"
     )
     experiments.add_argument(
-        "--jobs", type=_jobs, default=1, help="how many experiments run at once, one process each (default 1)"
+        "--jobs",
+        type=_count("--jobs"),
+        default=1,
+        help="how many experiments run at once, one process each (default 1)",
     )
     experiments.add_argument(
         "--compare-first-terms",
@@ -236,16 +244,6 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _workers(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--workers must be a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"--workers must be at least 1, got {text!r}")
-    return value
-
-
 def _cluster_arguments(parser: argparse.ArgumentParser) -> None:
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
@@ -253,7 +251,7 @@ def _cluster_arguments(parser: argparse.ArgumentParser) -> None:
     )
     where.add_argument(
         "--workers",
-        type=_workers,
+        type=_count("--workers"),
         default=2,
         help="worker processes of a local Dask cluster on 127.0.0.1 (default 2)",
     )
