@@ -231,6 +231,25 @@ def _number_list(kind):
     return parse
 
 
+#: What each ``analyze robustness`` flag sets (RobustnessOptions' fields).
+_FLAG_HELP = {
+    "output_dir": "folder for robustness.json, the figures and each part's results.csv",
+    "push_scenario": "the standing scenario pushed",
+    "directions_deg": "push directions, deg counter-clockwise from forward",
+    "push_low_N": "the bisection's lower end, N",
+    "push_high_N": "the bisection's upper end, N",
+    "push_tolerance_N": "the bisection stops at a bracket this narrow, N",
+    "disturbance_scenario": "the loop with random handle forces (operator: disturbance)",
+    "disturbance_rms_N": "random handle force rms per axis, rising, N",
+    "disturbance_seeds": "seeds of the random forces at each level",
+    "disturbance_duration_s": "simulated s per disturbance run",
+    "experiment_scenario": "experiment III",
+    "angular_speeds_rad_s": "null-space angular saturation, rad/s (teleop.nullspace.max_com_angular_speed_rad_s)",
+    "reach_speeds_m_s": "the operator's reaching speed, m/s (teleop.human.reach_speed_m_s)",
+    "experiment_duration_s": "simulated s per experiment III run (the paper's: 50)",
+}
+
+
 def add_robustness_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``analyze robustness``: one per RobustnessOptions field, dashes for underscores."""
     defaults = RobustnessOptions()
@@ -246,12 +265,17 @@ def add_robustness_arguments(parser: argparse.ArgumentParser) -> None:
         if name in lists:
             text = ",".join(f"{v:g}" for v in value)
             parser.add_argument(
-                flag, type=_number_list(lists[name]), default=value, help=f"comma list (default {text})"
+                flag,
+                type=_number_list(lists[name]),
+                default=value,
+                help=f"{_FLAG_HELP[name]}; comma list (default {text})",
             )
         elif isinstance(value, float):
-            parser.add_argument(flag, type=float, default=value, help=f"(default {value:g})")
+            parser.add_argument(
+                flag, type=float, default=value, help=f"{_FLAG_HELP[name]} (default {value:g})"
+            )
         else:
-            parser.add_argument(flag, default=value, dest=name, help=f"(default {value})")
+            parser.add_argument(flag, default=value, dest=name, help=f"{_FLAG_HELP[name]} (default {value})")
 
 
 def robustness_options(args: argparse.Namespace) -> RobustnessOptions:
