@@ -341,11 +341,6 @@ def analyze_robustness(
 ) -> dict:
     """Runs the three robustness sweeps on one Dask cluster and writes their results, figures and
     robustness.json (returned)."""
-    from teleop_drake.analysis.robustness_plots import (
-        plot_disturbance_map,
-        plot_experiment_map,
-        plot_push_envelope,
-    )
     from teleop_drake.builders.scenario import load_scenario
 
     out = Path(options.output_dir)
@@ -452,22 +447,51 @@ def analyze_robustness(
         ],
         "wall_s": time.perf_counter() - started,
     }
-    plot_push_envelope(envelope, bounds, out / "push_envelope.png", options.push_scenario)
-    plot_disturbance_map(
-        options.disturbance_rms_N, options.disturbance_seeds, disturbance_ok, out / "operator_disturbance.png"
-    )
-    plot_experiment_map(
-        options.angular_speeds_rad_s,
-        options.reach_speeds_m_s,
-        experiment_ok,
-        reach,
-        out / "experiment3_settings.png",
-    )
+    write_robustness_figures(summary, out)
     (out / "robustness.json").write_text(json.dumps(summary, indent=2) + "\n")
     say(
         f"wrote {out}/ (robustness.json, push_envelope.png, operator_disturbance.png, experiment3_settings.png)"
     )
     return summary
+
+
+def write_robustness_figures(summary: dict, output_dir: str | Path) -> list[Path]:
+    """Draws push_envelope.png, operator_disturbance.png and experiment3_settings.png from a
+    robustness summary (what analyze_robustness returns and writes as robustness.json)."""
+    from teleop_drake.analysis.robustness_plots import (
+        plot_disturbance_map,
+        plot_experiment_map,
+        plot_push_envelope,
+    )
+
+    out = Path(output_dir)
+    pushes = summary["push_envelope"]
+    disturbance = summary["operator_disturbance"]
+    settings = summary["experiment3_settings"]
+    reach = np.array(
+        [[np.nan if x is None else x for x in row] for row in settings["max_reach_right_m"]], dtype=float
+    )
+    return [
+        plot_push_envelope(
+            {float(d): f for d, f in pushes["survived_N"].items()},
+            {float(d): b for d, b in pushes["ankle_strategy_bound_N"].items()},
+            out / "push_envelope.png",
+            pushes["scenario"],
+        ),
+        plot_disturbance_map(
+            disturbance["rms_N"],
+            disturbance["seeds"],
+            np.array(disturbance["balanced"]),
+            out / "operator_disturbance.png",
+        ),
+        plot_experiment_map(
+            settings["max_com_angular_speed_rad_s"],
+            settings["reach_speed_m_s"],
+            np.array(settings["balanced"]),
+            reach,
+            out / "experiment3_settings.png",
+        ),
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -55,7 +55,10 @@ def pass_fail_map(
     ax = figure.add_subplot()
     for i in range(ny):
         for j in range(nx):
-            ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, color=PASS_COLOUR if ok[i, j] else FAIL_COLOUR))
+            colour = PASS_COLOUR if ok[i, j] else FAIL_COLOUR
+            ax.add_patch(
+                Rectangle((j - 0.5, i - 0.5), 1, 1, facecolor=colour, edgecolor="white", linewidth=3)
+            )
             text = "balanced" if ok[i, j] else "lost"
             if labels is not None:
                 text += f"\n{labels[i, j]}"
