@@ -204,7 +204,7 @@ def run_variant(
 ) -> dict[str, object]:
     """Runs one variant (on a worker): the scenario in ``base_yaml`` (its YAML form) with
     ``assignments`` set. Returns its row: status ``ok`` with the summary figures, or ``error``
-    with the exception's last line. Nothing is printed."""
+    with the exception's type and the first line of its message. Nothing is printed."""
     started = time.perf_counter()
     row: dict[str, object] = {"status": "ok", "error": "", "output_dir": output_dir}
     try:
@@ -220,10 +220,7 @@ def run_variant(
             summary = run_scenario(scenario, options, echo=False).summary
         row.update(summary_row(summary))
     except Exception as e:  # a variant's failure is its row's, not the sweep's
-        row.update(
-            status="error",
-            error=f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}",
-        )
+        row.update(status="error", error=_error_text(e))
         row["traceback"] = traceback.format_exc(limit=-3)
     row["wall_s"] = time.perf_counter() - started
     return row
@@ -240,8 +237,8 @@ def dask_client(scheduler: str | None = None, workers: int = 2) -> Iterator[obje
     of ``workers`` processes (one thread each) on 127.0.0.1, closed on exit. On the local
     cluster (LOCAL_CLUSTER_CONFIG) a task whose worker dies is not retried: its row says
     worker_died. (A scheduler given keeps its own settings: Dask's default tries such a task
-    on three more workers.) Workers start with
-    OPENBLAS_NUM_THREADS=1, as the command line does."""
+    on three more workers.) Workers start with OPENBLAS_NUM_THREADS=1, as the command line
+    does."""
     import dask
     from distributed import Client, LocalCluster
 
