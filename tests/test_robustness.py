@@ -302,8 +302,9 @@ def test_analyze_robustness_short(loopback_dask_scheduler, tmp_path):
     """The default suite's case of ``analyze robustness``, small: two push directions bisected
     coarsely, one disturbance level, one setting of experiment III, run briefly. Each direction's
     envelope is the largest force it survived, below the smallest it did not (the bisection's
-    invariant, checked against its own rows); the pass/fail maps are the runs' outcomes; the
-    figures and robustness.json are written."""
+    invariant, checked against its own rows); the disturbance ran with the coupling never cut;
+    both pass/fail maps (and the reach) are the runs' outcomes; the figures and robustness.json
+    are written."""
     import json
 
     from teleop_drake.analysis.robustness import RobustnessOptions, analyze_robustness
@@ -341,7 +342,15 @@ def test_analyze_robustness_short(loopback_dask_scheduler, tmp_path):
         assert envelope == (max(survived) if survived else 0.0)
         assert all(f > envelope for f in failed)
     disturbance = read_results_csv(tmp_path / "operator_disturbance" / "results.csv")
+    # The coupling was never cut: the disturbance reached the loop.
+    assert disturbance[0]["operator_faults"] == "0"
+    assert summary["operator_disturbance"]["coupling_cut"] == [[False]]
     assert summary["operator_disturbance"]["balanced"] == [[disturbance[0]["balanced"] == "True"]]
+    experiment = read_results_csv(tmp_path / "experiment3_settings" / "results.csv")
+    assert summary["experiment3_settings"]["balanced"] == [[experiment[0]["balanced"] == "True"]]
+    assert summary["experiment3_settings"]["max_reach_right_m"] == [
+        [float(experiment[0]["max_reach_right_m"])]
+    ]
     assert summary["runs"] == len(rows) + 2
     assert summary["failed_to_run"] == []
 

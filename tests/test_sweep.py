@@ -7,7 +7,6 @@ import os
 import sys
 
 import cloudpickle
-import numpy as np
 import pytest
 
 from teleop_drake.analysis.sweep import (
@@ -75,7 +74,7 @@ def test_unknown_fields_name_themselves(field, message):
     data = scenario_to_dict(load_scenario("push_forward"))
     with pytest.raises(UserError, match=message) as info:
         set_field(data, field, 1.0)
-    assert field.split(".")[0] in str(info.value)
+    assert str(info.value).startswith(field.rsplit(".", 1)[0]) or str(info.value).startswith(field)
 
 
 def test_a_variant_sets_its_fields_and_nothing_else():
@@ -192,16 +191,46 @@ def test_command_on_its_own_local_cluster(tmp_path, capsys):
     assert not (tmp_path / "x" / "results.csv").exists()
 
 
-def test_results_are_the_same_whatever_order_they_arrive(loopback_dask_scheduler, tmp_path):
-    """Rows come back in the grid's order, numbered from 0, however the workers finish."""
-    rows = run_sweep(
-        "stand",
-        [parse_vary("balancer.f_min_N=5;10;15")],
-        output_dir=tmp_path,
-        duration_s=0.2,
-        scheduler=loopback_dask_scheduler,
-        echo=False,
-    )
+def _slower_for_lower_f_min(base_yaml, assignments, duration_s, output_dir):
+    """A runner that makes the grid's first variants the last to finish."""
+    import time
+
+    time.sleep({5: 3.0, 10: 1.5}.get(assignments["balancer.f_min_N"], 0.0))
+    return run_variant(base_yaml, assignments, duration_s, output_dir)
+
+
+def test_rows_keep_the_grid_order_whatever_order_they_arrive(loopback_dask_scheduler, tmp_path, capsys):
+    """Variants made to finish in reverse: they arrive out of the grid's order (as the progress
+    lines show), yet the rows and results.csv are in the grid's order, numbered from 0."""
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        rows = run_sweep(
+            "stand",
+            [parse_vary("balancer.f_min_N=5;10;15")],
+            output_dir=tmp_path,
+            duration_s=0.2,
+            scheduler=loopback_dask_scheduler,
+            runner=_slower_for_lower_f_min,
+        )
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    arrived = [int(line.split()[2]) for line in capsys.readouterr().out.splitlines() if line.startswith("[")]
+    assert arrived != [0, 1, 2] and sorted(arrived) == [0, 1, 2]
     assert [r["variant"] for r in rows] == [0, 1, 2]
     assert [r["balancer.f_min_N"] for r in rows] == ["5", "10", "15"]
-    assert np.all([r["status"] == "ok" for r in rows])
+    assert [r["variant"] for r in read_results_csv(tmp_path / "results.csv")] == ["0", "1", "2"]
+    assert all(r["status"] == "ok" for r in rows)
+
+
+def test_a_failed_variant_leaves_its_traceback(tmp_path):
+    """A variant that raises writes its traceback to its output folder's error.txt."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    out = tmp_path / "variant"
+    row = run_variant(
+        yaml_dump_typed(load_scenario("push_forward")), {"pushes.0.body": "no_such_body"}, 1.2, str(out)
+    )
+    assert row["status"] == "error"
+    assert (
+        "no_such_body" in (out / "error.txt").read_text() and "Traceback" in (out / "error.txt").read_text()
+    )

@@ -8,8 +8,8 @@ bound for the ankle strategy alone (``shared/reference/balance-bounds.md``): the
 jump I / m must leave the capture point inside the polygon, I_max = m w d.
 
 :func:`analyze_robustness` (``teleop-drake analyze robustness``) adds the operator-disturbance
-threshold (band-limited random handle forces of rising rms, several seeds: the largest rms at
-which every run up to it kept its balance) and experiment III's tolerance of its settings (a
+threshold (band-limited random handle forces of rising rms, several seeds, the coupling never
+cut by the dead-man: the largest rms at which every run up to it kept its balance) and experiment III's tolerance of its settings (a
 grid of the null-space angular saturation and the operator's reaching speed), and writes
 ``robustness.json``, the figures ``push_envelope.png``, ``operator_disturbance.png`` and
 ``experiment3_settings.png``, and each sweep's ``results.csv``.
@@ -62,6 +62,13 @@ def run_push(scenario_name: str, direction_deg: float, force_N: float, duration_
     out = f"/tmp/teleop_drake_push/{scenario_name}_{direction_deg:g}_{force_N:g}_{os.getpid()}"
     result = run_scenario(scenario, RunOptions(output_dir=out, realtime_rate=0.0, meshcat=False), echo=False)
     return PushResult(direction_deg, force_N, bool(result.summary["balanced"]), result.summary["ending"])
+
+
+#: The disturbance runs' master speed limit, m/s: far above any handle's speed, so that no pose
+#: jump (fault 2) cuts the coupling and the robot-side limits alone must hold the robot (as in
+#: the robust-loop issue's runs "with the coupling never cut"). With the dead-man on, a strong
+#: random force trips it at once and the hands are held: the run then tests the dead-man.
+COUPLING_NEVER_CUT_MAX_SPEED_M_S = 1000.0
 
 
 def push_variant(direction_deg: float, force_N: float, duration_s: float = 0.1) -> dict[str, object]:
@@ -284,7 +291,8 @@ def robustness_options(args: argparse.Namespace) -> RobustnessOptions:
     options = RobustnessOptions(**values)
     checks = {
         "--push-tolerance-N": options.push_tolerance_N > 0,
-        "--push-low-N": 0 <= options.push_low_N < options.push_high_N,
+        "--push-low-N": 0 <= options.push_low_N,
+        "--push-high-N": options.push_high_N > options.push_low_N,
         "--disturbance-duration-s": options.disturbance_duration_s > 0,
         "--experiment-duration-s": options.experiment_duration_s > 0,
         "--disturbance-rms-N": all(v >= 0 for v in options.disturbance_rms_N),
@@ -363,15 +371,28 @@ def analyze_robustness(
             out / "push_envelope",
             echo=echo,
         )
+        write_results_csv(push_rows, ["direction_deg", "force_N"], out / "push_envelope" / "results.csv")
         say(f"operator disturbance: {options.disturbance_scenario}, rms {options.disturbance_rms_N} N")
         grid = [(r, s) for r in options.disturbance_rms_N for s in options.disturbance_seeds]
         disturbance_rows = run_variants(
             client,
             disturbance,
-            [{"teleop.disturbance.random_force_rms_N": r, "teleop.disturbance.seed": s} for r, s in grid],
+            [
+                {
+                    "teleop.disturbance.random_force_rms_N": r,
+                    "teleop.disturbance.seed": s,
+                    "teleop.master.max_speed_m_s": COUPLING_NEVER_CUT_MAX_SPEED_M_S,
+                }
+                for r, s in grid
+            ],
             output_dir=out / "operator_disturbance",
             duration_s=options.disturbance_duration_s,
             on_result=print_row if echo else None,
+        )
+        write_results_csv(
+            disturbance_rows,
+            ["teleop.disturbance.random_force_rms_N", "teleop.disturbance.seed"],
+            out / "operator_disturbance" / "results.csv",
         )
         say(f"experiment III's settings: {options.experiment_scenario}")
         settings = [(a, v) for a in options.angular_speeds_rad_s for v in options.reach_speeds_m_s]
@@ -386,23 +407,23 @@ def analyze_robustness(
             duration_s=options.experiment_duration_s,
             on_result=print_row if echo else None,
         )
+        write_results_csv(
+            experiment_rows,
+            ["teleop.nullspace.max_com_angular_speed_rad_s", "teleop.human.reach_speed_m_s"],
+            out / "experiment3_settings" / "results.csv",
+        )
 
     def ok(row) -> bool:
         return row["status"] == "ok" and bool(row["balanced"])
 
-    write_results_csv(push_rows, ["direction_deg", "force_N"], out / "push_envelope" / "results.csv")
-    write_results_csv(
-        disturbance_rows,
-        ["teleop.disturbance.random_force_rms_N", "teleop.disturbance.seed"],
-        out / "operator_disturbance" / "results.csv",
-    )
-    write_results_csv(
-        experiment_rows,
-        ["teleop.nullspace.max_com_angular_speed_rad_s", "teleop.human.reach_speed_m_s"],
-        out / "experiment3_settings" / "results.csv",
-    )
+    def coupled(row) -> bool:
+        return row["status"] == "ok" and not row.get("operator_faults")
+
     shape = (len(options.disturbance_rms_N), len(options.disturbance_seeds))
-    disturbance_ok = np.array([ok(r) for r in disturbance_rows]).reshape(shape)
+    disturbance_coupled = np.array([coupled(r) for r in disturbance_rows]).reshape(shape)
+    # A run whose coupling was cut (an operator fault held the hands) did not test the loop: it
+    # counts as not held.
+    disturbance_ok = np.array([ok(r) for r in disturbance_rows]).reshape(shape) & disturbance_coupled
     held, failed_at = disturbance_threshold(tuple(options.disturbance_rms_N), disturbance_ok)
     shape = (len(options.angular_speeds_rad_s), len(options.reach_speeds_m_s))
     experiment_ok = np.array([ok(r) for r in experiment_rows]).reshape(shape)
@@ -426,7 +447,9 @@ def analyze_robustness(
             "duration_s": options.disturbance_duration_s,
             "rms_N": list(options.disturbance_rms_N),
             "seeds": list(options.disturbance_seeds),
+            "coupling": "never cut (teleop.master.max_speed_m_s 1000: no pose-jump fault)",
             "balanced": disturbance_ok.tolist(),
+            "coupling_cut": (~disturbance_coupled).tolist(),
             "held_up_to_rms_N": held,
             "first_failure_rms_N": failed_at,
         },
@@ -447,8 +470,8 @@ def analyze_robustness(
         ],
         "wall_s": time.perf_counter() - started,
     }
-    write_robustness_figures(summary, out)
     (out / "robustness.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_robustness_figures(summary, out)
     say(
         f"wrote {out}/ (robustness.json, push_envelope.png, operator_disturbance.png, experiment3_settings.png)"
     )

@@ -75,16 +75,23 @@ def pass_fail_map(
     return path
 
 
-def plot_disturbance_map(rms_N, seeds, ok: np.ndarray, path: Path) -> Path:
-    """Pass/fail of the random handle forces: one cell per (rms, seed); ``ok[i, j]`` is rms i, seed j."""
+def plot_disturbance_map(
+    rms_N, seeds, ok: np.ndarray, path: Path, coupling_cut: np.ndarray | None = None
+) -> Path:
+    """Pass/fail of the random handle forces: one cell per (rms, seed); ``ok[i, j]`` is rms i,
+    seed j. A run whose coupling was cut (``coupling_cut``) is labelled so."""
+    labels = None
+    if coupling_cut is not None and np.any(coupling_cut):
+        labels = np.where(np.asarray(coupling_cut, bool).T, "coupling cut", "")
     return pass_fail_map(
         ok.T,
         rms_N,
         seeds,
         x_label="random handle force, rms per axis (N)",
         y_label="seed",
-        title="operator disturbance: balance kept?",
+        title="operator disturbance (coupling never cut): balance kept?",
         path=path,
+        labels=labels,
     )
 
 

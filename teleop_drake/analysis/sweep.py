@@ -204,7 +204,8 @@ def run_variant(
 ) -> dict[str, object]:
     """Runs one variant (on a worker): the scenario in ``base_yaml`` (its YAML form) with
     ``assignments`` set. Returns its row: status ``ok`` with the summary figures, or ``error``
-    with the exception's type and the first line of its message. Nothing is printed."""
+    with the exception's type and the first line of its message (its traceback in
+    ``output_dir/error.txt``). Nothing is printed."""
     started = time.perf_counter()
     row: dict[str, object] = {"status": "ok", "error": "", "output_dir": output_dir}
     try:
@@ -221,7 +222,9 @@ def run_variant(
         row.update(summary_row(summary))
     except Exception as e:  # a variant's failure is its row's, not the sweep's
         row.update(status="error", error=_error_text(e))
-        row["traceback"] = traceback.format_exc(limit=-3)
+        with contextlib.suppress(OSError):
+            Path(output_dir).mkdir(parents=True, exist_ok=True)
+            (Path(output_dir) / "error.txt").write_text(traceback.format_exc())
     row["wall_s"] = time.perf_counter() - started
     return row
 
@@ -248,6 +251,10 @@ def dask_client(scheduler: str | None = None, workers: int = 2) -> Iterator[obje
         except (OSError, TimeoutError) as e:
             raise UserError(f"--scheduler {scheduler}: cannot reach it ({e})") from None
         try:
+            try:
+                client.wait_for_workers(1, timeout=60)
+            except TimeoutError:
+                raise UserError(f"--scheduler {scheduler}: no worker joined it within 60 s") from None
             yield client
         finally:
             client.close()
@@ -255,9 +262,9 @@ def dask_client(scheduler: str | None = None, workers: int = 2) -> Iterator[obje
     if workers < 1:
         raise UserError(f"--workers must be at least 1, got {workers}")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
-        import logging
+    import logging
 
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
@@ -266,12 +273,8 @@ def dask_client(scheduler: str | None = None, workers: int = 2) -> Iterator[obje
             dashboard_address="127.0.0.1:0",
             silence_logs=logging.ERROR,
         )
-        client = Client(cluster)
-    try:
+    with cluster, Client(cluster) as client:
         yield client
-    finally:
-        client.close()
-        cluster.close()
 
 
 def run_variants(
@@ -296,9 +299,13 @@ def run_variants(
     from pydrake.common.yaml import yaml_dump_typed
 
     base_yaml = yaml_dump_typed(base)
+
     # As many variants in flight as the cluster has threads, the rest held here: a worker then
     # holds only the variant it runs, and its death costs no other.
-    slots = max(1, sum(client.nthreads().values()))
+    def slots() -> int:  # the cluster's threads now (workers may join or leave)
+        return max(1, sum(client.nthreads().values()))
+
+    output_dir = Path(output_dir).resolve()  # workers elsewhere write where the client means
     pending = list(enumerate(variants))
     futures: dict = {}
     stream = as_completed()
@@ -312,8 +319,10 @@ def run_variants(
         futures[future] = (index, assignments, out)
         stream.add(future)
 
-    while pending and len(futures) < slots:
+    in_flight = 0
+    while pending and in_flight < slots():
         submit_next()
+        in_flight += 1
     rows: dict[int, dict[str, object]] = {}
     for done, future in enumerate(stream, start=1):
         index, assignments, out = futures[future]
@@ -325,8 +334,10 @@ def run_variants(
         row = {"variant": index, **{f: value_text(v) for f, v in assignments.items()}, **row}
         rows[index] = row
         future.release()
-        if pending:
+        in_flight -= 1
+        while pending and in_flight < slots():
             submit_next()
+            in_flight += 1
         if on_result is not None:
             on_result(row, done, len(variants))
     return [rows[first_index + k] for k in range(len(variants))]
@@ -393,9 +404,8 @@ def run_sweep(
     if duration_s is not None:
         base = dataclasses.replace(base, duration_s=float(duration_s))
     variants = variant_grid(varies)
-    probe = scenario_to_dict(base)
-    for vary in varies:
-        set_field(probe, vary.field, None)  # raises for a field the scenario lacks
+    for vary in varies:  # raises for a field the scenario lacks (each on its own copy)
+        set_field(scenario_to_dict(base), vary.field, None)
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     if echo:

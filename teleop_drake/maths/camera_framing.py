@@ -3,8 +3,8 @@
 Meshcat's default camera is three.js's perspective camera with a vertical field of
 view of 75 degrees (meshcat's ``Viewer.create_camera``); its orbit controls turn the
 camera about a target point. ``framing_camera_pose`` places the camera along a chosen
-viewing direction, far enough from the points' bounding sphere that the sphere fits the
-field of view, and aims it at the sphere's centre.
+viewing direction, aimed at the middle of the points' extent across the view, and far
+enough back that every point is inside both the vertical and the horizontal field of view.
 """
 
 from __future__ import annotations
