@@ -372,45 +372,38 @@ def analyze_robustness(
             echo=echo,
         )
         write_results_csv(push_rows, ["direction_deg", "force_N"], out / "push_envelope" / "results.csv")
+
+        def grid_part(scenario, fields: list[str], grid, constants: dict, name: str, duration_s: float):
+            """One grid of variants (each ``fields`` set to a grid point, plus ``constants``),
+            its results.csv written as soon as it ends."""
+            rows = run_variants(
+                client,
+                scenario,
+                [dict(zip(fields, point, strict=True)) | constants for point in grid],
+                output_dir=out / name,
+                duration_s=duration_s,
+                on_result=print_row if echo else None,
+            )
+            write_results_csv(rows, fields, out / name / "results.csv")
+            return rows
+
         say(f"operator disturbance: {options.disturbance_scenario}, rms {options.disturbance_rms_N} N")
-        grid = [(r, s) for r in options.disturbance_rms_N for s in options.disturbance_seeds]
-        disturbance_rows = run_variants(
-            client,
+        disturbance_rows = grid_part(
             disturbance,
-            [
-                {
-                    "teleop.disturbance.random_force_rms_N": r,
-                    "teleop.disturbance.seed": s,
-                    "teleop.master.max_speed_m_s": COUPLING_NEVER_CUT_MAX_SPEED_M_S,
-                }
-                for r, s in grid
-            ],
-            output_dir=out / "operator_disturbance",
-            duration_s=options.disturbance_duration_s,
-            on_result=print_row if echo else None,
-        )
-        write_results_csv(
-            disturbance_rows,
             ["teleop.disturbance.random_force_rms_N", "teleop.disturbance.seed"],
-            out / "operator_disturbance" / "results.csv",
+            [(r, s) for r in options.disturbance_rms_N for s in options.disturbance_seeds],
+            {"teleop.master.max_speed_m_s": COUPLING_NEVER_CUT_MAX_SPEED_M_S},
+            "operator_disturbance",
+            options.disturbance_duration_s,
         )
         say(f"experiment III's settings: {options.experiment_scenario}")
-        settings = [(a, v) for a in options.angular_speeds_rad_s for v in options.reach_speeds_m_s]
-        experiment_rows = run_variants(
-            client,
+        experiment_rows = grid_part(
             experiment,
-            [
-                {"teleop.nullspace.max_com_angular_speed_rad_s": a, "teleop.human.reach_speed_m_s": v}
-                for a, v in settings
-            ],
-            output_dir=out / "experiment3_settings",
-            duration_s=options.experiment_duration_s,
-            on_result=print_row if echo else None,
-        )
-        write_results_csv(
-            experiment_rows,
             ["teleop.nullspace.max_com_angular_speed_rad_s", "teleop.human.reach_speed_m_s"],
-            out / "experiment3_settings" / "results.csv",
+            [(a, v) for a in options.angular_speeds_rad_s for v in options.reach_speeds_m_s],
+            {},
+            "experiment3_settings",
+            options.experiment_duration_s,
         )
 
     def ok(row) -> bool:
