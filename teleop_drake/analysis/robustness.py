@@ -29,7 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop_drake.analysis.sweep import dask_client, print_row, run_variants, write_results_csv
+from teleop_drake.analysis.sweep import (
+    dask_client,
+    print_row,
+    run_variants,
+    scenario_variant,
+    write_results_csv,
+)
 from teleop_drake.common.errors import UserError
 
 #: The eight directions of the push envelope (deg, counter-clockwise from +x, forward).
@@ -49,16 +55,12 @@ class PushResult:
 def run_push(scenario_name: str, direction_deg: float, force_N: float, duration_s: float = 0.1) -> PushResult:
     """Runs ``scenario_name`` (a standing scenario) with a push of ``force_N`` along
     ``direction_deg`` at the pelvis from t = 1 s for ``duration_s``; 3 s in all."""
-    from teleop_drake.builders.scenario import PushConfig, load_scenario
+    from teleop_drake.builders.scenario import load_scenario
     from teleop_drake.simulation.run import RunOptions, run_scenario
 
-    scenario = load_scenario(scenario_name)
-    angle = math.radians(direction_deg)
-    scenario.pushes = [
-        PushConfig("pelvis", [force_N * math.cos(angle), force_N * math.sin(angle), 0.0], 1.0, duration_s)
-    ]
-    scenario.duration_s = 3.0
-    scenario.stop_on_lost_balance = True
+    scenario = scenario_variant(
+        load_scenario(scenario_name), push_variant(direction_deg, force_N, duration_s)
+    )
     out = f"/tmp/teleop_drake_push/{scenario_name}_{direction_deg:g}_{force_N:g}_{os.getpid()}"
     result = run_scenario(scenario, RunOptions(output_dir=out, realtime_rate=0.0, meshcat=False), echo=False)
     return PushResult(direction_deg, force_N, bool(result.summary["balanced"]), result.summary["ending"])
@@ -73,7 +75,8 @@ COUPLING_NEVER_CUT_MAX_SPEED_M_S = 1000.0
 
 def push_variant(direction_deg: float, force_N: float, duration_s: float = 0.1) -> dict[str, object]:
     """The assignments of a push variant: ``force_N`` along ``direction_deg`` at the pelvis from
-    t = 1 s for ``duration_s``, 3 s in all, stopping on a loss of balance (as run_push)."""
+    t = 1 s for ``duration_s``, 3 s in all, stopping on a loss of balance (run_push's and the
+    push envelope's)."""
     angle = math.radians(direction_deg)
     force = [force_N * math.cos(angle), force_N * math.sin(angle), 0.0]
     return {

@@ -163,13 +163,7 @@ def scenario_variant(base, assignments: dict[str, object], duration_s: float | N
     field)."""
     from pydrake.common.yaml import yaml_load_typed
 
-    from teleop_drake.builders.scenario import (
-        Scenario,
-        scenario_to_dict,
-        validate_scenario,
-        validate_scenario_bodies,
-        validate_scenario_times,
-    )
+    from teleop_drake.builders.scenario import Scenario, check_scenario, scenario_to_dict
 
     data = scenario_to_dict(base)
     for field, value in assignments.items():
@@ -181,10 +175,7 @@ def scenario_variant(base, assignments: dict[str, object], duration_s: float | N
         scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data), defaults=Scenario())
     except Exception as e:
         raise UserError(f"variant {where}: {str(e).splitlines()[0]}") from None
-    source = f"variant {where}"
-    validate_scenario(scenario, source=source)
-    validate_scenario_times(scenario, source=source)
-    validate_scenario_bodies(scenario, source=source)
+    check_scenario(scenario, source=f"variant {where}")
     return scenario
 
 

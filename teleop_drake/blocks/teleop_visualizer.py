@@ -63,6 +63,8 @@ class TeleopVisualizer(LeafSystem):
         self.handle_positions_input = self.DeclareVectorInputPort("handle_positions", 6)
         self.handle_quaternions_input = self.DeclareVectorInputPort("handle_quaternions", 8)
         self.feedback_force_input = self.DeclareVectorInputPort("feedback_force", 12)
+        # What was last sent to Meshcat (an external side effect, not the system's state).
+        self._sent_head_visible: dict[str, bool] = {}
         self.DeclarePeriodicPublishEvent(publish_period_s, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
         for arm in ARMS:
@@ -110,4 +112,7 @@ class TeleopVisualizer(LeafSystem):
             self._meshcat.SetTransform(f"{self._prefix}/cue/{arm}", RigidTransform(rotation, p), t)
             self._meshcat.SetProperty(f"{self._prefix}/cue/{arm}/length", "scale", [1.0, 1.0, length], t)
             self._meshcat.SetTransform(f"{self._prefix}/cue/{arm}/tip", RigidTransform([0.0, 0.0, length]), t)
-            self._meshcat.SetProperty(f"{self._prefix}/cue/{arm}/tip", "visible", magnitude > 0.5, t)
+            head = magnitude > 0.5
+            if head != self._sent_head_visible.get(arm):  # sent on change only, not every frame
+                self._meshcat.SetProperty(f"{self._prefix}/cue/{arm}/tip", "visible", head, t)
+                self._sent_head_visible[arm] = head

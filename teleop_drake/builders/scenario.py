@@ -323,9 +323,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     path = resolve_scenario_path(name_or_path)
     scenario = _read_scenario(path)
     try:
-        validate_scenario(scenario, source=str(path))
-        validate_scenario_times(scenario, source=str(path))
-        validate_scenario_bodies(scenario, source=str(path))
+        check_scenario(scenario, source=str(path))
     except UserError as e:
         # The line of the field the message names, where this file sets it.
         message = str(e)
@@ -336,6 +334,14 @@ def load_scenario(name_or_path: str) -> Scenario:
             raise
         raise UserError(f"{path}: line {line}: {rest}") from None
     return scenario
+
+
+def check_scenario(scenario: Scenario, source: str = "scenario") -> None:
+    """Every check a scenario file gets: its values (validate_scenario), its times
+    (validate_scenario_times) and its push bodies (validate_scenario_bodies)."""
+    validate_scenario(scenario, source=source)
+    validate_scenario_times(scenario, source=source)
+    validate_scenario_bodies(scenario, source=source)
 
 
 def validate_scenario_bodies(scenario: Scenario, source: str = "scenario") -> None:

@@ -24,7 +24,8 @@ def frame_camera(
     reaching: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Points Meshcat's camera at the feet, the support polygon, the CoM and the hands (and,
-    when ``reaching``, REACH_ROOM_X_M ahead of the hands), from the front right and above;
+    when ``reaching``, REACH_ROOM_X_M ahead of the hands), from the robot's right, a little in
+    front and above (camera_framing.DEFAULT_VIEW_DIRECTION_W);
     returns the camera position and target (m, world)."""
     polygon = np.asarray(polygon_W, dtype=float).reshape(-1, 2)
     ends = np.asarray(end_effector_positions_W, dtype=float).reshape(-1, 3)
