@@ -425,7 +425,7 @@ def test_fast_path_equals_the_reference_composition():
         poses = (desired["com"], desired["right_hand"], desired["left_hand"])
         qp = _make_qp(config)
         fast = BalancerLaw(config, robot["limits"], robot["v_idx"], arm_joints).command(
-            kin, poses, [X.GetAsMatrix4().tolist() for X in poses], qp, q_posture, share
+            kin, np.stack([X.GetAsMatrix4() for X in poses]), qp, q_posture, share
         )
         reference = reference_balancer_command(
             kin,

@@ -8,10 +8,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex, ValueProducer
 
-from teleop_drake.maths.command_limits import (
-    initial_pose_references,
-    limit_desired_poses,
-)
+from teleop_drake.maths.command_limits import DesiredPoseLimits, initial_pose_references
 from teleop_drake.maths.compliance import (
     GRAVITY_M_S2,
     BalancerCommand,
@@ -21,20 +18,15 @@ from teleop_drake.maths.compliance import (
     make_wrench_qp,
     validate_balancer_config,
 )
-from teleop_drake.maths.rotations import pose_to_vector, vector_to_pose
+from teleop_drake.maths.kernels import pose_matrices_kernel, pose_vectors_kernel
+from teleop_drake.maths.rotations import pose_to_vector
 from teleop_drake.maths.wrench_distribution import (
     CopRectangle,
     foot_wrench_map,  # noqa: F401 (re-exported: the law writes A = [A_r, A_l] out itself)
     gravity_compensation_wrench,  # noqa: F401 (re-exported)
 )
-from teleop_drake.robot.kinematics import HANDS, KinematicsResults
+from teleop_drake.robot.kinematics import KinematicsResults
 from teleop_drake.robot.model import actuated_joint_indices
-
-
-def _pose_is_valid(X: RigidTransform) -> bool:
-    M = X.GetAsMatrix4()
-    return bool(np.all(np.isfinite(M)))
-
 
 POSE_INPUTS = ("desired_com_pose", "desired_right_hand_pose", "desired_left_hand_pose")
 
@@ -141,12 +133,15 @@ class ComplianceBalancer(LeafSystem):
         self.support_polygon_input = self.DeclareAbstractInputPort(
             "support_polygon_W", AbstractValue.Make(np.zeros((0, 2)))
         )
-        self._X_C0 = initial_pose_references(
-            {
-                "com": initial_desired_poses["desired_com_pose"],
-                "right_hand": initial_desired_poses["desired_right_hand_pose"],
-                "left_hand": initial_desired_poses["desired_left_hand_pose"],
-            }
+        self._pose_limits = DesiredPoseLimits(
+            initial_pose_references(
+                {
+                    "com": initial_desired_poses["desired_com_pose"],
+                    "right_hand": initial_desired_poses["desired_right_hand_pose"],
+                    "left_hand": initial_desired_poses["desired_left_hand_pose"],
+                }
+            ),
+            config.limits,
         )
         initial = np.concatenate([pose_to_vector(initial_desired_poses[name]) for name in POSE_INPUTS])
         self._held_poses = self.DeclareDiscreteState(initial)
@@ -204,20 +199,20 @@ class ComplianceBalancer(LeafSystem):
         self.desired_pose_invalid_output = self.DeclareVectorOutputPort(
             "desired_pose_invalid",
             3,
-            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[2]),
+            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[1]),
             prerequisites_of_calc={self._poses_cache.ticket()},
         )
         self.com_compliance_wrench_output = vector_output("com_compliance_wrench", 6, lambda c: c.F_c)
         self.desired_positions_output = self.DeclareVectorOutputPort(
             "desired_positions_W",
             9,
-            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[3][_POSITION_INDICES]),
+            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[2][_POSITION_INDICES]),
             prerequisites_of_calc={self._poses_cache.ticket()},
         )
         self.demand_limited_output = self.DeclareVectorOutputPort(
             "demand_limited",
             3,
-            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[4]),
+            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[3]),
             prerequisites_of_calc={self._poses_cache.ticket()},
         )
         self.hand_wrench_scale_output = vector_output(
@@ -225,50 +220,36 @@ class ComplianceBalancer(LeafSystem):
         )
 
     def _update_held_poses(self, context, discrete_state):
-        discrete_state.get_mutable_vector(self._held_poses).SetFromVector(self._poses_cache.Eval(context)[3])
+        discrete_state.get_mutable_vector(self._held_poses).SetFromVector(self._poses_cache.Eval(context)[2])
 
     def _calc_poses(self, context, value):
         """The desired poses in use: each input pose (or the held one where it is not finite),
         then limited (teleop_drake.maths.command_limits).
 
-        Value: (poses, their 4 x 4 matrices as nested lists, the invalid flags (3), the held-pose
-        vector (21) for the next state, the limited flags (3)); the command and the held-pose
-        update both read it.
+        Value: (the poses as matrices (3, 4, 4), the invalid flags (3), the held-pose vector (21)
+        for the next state, the limited flags (3)); the command and the held-pose update both
+        read it.
         """
-        poses, invalid = [], _ALL_VALID
-        held = None
-        for i, port in enumerate(self._pose_inputs):
-            X = port.Eval(context)
-            M = X.GetAsMatrix4().tolist()
-            # A sum is finite when every entry is (the exact test only where it is not).
-            if not (math.isfinite(sum(M[0]) + sum(M[1]) + sum(M[2])) or _pose_is_valid(X)):
-                if held is None:
-                    held = context.get_discrete_state(self._held_poses).get_value()
-                    invalid = np.zeros(3)
-                X = vector_to_pose(held[7 * i : 7 * i + 7])
-                invalid[i] = 1.0
-            poses.append(X)
+        D = np.stack([port.Eval(context).GetAsMatrix4() for port in self._pose_inputs])
+        invalid = _ALL_VALID
+        # A sum is finite when every entry is (the exact test only where it is not).
+        if not math.isfinite(D.sum()):
+            finite = np.isfinite(D).all(axis=(1, 2))
+            if not finite.all():
+                held = pose_matrices_kernel(
+                    context.get_discrete_state(self._held_poses).get_value().reshape(3, 7)
+                )
+                D[~finite] = held[~finite]
+                invalid = (~finite).astype(float)
         kin = self.robot_kinematics_input.Eval(context)
         polygon = (
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
-        com, hands, limited = limit_desired_poses(
-            poses[0],
-            {"right_hand": poses[1], "left_hand": poses[2]},
-            kin.X_WC,
-            kin.p_WCm,
-            {name: kin.end_effectors[name].X_WE for name in HANDS},
-            polygon,
-            self._X_C0,
-            self._config.limits,
-        )
-        poses = [com, hands["right_hand"], hands["left_hand"]]
-        matrices = [X.GetAsMatrix4().tolist() for X in poses]
-        held_next = np.concatenate([pose_to_vector(X) for X in poses])
-        value.set_value((poses, matrices, invalid, held_next, limited))
+        limited_D, limited = self._pose_limits.apply(D, kin.pose_stack, kin.p_WCm, polygon)
+        value.set_value((limited_D, invalid, pose_vectors_kernel(limited_D).ravel(), limited))
 
     def _calc_command(self, context, value):
-        poses, matrices, _, _, _ = self._poses_cache.Eval(context)
+        desired_M = self._poses_cache.Eval(context)[0]
         kin = self.robot_kinematics_input.Eval(context)
         share = 1.0
         if self.support_polygon_input.HasValue(context):
@@ -278,8 +259,7 @@ class ComplianceBalancer(LeafSystem):
         value.set_value(
             self._law.command(
                 kin,
-                poses,
-                matrices,
+                desired_M,
                 self.wrench_qp_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow(),
                 context.get_numeric_parameter(self._q_posture).value(),
                 share,

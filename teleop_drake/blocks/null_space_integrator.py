@@ -6,21 +6,22 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from teleop_drake.common.validation import all_finite, require_positive
-from teleop_drake.maths.command_limits import (
-    CommandLimitsConfig,
-    initial_pose_references,
-    limit_desired_poses,
-    limit_rotation,
+from teleop_drake.maths.command_limits import CommandLimitsConfig, DesiredPoseLimits, initial_pose_references
+from teleop_drake.maths.kernels import (
+    FIRST_TERM_ADJOINT,
+    FIRST_TERM_PSEUDO_INVERSE,
+    com_velocity_command_kernel,
+    integrate_desired_poses_kernel,
+    limit_hand_velocity_kernel,
 )
 from teleop_drake.maths.null_space import (
     NullSpaceConfig,
-    blocked_null_space_fraction,
     com_velocity_command,
-    limit_hand_velocity,
+    task_jacobian_and_velocities,
     validate_nullspace_config,
 )
-from teleop_drake.maths.rotations import integrate_pose, pose_to_vector, vector_to_pose
-from teleop_drake.robot.kinematics import HANDS, KinematicsResults
+from teleop_drake.maths.rotations import pose_to_vector, vector_to_pose
+from teleop_drake.robot.kinematics import KinematicsResults
 
 POSES = ("com", "right_hand", "left_hand")
 
@@ -80,7 +81,28 @@ class NullSpaceIntegrator(LeafSystem):
         self.time_step_s = float(time_step_s)
         self._config = config
         self._limits = limits if limits is not None else CommandLimitsConfig()
-        self._X_C0 = initial_pose_references(initial_poses)
+        self._pose_limits = DesiredPoseLimits(initial_pose_references(initial_poses), self._limits)
+        self._hand_speeds = np.array(
+            [
+                config.max_hand_angular_speed_rad_s,
+                config.max_hand_angular_acceleration_rad_s2,
+                config.max_hand_speed_m_s,
+                config.max_hand_acceleration_m_s2,
+            ],
+            float,
+        )
+        self._com_speeds = np.array(
+            [
+                config.max_com_speed_m_s,
+                config.max_com_angular_speed_rad_s,
+                config.max_com_command_speed_m_s,
+                config.max_com_command_angular_speed_rad_s,
+            ],
+            float,
+        )
+        self._first_term = {"pseudo_inverse": FIRST_TERM_PSEUDO_INVERSE, "adjoint": FIRST_TERM_ADJOINT}.get(
+            config.first_term
+        )
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(KinematicsResults.__new__(KinematicsResults))
         )
@@ -161,72 +183,66 @@ class NullSpaceIntegrator(LeafSystem):
         if not finite:
             v_h = np.zeros(12)
         last = context.get_discrete_state(self._poses).get_value()[21:33]
-        value.set_value((*limit_hand_velocity(v_h, last, self._config, self.time_step_s), finite))
+        value.set_value((*limit_hand_velocity_kernel(v_h, last, self._hand_speeds, self.time_step_s), finite))
 
     def _calc_command(self, context, value):
+        """(v_c (6), the null-space term's part of it (6)): com_velocity_command's (its compiled twin
+        unless first_term is mass_weighted or a solve is singular)."""
         kin = self.robot_kinematics_input.Eval(context)
         v_h, _, finite = self._hand_command_cache.Eval(context)
         if not finite:
-            value.set_value((np.zeros(6), np.zeros(6)))
+            value.set_value(_NO_COMMAND)
             return
         nu_des = self.desired_state_velocity_input.Eval(context)
         if not all_finite(nu_des):
-            value.set_value((np.zeros(6), np.zeros(6)))
+            value.set_value(_NO_COMMAND)
             return
-        v_c, first, null = com_velocity_command(kin, v_h, nu_des, self._config)
+        config = self._config
+        if self._first_term is not None:
+            J, y = task_jacobian_and_velocities(kin, v_h)
+            gain = float(config.gain) if config.enabled else 0.0
+            v_c, v_null, _, _, ok = com_velocity_command_kernel(
+                J, y, nu_des, self._first_term, gain, self._com_speeds
+            )
+            if ok:
+                value.set_value((v_c, v_null))
+                return
+        v_c, first, null = com_velocity_command(kin, v_h, nu_des, config)
         # The null-space term's part of v_c (after the saturation of the sum, which scales both).
         total = first + null
         scale = float(v_c @ total) / float(total @ total) if float(total @ total) > 0.0 else 0.0
         value.set_value((v_c, scale * null))
 
     def _integrate(self, context, discrete_state):
-        x = context.get_discrete_state(self._poses).get_value().copy()
-        dt = self.time_step_s
+        """integrate_desired_poses_kernel: the poses integrated, then limited (see its docstring)."""
         v_c, v_null = self._command_cache.Eval(context)
-        v_c = v_c.copy()
-        if not self._config.integrate_com_orientation:
-            v_c[:3] = 0.0
         v_h, hands_limited, _ = self._hand_command_cache.Eval(context)
-        com_start = x[0:7].copy()
-        twists = (v_c, v_h[:6], v_h[6:])
-        for i, twist in enumerate(twists):
-            p, q = integrate_pose(x[7 * i : 7 * i + 3], x[7 * i + 3 : 7 * i + 7], twist, dt)
-            x[7 * i : 7 * i + 3] = p
-            x[7 * i + 3 : 7 * i + 7] = q
-        # The balancer's limits on the integrated poses: a demand it would limit does not wind up.
         kin = self.robot_kinematics_input.Eval(context)
         polygon = (
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
-        com, hands, pose_limited = limit_desired_poses(
-            vector_to_pose(x[0:7]),
-            {"right_hand": vector_to_pose(x[7:14]), "left_hand": vector_to_pose(x[14:21])},
-            kin.X_WC,
+        limits = self._pose_limits
+        mode, inner, centroid = limits.polygon_arguments(polygon)
+        x = integrate_desired_poses_kernel(
+            context.get_discrete_state(self._poses).get_value(),
+            v_c,
+            v_null,
+            v_h,
+            hands_limited,
+            self._config.integrate_com_orientation,
+            self.time_step_s,
+            kin.pose_stack,
             kin.p_WCm,
-            {name: kin.end_effectors[name].X_WE for name in HANDS},
-            polygon,
-            self._X_C0,
-            self._limits,
+            mode,
+            inner,
+            centroid,
+            limits.M_C0,
+            limits.M_C0H,
+            limits.bounds,
         )
-        if pose_limited[0] and self._config.integrate_com_orientation:
-            # The null-space term's turn goes as far as its CoM step was kept.
-            kept = blocked_null_space_fraction(x[0:3], com.translation(), v_null[3:], dt)
-            if kept < 1.0:
-                turn = v_c.copy()
-                turn[:3] -= (1.0 - kept) * v_null[:3]
-                turn[3:] = 0.0
-                _, q = integrate_pose(com_start[0:3], com_start[3:7], turn, dt)
-                com = RigidTransform(
-                    limit_rotation(
-                        vector_to_pose(np.concatenate([com.translation(), q])).rotation(),
-                        self._X_C0["com"].rotation(),
-                        self._limits.max_com_tilt_rad,
-                    )[0],
-                    com.translation(),
-                )
-        for i, X in enumerate((com, hands["right_hand"], hands["left_hand"])):
-            if pose_limited[i]:
-                x[7 * i : 7 * i + 7] = pose_to_vector(X)
-        x[21:33] = v_h
-        x[33:37] = [*pose_limited, float(hands_limited)]
         discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
+
+
+_NO_COMMAND = (np.zeros(6), np.zeros(6))
+for _array in _NO_COMMAND:
+    _array.flags.writeable = False

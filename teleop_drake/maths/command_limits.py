@@ -50,6 +50,13 @@ from pydrake.math import RigidTransform, RotationMatrix
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.memo import memoize_on_values
 from teleop_drake.common.validation import require_non_negative, require_positive
+from teleop_drake.maths.kernels import (
+    LIMIT_FIELDS,
+    POLYGON_CENTROID,
+    POLYGON_NONE,
+    POLYGON_PROJECT,
+    limit_desired_poses_kernel,
+)
 from teleop_drake.maths.polygon import polygon_centroid
 
 
@@ -303,3 +310,46 @@ def initial_pose_references(initial_poses: dict[str, RigidTransform]) -> dict[st
     for name in ("right_hand", "left_hand"):
         out[name] = X_WC0.inverse() @ initial_poses[name]
     return out
+
+
+_NO_POLYGON = np.zeros((0, 2))
+_NO_CENTROID = np.zeros(2)
+
+
+class DesiredPoseLimits:
+    """limit_desired_poses on pose matrices, with its references and bounds as arrays: the
+    per-step path of the balancer and the null-space integrator. The limits are
+    limit_desired_poses_kernel, its compiled twin (teleop_drake.maths.kernels); the polygon shrunk
+    by the margin, and its centroid, are the memoised shrink_polygon and polygon_centroid.
+
+    X_C0: as for limit_desired_poses (initial_pose_references); config: the limits.
+    """
+
+    def __init__(self, X_C0: dict[str, RigidTransform], config: CommandLimitsConfig):
+        self.config = config
+        self.bounds = np.array([float(getattr(config, name)) for name in LIMIT_FIELDS])
+        self.M_C0 = X_C0["com"].GetAsMatrix4()
+        self.M_C0H = np.stack([X_C0[name].GetAsMatrix4() for name in ("right_hand", "left_hand")])
+
+    def apply(
+        self, D: np.ndarray, E: np.ndarray, p_WCm: np.ndarray, polygon_W: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(the limited desired poses (3, 4, 4), the flags (3)), as limit_desired_poses.
+
+        D: the desired CoM frame, right and left hand poses (3, 4, 4); E: the kinematics'
+        pose_stack (5, 4, 4: the CoM frame, the feet, the hands now); p_WCm: the CoM (3);
+        polygon_W: the support polygon (N, 2) or None. An unlimited pose is D's, bit for bit."""
+        mode, inner, centroid = self.polygon_arguments(polygon_W)
+        return limit_desired_poses_kernel(
+            D, E[0], p_WCm, E[3:5], mode, inner, centroid, self.M_C0, self.M_C0H, self.bounds
+        )
+
+    def polygon_arguments(self, polygon_W: np.ndarray | None) -> tuple[int, np.ndarray, np.ndarray]:
+        """The kernel's (polygon_mode, inner, centroid) for this support polygon (N, 2) or None."""
+        config = self.config
+        if config.keep_com_in_polygon and polygon_W is not None and len(polygon_W) >= 3:
+            shrunk = shrink_polygon(polygon_W, config.com_margin_m)
+            if shrunk is None:
+                return POLYGON_CENTROID, _NO_POLYGON, np.array(polygon_centroid(polygon_W), float)
+            return POLYGON_PROJECT, np.array(shrunk, float), _NO_CENTROID
+        return POLYGON_NONE, _NO_POLYGON, _NO_CENTROID

@@ -34,6 +34,7 @@ from teleop_drake.maths.command_limits import (
     CommandLimitsConfig,
     validate_command_limits_config,
 )
+from teleop_drake.maths.kernels import balancer_demand_kernel, balancer_torques_kernel
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.maths.wrench_distribution import (
     PITCH_MOMENT_WEIGHT,
@@ -257,7 +258,7 @@ def compute_balancer_command(
     (None: none)."""
     desired = (X_WCd, X_WHd["right_hand"], X_WHd["left_hand"])
     return BalancerLaw(config, torque_limits, actuator_v_indices, arm_joints).command(
-        kin, desired, [X.GetAsMatrix4().tolist() for X in desired], qp, np.asarray(q_posture, float)
+        kin, np.stack([X.GetAsMatrix4() for X in desired]), qp, np.asarray(q_posture, float)
     )
 
 
@@ -350,9 +351,11 @@ _EE_ORDER = FEET + HANDS
 class BalancerLaw:
     """compute_balancer_command with its constants (gains, limits, index maps) computed once.
 
-    The small 3- and 6-vectors (spring errors, wrenches, the foot-wrench map A) are worked
-    out on Python floats, the large products (the QP's cost, J^T w, the null space) with
-    numpy on whole stacks: per step, each numpy or pydrake call costs more than its flops.
+    A step is two compiled kernels (teleop_drake.maths.kernels) around the QP:
+    balancer_demand_kernel (the spring-dampers' wrenches, the feet's wrench map A, b_0 and h) and
+    balancer_torques_kernel (the foot wrenches in the world, J^T w and the posture in the null
+    space, the torque limits). Where the null direction's fast 24 x 24 solve does not apply
+    (other sizes, a singular solve), the posture takes null_space_direction's QR, as the reference.
     """
 
     def __init__(
@@ -368,208 +371,78 @@ class BalancerLaw:
         # [tau; f] gains of the CoM frame's, the right and the left hand's spring-dampers.
         hand_k = floats("hand_rotational_stiffness_N_m_per_rad") + floats("hand_stiffness_N_per_m")
         hand_d = floats("hand_rotational_damping_N_m_s_per_rad") + floats("hand_damping_N_s_per_m")
-        self.stiffness = (
+        self.stiffness = np.array(
             floats("com_rotational_stiffness_N_m_per_rad") + floats("com_stiffness_N_per_m") + hand_k + hand_k
         )
-        self.damping = (
+        self.damping = np.array(
             floats("com_rotational_damping_N_m_s_per_rad") + floats("com_damping_N_s_per_m") + hand_d + hand_d
         )
-        self.kp = config.posture_stiffness_N_m_per_rad
-        self.kd = config.posture_damping_N_m_s_per_rad
-        self.limit_list = [float(x) for x in torque_limits]
-        self.joint_index = np.asarray(actuator_v_indices) - 6
+        self.kp = float(config.posture_stiffness_N_m_per_rad)
+        self.kd = float(config.posture_damping_N_m_s_per_rad)
+        self.limits = np.array(torque_limits, float)
+        self.joint_index = np.asarray(actuator_v_indices, np.int64) - 6
         mask = np.zeros(len(self.joint_index), bool) if arm_joints is None else np.asarray(arm_joints, bool)
-        self.joint_damping = config.arm_joint_damping_N_m_s_per_rad * mask
+        self.joint_damping = config.arm_joint_damping_N_m_s_per_rad * mask.astype(float)
 
     def command(
         self,
         kin: KinematicsResults,
-        desired,
-        desired_M,
+        desired_M: np.ndarray,
         qp: WrenchDistributionQP,
-        q_posture,
+        q_posture: np.ndarray,
         hand_share_max: float = 1.0,
-    ):
-        """desired: X_WCd, X_WRd, X_WLd; desired_M: the same as nested lists (GetAsMatrix4().tolist())."""
-        ees = kin.end_effectors
-        right_hand, left_hand = ees["right_hand"], ees["left_hand"]
+    ) -> BalancerCommand:
+        """desired_M: X_WCd, X_WRd, X_WLd as matrices (3, 4, 4)."""
         stack = kin.stack
         if stack is not None and stack.names == _EE_ORDER:
             J_nu = stack.J_nu
-            V = kin.V_WC.tolist() + stack.V_WE[12:24].tolist()
+            V = np.concatenate((kin.V_WC, stack.V_WE[12:24]))
         else:
+            ees = kin.end_effectors
             J_nu = np.concatenate([ees[name].J_nu for name in _EE_ORDER])
-            V = kin.V_WC.tolist() + right_hand.V_WE.tolist() + left_hand.V_WE.tolist()
-        c0, c1, c2 = kin.p_WCm.tolist()
-        # The CoM frame (pelvis orientation at the CoM) and the hands, as nested lists.
-        M_C = kin.X_WC.GetAsMatrix4().tolist()
-        M_R = right_hand.X_WE.GetAsMatrix4().tolist()
-        M_L = left_hand.X_WE.GetAsMatrix4().tolist()
-
-        # The spring-dampers' errors [rotation vector; position] of the CoM frame and the hands,
-        # then their wrenches F_c, W_right, W_left (compliance_wrench).
-        e = []
-        for M_D, M_B in ((desired_M[0], M_C), (desired_M[1], M_R), (desired_M[2], M_L)):
-            e += _rotation_error(M_D, M_B)
-            e += (M_D[0][3] - M_B[0][3], M_D[1][3] - M_B[1][3], M_D[2][3] - M_B[2][3])
-        W = [k * x - d * v for k, x, d, v in zip(self.stiffness, e, self.damping, V, strict=True)]
-
-        # b_0 = g_c + F_c, what the balance needs, and h = Ad_hands^T W_hands, the hands'
-        # reactions at the CoM: Ad^T [tau; f] = [tau + r x f; f] with r = p_WH - p_WCm.
-        mass_kg = kin.mass_kg
-        weight_N = mass_kg * GRAVITY_M_S2
-        b = np.array((W[0], W[1], W[2], W[3], W[4], weight_N + W[5]))
-        h0 = h1 = h2 = h3 = h4 = h5 = 0.0
-        for M, k in ((M_R, 6), (M_L, 12)):
-            rx, ry, rz = M[0][3] - c0, M[1][3] - c1, M[2][3] - c2
-            tx, ty, tz, fx, fy, fz = W[k : k + 6]
-            h0 += tx + (ry * fz - rz * fy)
-            h1 += ty + (rz * fx - rx * fz)
-            h2 += tz + (rx * fy - ry * fx)
-            h3 += fx
-            h4 += fy
-            h5 += fz
-        h = np.array((h0, h1, h2, h3, h4, h5))
-
-        # A = [A_r, A_l], A_k = [[R, [r]x R], [0, R]] with r = p_WS - p_WCm (foot_wrench_map).
-        M_r = ees["right_foot"].X_WE.GetAsMatrix4().tolist()
-        M_l = ees["left_foot"].X_WE.GetAsMatrix4().tolist()
-        # fmt: off
-        top = ([], [], [])
-        for M in (M_r, M_l):
-            R0, R1, R2 = M[0], M[1], M[2]
-            rx, ry, rz = R0[3] - c0, R1[3] - c1, R2[3] - c2
-            top[0].extend((R0[0], R0[1], R0[2], ry * R2[0] - rz * R1[0], ry * R2[1] - rz * R1[1], ry * R2[2] - rz * R1[2]))
-            top[1].extend((R1[0], R1[1], R1[2], rz * R0[0] - rx * R2[0], rz * R0[1] - rx * R2[1], rz * R0[2] - rx * R2[2]))
-            top[2].extend((R2[0], R2[1], R2[2], rx * R1[0] - ry * R0[0], rx * R1[1] - ry * R0[1], rx * R1[2] - ry * R0[2]))
-        A = np.fromiter(
-            (
-                *top[0], *top[1], *top[2],
-                0.0, 0.0, 0.0, M_r[0][0], M_r[0][1], M_r[0][2], 0.0, 0.0, 0.0, M_l[0][0], M_l[0][1], M_l[0][2],
-                0.0, 0.0, 0.0, M_r[1][0], M_r[1][1], M_r[1][2], 0.0, 0.0, 0.0, M_l[1][0], M_l[1][1], M_l[1][2],
-                0.0, 0.0, 0.0, M_r[2][0], M_r[2][1], M_r[2][2], 0.0, 0.0, 0.0, M_l[2][0], M_l[2][1], M_l[2][2],
-            ),
-            float,
-            72,
-        ).reshape(6, 12)
-        # fmt: on
-
-        solution = qp.solve(A, b, qp.default_wrenches(weight_N), h, hand_share_max)
-
-        # The foot wrenches in the world; w = [-F_r,W; -F_l,W; s W_right; s W_left] for Jbar^T w:
-        # the hands apply the share s of their wrenches that the feet carry.
-        F = solution.F_S.tolist()
-        F_W = []
-        for k, M in enumerate((M_r, M_l)):
-            R0, R1, R2 = M[0], M[1], M[2]
-            for j in (6 * k, 6 * k + 3):
-                x, y, z = F[j], F[j + 1], F[j + 2]
-                F_W += (
-                    R0[0] * x + R0[1] * y + R0[2] * z,
-                    R1[0] * x + R1[1] * y + R1[2] * z,
-                    R2[0] * x + R2[1] * y + R2[2] * z,
-                )
-        w = [-f for f in F_W]
+            V = np.concatenate([kin.V_WC] + [ees[name].V_WE for name in HANDS])
+        E = kin.pose_stack
+        W, A, b, h = balancer_demand_kernel(
+            desired_M, E, kin.p_WCm, V, kin.mass_kg, GRAVITY_M_S2, self.stiffness, self.damping
+        )
+        solution = qp.solve(A, b, qp.default_wrenches(kin.mass_kg * GRAVITY_M_S2), h, hand_share_max)
         scale = solution.hand_wrench_scale
-        w += [scale * x for x in W[6:]]
-
-        # Posture in the null space of every end-effector task (the internal DoF): with m spanning
-        # it, N N^T tau_posture = m (m . tau_posture) / |m|^2, appended to J^T w as one more row.
-        null_row = _null_direction_row(J_nu)
         q_joints, v_joints = kin.q[7:], kin.v[6:]
-        if null_row is None:
+        clipped, u, saturated, F_W, fast = balancer_torques_kernel(
+            solution.F_S,
+            scale,
+            W,
+            E,
+            J_nu,
+            self.kp,
+            self.kd,
+            np.asarray(q_posture, float),
+            q_joints,
+            v_joints,
+            self.joint_index,
+            self.joint_damping,
+            self.limits,
+        )
+        if not fast:
+            # null_space_direction's QR: the posture torque N N^T tau_posture (the reference's).
+            w = np.concatenate([-F_W, scale * W[6:]])
             N = null_space_direction(J_nu[:, 6:])
-            tau_v = np.fromiter(w, float, len(w)) @ J_nu[:, 6:]
+            tau_v = w @ J_nu[:, 6:]
             tau_v += N @ (N.T @ (self.kp * (q_posture - q_joints) - self.kd * v_joints))
-        else:
-            J_aug, m_norm_sq = null_row
-            m = J_aug[-1]
-            sigma = (self.kp * float((q_posture - q_joints) @ m) - self.kd * float(v_joints @ m)) / m_norm_sq
-            w.append(sigma)
-            tau_v = np.fromiter(w, float, len(w)) @ J_aug
-        u = tau_v[self.joint_index]
-        u -= self.joint_damping * v_joints[self.joint_index]
-
-        # The torque limits (np.minimum(np.maximum(u, -limit), limit)) and the joints at them.
-        clipped, saturated = [], 0
-        for x, limit in zip(u.tolist(), self.limit_list, strict=True):
-            if x >= limit:
-                clipped.append(limit)
-                saturated += 1
-            elif x <= -limit:
-                clipped.append(-limit)
-                saturated += 1
-            else:
-                clipped.append(x)
-        W = np.fromiter(W, float, 18)
+            u = tau_v[self.joint_index] - self.joint_damping * v_joints[self.joint_index]
+            clipped = np.minimum(np.maximum(u, -self.limits), self.limits)
+            saturated = int(np.sum(np.abs(u) >= self.limits))
         return BalancerCommand(
-            joint_torques=np.fromiter(clipped, float, len(clipped)),
+            joint_torques=clipped,
             joint_torques_unclipped=u,
-            saturated=saturated,
+            saturated=int(saturated),
             F_c=W[:6],
             W_hands=scale * W[6:],
             F_feet_S=solution.F_S,
-            F_feet_W=np.fromiter(F_W, float, 12),
+            F_feet_W=F_W,
             residual=solution.residual,
             qp_status=solution.status,
             qp_iterations=solution.iterations,
             qp_solve_us=solution.solve_us,
             hand_wrench_scale=scale,
         )
-
-
-def _rotation_error(D: list, B: list) -> tuple[float, float, float]:
-    """rotation_error_W on nested lists (rows of R_WD and R_WB; extra columns ignored):
-    log(R_WD R_WB^T), by the quaternion of R_WD R_WB^T (the largest of its trace and diagonal
-    first, as Drake's RotationMatrix.ToQuaternion) and its angle-axis."""
-    d0, d1, d2 = D[0], D[1], D[2]
-    b0, b1, b2 = B[0], B[1], B[2]
-    # M = R_WD R_WB^T.
-    m00 = d0[0] * b0[0] + d0[1] * b0[1] + d0[2] * b0[2]
-    m01 = d0[0] * b1[0] + d0[1] * b1[1] + d0[2] * b1[2]
-    m02 = d0[0] * b2[0] + d0[1] * b2[1] + d0[2] * b2[2]
-    m10 = d1[0] * b0[0] + d1[1] * b0[1] + d1[2] * b0[2]
-    m11 = d1[0] * b1[0] + d1[1] * b1[1] + d1[2] * b1[2]
-    m12 = d1[0] * b2[0] + d1[1] * b2[1] + d1[2] * b2[2]
-    m20 = d2[0] * b0[0] + d2[1] * b0[1] + d2[2] * b0[2]
-    m21 = d2[0] * b1[0] + d2[1] * b1[1] + d2[2] * b1[2]
-    m22 = d2[0] * b2[0] + d2[1] * b2[1] + d2[2] * b2[2]
-    # The quaternion (w, x, y, z), unnormalised, from the largest of the trace and the diagonal.
-    trace = m00 + m11 + m22
-    if trace >= m00 and trace >= m11 and trace >= m22:
-        w, x, y, z = 1.0 + trace, m21 - m12, m02 - m20, m10 - m01
-    elif m00 >= m11 and m00 >= m22:
-        w, x, y, z = m21 - m12, 1.0 - (trace - 2.0 * m00), m01 + m10, m02 + m20
-    elif m11 >= m22:
-        w, x, y, z = m02 - m20, m01 + m10, 1.0 - (trace - 2.0 * m11), m12 + m21
-    else:
-        w, x, y, z = m10 - m01, m02 + m20, m12 + m21, 1.0 - (trace - 2.0 * m22)
-    # Normalised with w >= 0, then the angle 2 atan2(|v|, w) about v / |v|.
-    scale = (-1.0 if w < 0.0 else 1.0) / math.sqrt(x * x + y * y + z * z + w * w)
-    w, x, y, z = w * scale, x * scale, y * scale, z * scale
-    n = math.sqrt(x * x + y * y + z * z)
-    if n == 0.0:
-        return (0.0, 0.0, 0.0)
-    angle = 2.0 * math.atan2(n, abs(w))
-    return (x / n * angle, y / n * angle, z / n * angle)
-
-
-def _null_direction_row(J_nu: np.ndarray) -> tuple[np.ndarray, float] | None:
-    """([J_nu[:, 6:]; m], |m|^2) with m = -(1, x), the unnormalised direction of null_space_direction's
-    fast solve (pivot 0) spanning the null space of Jbar^T, as a last row; None where that function
-    would take its QR fallback (other sizes, a singular or ill-posed solve)."""
-    rows, cols = J_nu.shape
-    if cols - 6 != rows + 1:
-        return None
-    try:
-        x = np.linalg.solve(J_nu[:, 7:], J_nu[:, 6])  # = -x of null_space_direction
-    except np.linalg.LinAlgError:
-        return None
-    x_norm_sq = float(x @ x)  # NaN or inf unless every entry is finite (and not huge)
-    if not math.sqrt(x_norm_sq) < 1e6:
-        return None
-    J_aug = np.empty((rows + 1, cols - 6))
-    J_aug[:rows] = J_nu[:, 6:]
-    J_aug[rows, 0] = -1.0
-    J_aug[rows, 1:] = x
-    return J_aug, 1.0 + x_norm_sq

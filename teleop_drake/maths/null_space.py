@@ -19,11 +19,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.math import RigidTransform
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.maths.command_limits import (
+    CommandLimitsConfig,
     clamp_norm,
+    limit_desired_poses,
+    limit_rotation,
 )
+from teleop_drake.maths.rotations import integrate_pose, pose_to_vector, vector_to_pose
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 
@@ -112,7 +117,7 @@ def stacked_task_jacobian(kin: KinematicsResults) -> np.ndarray:
     return np.vstack([kin.end_effectors[name].J_nu for name in HANDS + FEET])
 
 
-def _task_jacobian_and_velocities(
+def task_jacobian_and_velocities(
     kin: KinematicsResults, v_hands: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(J (24 x 31), y (24)): the end effectors' J_nu rows and their commanded twists (the hands'
@@ -129,7 +134,7 @@ def com_velocity_command(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(v_c, first term, null-space term), each a CoM-frame twist [w; v] (6,), eq. (19); v_c is
     the sum, saturated at max_com_command_speed_m_s and max_com_command_angular_speed_rad_s."""
-    J, y = _task_jacobian_and_velocities(kin, v_hands)
+    J, y = task_jacobian_and_velocities(kin, v_hands)
     JJt = J @ J.T
     first = first_term_com_velocity(kin, J, y, config.first_term, JJt)
     null = np.zeros(6)
@@ -225,3 +230,68 @@ def null_space_motion(kin: KinematicsResults, nu_des: np.ndarray) -> np.ndarray:
     """(I - J^+ J) nu_des (31,): the state motion that moves neither hands nor feet."""
     J = stacked_task_jacobian(kin)
     return nu_des - J.T @ np.linalg.solve(J @ J.T, J @ nu_des)
+
+
+def integrate_desired_poses(
+    x: np.ndarray,
+    v_c: np.ndarray,
+    v_null: np.ndarray,
+    v_h: np.ndarray,
+    hands_limited: bool,
+    kin: KinematicsResults,
+    polygon_W: np.ndarray | None,
+    X_C0: dict,
+    limits: CommandLimitsConfig,
+    integrate_com_orientation: bool,
+    dt: float,
+) -> np.ndarray:
+    """NullSpaceIntegrator's update, the reference (kernels.integrate_desired_poses_kernel is its
+    compiled twin): the next state (37) from the state x (the three desired poses as (p,
+    quaternion wxyz), 21; the last limited hand command, 12; the limit flags, 4).
+
+    The CoM frame integrates v_c (its turn only with integrate_com_orientation), each hand its
+    part of v_h; the poses then take the balancer's limits (limit_desired_poses), so that a
+    limited demand does not wind up. Where the CoM's step was limited, the null-space term's
+    turn (v_null, its part of v_c) goes only as far as its step was kept
+    (blocked_null_space_fraction), within the tilt limit.
+    """
+    x = np.array(x, float)
+    v_c = np.array(v_c, float)
+    if not integrate_com_orientation:
+        v_c[:3] = 0.0
+    com_start = x[0:7].copy()
+    for i, twist in enumerate((v_c, v_h[:6], v_h[6:])):
+        p, q = integrate_pose(x[7 * i : 7 * i + 3], x[7 * i + 3 : 7 * i + 7], twist, dt)
+        x[7 * i : 7 * i + 3] = p
+        x[7 * i + 3 : 7 * i + 7] = q
+    com, hands, pose_limited = limit_desired_poses(
+        vector_to_pose(x[0:7]),
+        {"right_hand": vector_to_pose(x[7:14]), "left_hand": vector_to_pose(x[14:21])},
+        kin.X_WC,
+        kin.p_WCm,
+        {name: kin.end_effectors[name].X_WE for name in HANDS},
+        polygon_W,
+        X_C0,
+        limits,
+    )
+    if pose_limited[0] and integrate_com_orientation:
+        kept = blocked_null_space_fraction(x[0:3], com.translation(), v_null[3:], dt)
+        if kept < 1.0:
+            turn = v_c.copy()
+            turn[:3] -= (1.0 - kept) * np.asarray(v_null[:3], float)
+            turn[3:] = 0.0
+            _, q = integrate_pose(com_start[0:3], com_start[3:7], turn, dt)
+            com = RigidTransform(
+                limit_rotation(
+                    vector_to_pose(np.concatenate([com.translation(), q])).rotation(),
+                    X_C0["com"].rotation(),
+                    limits.max_com_tilt_rad,
+                )[0],
+                com.translation(),
+            )
+    for i, X in enumerate((com, hands["right_hand"], hands["left_hand"])):
+        if pose_limited[i]:
+            x[7 * i : 7 * i + 7] = pose_to_vector(X)
+    x[21:33] = v_h
+    x[33:37] = [*pose_limited, float(hands_limited)]
+    return x

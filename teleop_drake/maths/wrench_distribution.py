@@ -70,6 +70,7 @@ from pydrake.solvers import (
 )
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.maths.kernels import wrench_qp_cost_kernel
 
 _perf_counter = time.perf_counter
 
@@ -336,17 +337,35 @@ class WrenchDistributionQP:
         b = np.asarray(b, float)
         h = np.zeros(6) if hand_wrench is None else np.asarray(hand_wrench, float)
         n = A.shape[1]
-        H, g = wrench_qp_cost(
-            A,
-            b,
-            h,
-            F_def,
-            self._q_diagonal,
-            self.roll_moment_weight,
-            self.pitch_moment_weight,
-            self._H,
-            self._g,
-        )
+        H, g = self._H, self._g
+        # Two feet: wrench_qp_cost's compiled twin (one call instead of some thirty numpy calls).
+        if not (
+            n == 12
+            and wrench_qp_cost_kernel(
+                A,
+                b,
+                h,
+                F_def,
+                self._q_diagonal,
+                self.roll_moment_weight,
+                self.pitch_moment_weight,
+                HAND_YIELD_WEIGHT,
+                _HAND_SCALE_REGULARIZATION,
+                H,
+                g,
+            )
+        ):
+            H, g = wrench_qp_cost(
+                A,
+                b,
+                h,
+                F_def,
+                self._q_diagonal,
+                self.roll_moment_weight,
+                self.pitch_moment_weight,
+                H,
+                g,
+            )
         # H is symmetric (to round-off; Drake symmetrises the cost): pass its transpose, the same
         # matrix in the column-major order the binding wants, without a copy.
         self._cost_evaluator.UpdateCoefficients(H.T, g, 0.0, True)

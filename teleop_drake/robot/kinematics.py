@@ -103,6 +103,20 @@ class KinematicsResults:
     stack: EndEffectorStack | None = None
 
     @property
+    def pose_stack(self) -> np.ndarray:
+        """(5, 4, 4): X_WC, then the right foot's, left foot's, right hand's and left hand's X_WE,
+        as homogeneous matrices (the compiled kernels' layout, teleop_drake.maths.kernels),
+        computed on first use and kept: a KinematicsResults is one instant's, not changed after."""
+        stack = self.__dict__.get("_pose_stack")
+        if stack is None:
+            ees = self.end_effectors
+            stack = np.stack(
+                [self.X_WC.GetAsMatrix4()] + [ees[name].X_WE.GetAsMatrix4() for name in FEET + HANDS]
+            )
+            self.__dict__["_pose_stack"] = stack
+        return stack
+
+    @property
     def mass_matrix_nu(self) -> np.ndarray | None:
         """M in the paper's coordinates (31 x 31): the kinetic energy is nu^T M_nu nu / 2."""
         if self.mass_matrix_v is None:

@@ -1,0 +1,344 @@
+"""The compiled kernels (teleop_drake.maths.kernels) against their reference functions, on random
+inputs: equal to 1e-9 of the values' size."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+
+from teleop_drake.maths import kernels
+from teleop_drake.maths.command_limits import (
+    CommandLimitsConfig,
+    DesiredPoseLimits,
+    initial_pose_references,
+    limit_desired_poses,
+)
+from teleop_drake.maths.compliance import rotation_error_W
+from teleop_drake.maths.rotations import pose_to_vector, turn_quaternion, vector_to_pose
+from teleop_drake.maths.wrench_distribution import (
+    _HAND_SCALE_REGULARIZATION,
+    HAND_YIELD_WEIGHT,
+    foot_wrench_map,
+    wrench_qp_cost,
+)
+
+
+def _random_rotation(rng, scale=np.pi):
+    return RotationMatrix(RollPitchYaw(*rng.uniform(-scale, scale, 3)))
+
+
+def _random_pose(rng, scale=np.pi, spread=0.5):
+    return RigidTransform(_random_rotation(rng, scale), rng.uniform(-spread, spread, 3))
+
+
+def test_rotation_error_equals_drakes():
+    """rotation_error_kernel(D, B) is log(R_WD R_WB^T) as rotation_error_W, on 200 random pairs
+    (angles up to pi)."""
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        D, B = _random_rotation(rng), _random_rotation(rng)
+        expected = rotation_error_W(D, B)
+        got = kernels.rotation_error_kernel(D.matrix(), B.matrix())
+        np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+def test_turn_quaternion_equals_the_reference():
+    """turn_quaternion_kernel is turn_quaternion, for unnormalised quaternions and rotation vectors
+    from 0 to 3 rad (and exactly 0)."""
+    rng = np.random.default_rng(2)
+    for k in range(200):
+        q = rng.normal(size=4) * rng.uniform(0.5, 2.0)
+        r = np.zeros(3) if k % 20 == 0 else rng.normal(size=3) * rng.uniform(0.0, 1.0)
+        np.testing.assert_allclose(kernels.turn_quaternion_kernel(q, *r), turn_quaternion(q, r), atol=1e-12)
+
+
+def test_pose_vectors_and_matrices_equal_drakes():
+    """pose_vectors_kernel is pose_to_vector (w >= 0), pose_matrices_kernel is vector_to_pose's matrix
+    (unnormalised quaternions normalised), on 100 random poses."""
+    rng = np.random.default_rng(3)
+    poses = [_random_pose(rng) for _ in range(100)]
+    M = np.stack([X.GetAsMatrix4() for X in poses])
+    np.testing.assert_allclose(kernels.pose_vectors_kernel(M), [pose_to_vector(X) for X in poses], atol=1e-12)
+    x = np.array([pose_to_vector(X) for X in poses])
+    x[:, 3:] *= rng.uniform(0.5, 2.0, (100, 1))
+    np.testing.assert_allclose(
+        kernels.pose_matrices_kernel(x), [vector_to_pose(v).GetAsMatrix4() for v in x], atol=1e-12
+    )
+
+
+def test_lu_solve_equals_numpy():
+    """lu_solve_kernel is np.linalg.solve (vector and matrix right-hand sides, up to 24 x 24), and
+    reports an exactly singular matrix."""
+    rng = np.random.default_rng(4)
+    for n in (1, 3, 6, 24):
+        A = rng.normal(size=(n, n))
+        b, B = rng.normal(size=n), rng.normal(size=(n, 5))
+        x, ok = kernels.lu_solve_kernel(A, b)
+        assert ok
+        np.testing.assert_allclose(x[:, 0], np.linalg.solve(A, b), rtol=1e-9, atol=1e-9)
+        X, ok = kernels.lu_solve_kernel(A, B)
+        np.testing.assert_allclose(X, np.linalg.solve(A, B), rtol=1e-9, atol=1e-9)
+    A = rng.normal(size=(4, 4))
+    A[2] = A[0]
+    assert not kernels.lu_solve_kernel(A, np.ones(4))[1]
+
+
+def _random_wrench_map(rng):
+    return np.hstack(
+        [
+            foot_wrench_map(_random_rotation(rng, 0.3).matrix(), rng.uniform(-0.3, 0.3, 3) + (0, 0, -0.9))
+            for _ in range(2)
+        ]
+    )
+
+
+def test_wrench_qp_cost_equals_the_reference():
+    """wrench_qp_cost_kernel writes the H and g of wrench_qp_cost (two feet), on 50 random feet
+    poses, demands, hand wrenches and weights."""
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        A = _random_wrench_map(rng)
+        b, h = rng.normal(scale=100, size=6), rng.normal(scale=20, size=6)
+        F_def, q = rng.normal(scale=300, size=12), rng.uniform(1e-6, 1e-3, 12)
+        roll, pitch = rng.uniform(0.01, 100, 2)
+        H_ref, g_ref = wrench_qp_cost(A, b, h, F_def, q, roll, pitch)
+        H, g = np.zeros((13, 13)), np.zeros(13)
+        assert kernels.wrench_qp_cost_kernel(
+            A, b, h, F_def, q, roll, pitch, HAND_YIELD_WEIGHT, _HAND_SCALE_REGULARIZATION, H, g
+        )
+        np.testing.assert_allclose(H, H_ref, rtol=0, atol=1e-9 * np.abs(H_ref).max())
+        np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-9 * np.abs(g_ref).max())
+
+
+@pytest.mark.parametrize("polygon", ["none", "inside", "small", "tiny"])
+def test_desired_pose_limits_equal_limit_desired_poses(polygon):
+    """DesiredPoseLimits.apply (limit_desired_poses_kernel) gives limit_desired_poses's poses and
+    flags, on 300 random states with desired poses near and beyond every bound, with no polygon, a
+    polygon, one small enough that the CoM is projected, and one too small for the margin (the
+    centroid); an unlimited pose comes back bit for bit."""
+    rng = np.random.default_rng({"none": 6, "inside": 7, "small": 8, "tiny": 9}[polygon])
+    config = CommandLimitsConfig()
+    polygons = {
+        "none": None,
+        "inside": np.array([[-0.3, -0.3], [0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]]),
+        "small": np.array([[-0.03, -0.05], [0.04, -0.05], [0.05, 0.04], [-0.03, 0.05]]),
+        "tiny": np.array([[0.0, 0.0], [0.01, 0.0], [0.0, 0.01]]),
+    }
+    polygon_W = polygons[polygon]
+    acted = np.zeros(3)
+    for k in range(300):
+        # Every third state small offsets (within the bounds), the others about the bounds' sizes.
+        s = 0.1 if k % 3 == 0 else 1.0
+        X_WC0 = RigidTransform(_random_rotation(rng, 0.2), [0.0, 0.0, 0.9] + rng.uniform(-0.02, 0.02, 3))
+        initial = {
+            "com": X_WC0,
+            "right_hand": RigidTransform(_random_rotation(rng, 0.5), [0.4, -0.3, 1.0]),
+            "left_hand": RigidTransform(_random_rotation(rng, 0.5), [0.4, 0.3, 1.0]),
+        }
+        X_C0 = initial_pose_references(initial)
+        X_WC = RigidTransform(
+            _random_rotation(rng, 0.2 * s), X_WC0.translation() + s * rng.uniform(-0.03, 0.03, 3)
+        )
+        p_WCm = X_WC.translation() + s * rng.uniform(-0.01, 0.01, 3)
+        X_WH = {
+            n: RigidTransform(
+                _random_rotation(rng, 0.3 * s) @ X.rotation(), X.translation() + s * rng.uniform(-0.5, 0.5, 3)
+            )
+            for n, X in initial.items()
+            if n != "com"
+        }
+        # Desired poses off the current ones by about the bounds' sizes (some within, some beyond).
+        X_WCd = RigidTransform(
+            _random_rotation(rng, 1.0 * s) @ X_WC.rotation(), p_WCm + rng.normal(scale=0.03 * s, size=3)
+        )
+        X_WHd = {
+            n: RigidTransform(
+                _random_rotation(rng, 0.4 * s) @ X.rotation(),
+                X.translation() + rng.normal(scale=0.04 * s, size=3),
+            )
+            for n, X in X_WH.items()
+        }
+        com, hands, flags = limit_desired_poses(X_WCd, X_WHd, X_WC, p_WCm, X_WH, polygon_W, X_C0, config)
+        D = np.stack([X.GetAsMatrix4() for X in (X_WCd, X_WHd["right_hand"], X_WHd["left_hand"])])
+        E = np.stack(
+            [
+                X_WC.GetAsMatrix4(),
+                np.eye(4),
+                np.eye(4),
+                X_WH["right_hand"].GetAsMatrix4(),
+                X_WH["left_hand"].GetAsMatrix4(),
+            ]
+        )
+        out, got_flags = DesiredPoseLimits(X_C0, config).apply(D, E, p_WCm, polygon_W)
+        np.testing.assert_array_equal(got_flags, flags)
+        for i, X in enumerate((com, hands["right_hand"], hands["left_hand"])):
+            np.testing.assert_allclose(out[i], X.GetAsMatrix4(), rtol=0, atol=1e-9)
+            if not flags[i]:
+                np.testing.assert_array_equal(out[i], D[i])
+        acted += flags
+    # Both paths were exercised: each pose limited in some states, not in others; but with no room
+    # for the margin, the desired CoM is always taken to the polygon's centroid.
+    assert np.all(acted > 0) and np.all(acted[1:] < 300)
+    assert acted[0] == 300 if polygon == "tiny" else acted[0] < 300
+
+
+def test_warm_up_compiles_every_kernel():
+    """warm_up() leaves every kernel of the module compiled (a first step pays no compile)."""
+    kernels.warm_up()
+    compiled = [f for f in vars(kernels).values() if hasattr(f, "signatures")]
+    assert len(compiled) > 10
+    assert all(f.signatures for f in compiled if not f.__name__.startswith("_"))
+
+
+# ----------------------------------------------------------------------------- the null-space integrator
+
+
+@pytest.fixture(scope="module")
+def random_kinematics():
+    """Kinematics of TORO at 12 random postures near the keyframe (joints within 0.3 rad of it,
+    the pelvis turned a little) with random velocities."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from teleop_drake.robot.kinematics import compute_robot_kinematics
+    from teleop_drake.robot.model import add_toro, load_keyframe, set_keyframe
+
+    plant = MultibodyPlant(0.001)
+    add_toro(plant)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    rng = np.random.default_rng(10)
+    out = []
+    for _ in range(12):
+        set_keyframe(plant, context, load_keyframe())
+        q = plant.GetPositions(context)
+        lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+        q[7:] = np.clip(q[7:] + rng.uniform(-0.3, 0.3, len(q) - 7), lower[7:], upper[7:])
+        plant.SetPositions(context, q)
+        pelvis = plant.GetBodyByName("pelvis")
+        X_WP = plant.EvalBodyPoseInWorld(context, pelvis)
+        plant.SetFreeBodyPose(
+            context, pelvis, RigidTransform(_random_rotation(rng, 0.2) @ X_WP.rotation(), X_WP.translation())
+        )
+        plant.SetVelocities(context, rng.normal(scale=0.3, size=plant.num_velocities()))
+        out.append(compute_robot_kinematics(plant, context))
+    return out
+
+
+def test_limit_hand_velocity_equals_the_reference():
+    """limit_hand_velocity_kernel is limit_hand_velocity (values and flag) on 300 random commands
+    around the speed and acceleration limits."""
+    from teleop_drake.maths.null_space import NullSpaceConfig, limit_hand_velocity
+
+    config = NullSpaceConfig()
+    speeds = np.array(
+        [
+            config.max_hand_angular_speed_rad_s,
+            config.max_hand_angular_acceleration_rad_s2,
+            config.max_hand_speed_m_s,
+            config.max_hand_acceleration_m_s2,
+        ]
+    )
+    rng = np.random.default_rng(11)
+    flags = []
+    for _ in range(300):
+        last = rng.normal(scale=0.2, size=12)
+        v_h = last + rng.normal(scale=rng.choice([0.0005, 0.005, 0.5]), size=12)
+        expected, limited = limit_hand_velocity(v_h, last, config, 0.001)
+        got, got_limited = kernels.limit_hand_velocity_kernel(v_h, last, speeds, 0.001)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+        assert got_limited == limited
+        flags.append(limited)
+    assert any(flags) and not all(flags)
+
+
+@pytest.mark.parametrize("first_term", ["pseudo_inverse", "adjoint"])
+@pytest.mark.parametrize("enabled", [True, False])
+def test_com_velocity_command_equals_the_reference(random_kinematics, first_term, enabled):
+    """com_velocity_command_kernel gives com_velocity_command's v_c, first and null-space terms, on
+    random postures, hand commands and potential gradients (some large enough to saturate)."""
+    from teleop_drake.maths.null_space import (
+        NullSpaceConfig,
+        com_velocity_command,
+        task_jacobian_and_velocities,
+    )
+
+    config = NullSpaceConfig(first_term=first_term, enabled=enabled)
+    speeds = np.array(
+        [
+            config.max_com_speed_m_s,
+            config.max_com_angular_speed_rad_s,
+            config.max_com_command_speed_m_s,
+            config.max_com_command_angular_speed_rad_s,
+        ]
+    )
+    mode = {"pseudo_inverse": kernels.FIRST_TERM_PSEUDO_INVERSE, "adjoint": kernels.FIRST_TERM_ADJOINT}[
+        first_term
+    ]
+    rng = np.random.default_rng(12)
+    for kin in random_kinematics:
+        for scale in (0.001, 0.1, 10.0):
+            v_h, nu_des = rng.normal(scale=0.05, size=12), rng.normal(scale=scale, size=31)
+            v_c, first, null = com_velocity_command(kin, v_h, nu_des, config)
+            J, y = task_jacobian_and_velocities(kin, v_h)
+            got_v_c, got_share, got_first, got_null, ok = kernels.com_velocity_command_kernel(
+                J, y, nu_des, mode, config.gain if enabled else 0.0, speeds
+            )
+            assert ok
+            for a, b in ((got_v_c, v_c), (got_first, first), (got_null, null)):
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max()))
+            total = first + null
+            share = float(v_c @ total) / float(total @ total) if float(total @ total) > 0 else 0.0
+            np.testing.assert_allclose(got_share, share * null, rtol=0, atol=1e-12)
+
+
+def test_integrate_desired_poses_equals_the_reference(random_kinematics):
+    """integrate_desired_poses_kernel gives integrate_desired_poses's next state (poses, hand command,
+    flags), on random postures and commands fast enough that every limit acts in some steps,
+    with and without the CoM's orientation integrated and a polygon."""
+    from teleop_drake.maths.null_space import integrate_desired_poses
+
+    rng = np.random.default_rng(13)
+    config = CommandLimitsConfig()
+    polygon_W = np.array([[-0.05, -0.12], [0.08, -0.12], [0.08, 0.12], [-0.05, 0.12]])
+    acted = np.zeros(4)
+    count = 0
+    for kin in random_kinematics:
+        X_WH = {n: kin.end_effectors[n].X_WE for n in ("right_hand", "left_hand")}
+        for _ in range(10):
+            initial = {
+                "com": RigidTransform(
+                    _random_rotation(rng, 0.3) @ kin.X_WC.rotation(), kin.X_WC.translation()
+                ),
+                **{
+                    n: RigidTransform(_random_rotation(rng, 0.3) @ X.rotation(), X.translation())
+                    for n, X in X_WH.items()
+                },
+            }
+            X_C0 = initial_pose_references(initial)
+            # The desired poses near the current ones (within a few bounds).
+            x = np.zeros(37)
+            for i, X in enumerate((kin.X_WC, X_WH["right_hand"], X_WH["left_hand"])):
+                X_d = RigidTransform(
+                    _random_rotation(rng, 0.3) @ X.rotation(),
+                    X.translation() + rng.normal(scale=0.02, size=3),
+                )
+                x[7 * i : 7 * i + 7] = pose_to_vector(X_d)
+                x[7 * i + 3 : 7 * i + 7] *= rng.uniform(0.9, 1.1)  # not quite unit, as after many steps
+            x[21:33] = rng.normal(scale=0.1, size=12)
+            v_c, v_null = rng.normal(scale=20.0, size=6), rng.normal(scale=20.0, size=6)
+            v_h = rng.normal(scale=5.0, size=12)
+            hands_limited = bool(rng.random() < 0.5)
+            orientation = bool(rng.random() < 0.7)
+            polygon = polygon_W if rng.random() < 0.7 else None
+            expected = integrate_desired_poses(
+                x, v_c, v_null, v_h, hands_limited, kin, polygon, X_C0, config, orientation, 0.001
+            )
+            limits = DesiredPoseLimits(X_C0, config)
+            mode, inner, centroid = limits.polygon_arguments(polygon)
+            got = kernels.integrate_desired_poses_kernel(
+                x, v_c, v_null, v_h, hands_limited, orientation, 0.001, kin.pose_stack, kin.p_WCm,
+                mode, inner, centroid, limits.M_C0, limits.M_C0H, limits.bounds,
+            )  # fmt: skip
+            np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+            acted += expected[33:37]
+            count += 1
+    assert np.all(acted > 0) and np.all(acted < count)
