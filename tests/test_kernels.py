@@ -342,3 +342,45 @@ def test_integrate_desired_poses_equals_the_reference(random_kinematics):
             acted += expected[33:37]
             count += 1
     assert np.all(acted > 0) and np.all(acted < count)
+
+
+# ----------------------------------------------------------------------------- the haptic shared control
+
+
+@pytest.mark.parametrize("guidance_enabled", [True, False])
+def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled):
+    """HapticsLaw.compute (haptics_kernel) gives compute_haptics's every field, on random postures,
+    polygons around the CoM (near and past an edge), hand twists and desired positions (given or
+    not, finite or not), with the damping printed and corrected."""
+    import dataclasses
+
+    from teleop_drake.maths.haptics import HapticConfig, HapticsLaw, compute_haptics, polygon_geometry
+
+    rng = np.random.default_rng(14)
+    alphas = []
+    for kin in random_kinematics:
+        for k in range(6):
+            config = HapticConfig(
+                guidance_enabled=guidance_enabled,
+                damping_sign="corrected" if k % 2 else "printed",
+                master_to_robot_yaw_rad=float(rng.uniform(-1, 1)),
+            )
+            c = kin.p_WCm[:2] + rng.normal(scale=0.05, size=2)
+            half = rng.uniform(0.03, 0.15, 2)
+            vertices = c + np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
+            geometry = tuple(np.array(part, float) for part in polygon_geometry(vertices))
+            twists, coupled = rng.normal(scale=0.1, size=12), rng.normal(scale=0.1, size=12)
+            desired = None
+            if k % 3 == 1:
+                desired = np.concatenate([kin.p_WCm, kin.pose_stack[3, :3, 3], kin.pose_stack[4, :3, 3]])
+                desired = desired + rng.normal(scale=0.02, size=9)
+            elif k % 3 == 2:
+                desired = np.full(9, np.nan)
+            expected = compute_haptics(kin, vertices, twists, coupled, config, desired, geometry)
+            got = HapticsLaw(config).compute(kin, vertices, twists, coupled, desired, geometry)
+            for field in dataclasses.fields(expected):
+                a, b = getattr(got, field.name), getattr(expected, field.name)
+                scale = max(1.0, float(np.abs(b).max()))
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field.name)
+            alphas.append(expected.alpha)
+    assert min(alphas) == 0.0 and max(alphas) > 0.5

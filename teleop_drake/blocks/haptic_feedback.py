@@ -9,7 +9,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 from teleop_drake.maths.haptics import (
     HapticConfig,
     HapticResult,
-    compute_haptics,
+    HapticsLaw,
     polygon_geometry,
     validate_haptic_config,
 )
@@ -74,6 +74,7 @@ class HapticFeedback(LeafSystem):
         super().__init__()
         validate_haptic_config(config)
         self._config = config
+        self._law = HapticsLaw(config)
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(KinematicsResults.__new__(KinematicsResults))
         )
@@ -138,17 +139,18 @@ class HapticFeedback(LeafSystem):
         vertices = np.asarray(self.support_polygon_input.Eval(context), float)
         memo = value.get_value()
         if memo.geometry is None or not np.array_equal(vertices, memo.vertices):
-            value.set_value(_GeometryMemo(vertices.copy(), polygon_geometry(vertices)))
+            # Writable copies: the compiled law takes them as they are.
+            geometry = tuple(np.array(part, float) for part in polygon_geometry(vertices))
+            value.set_value(_GeometryMemo(vertices.copy(), geometry))
 
     def _calc_result(self, context, value):
         geometry = self._geometry_cache.Eval(context).geometry
         value.set_value(
-            compute_haptics(
+            self._law.compute(
                 self.robot_kinematics_input.Eval(context),
                 self.support_polygon_input.Eval(context),
                 self.handle_twists_input.Eval(context),
                 self.coupled_handle_twists_input.Eval(context),
-                self._config,
                 self.desired_positions_input.Eval(context)
                 if self.desired_positions_input.HasValue(context)
                 else None,

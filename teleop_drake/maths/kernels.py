@@ -713,6 +713,172 @@ def integrate_desired_poses_kernel(
     return out_x
 
 
+# --- the haptic shared control ----------------------------------------------------------------------
+
+#: Indices into the ``settings`` array of haptics_kernel (HapticConfig's fields, see there).
+HAPTIC_SETTINGS = (
+    "balance_gain_mu",
+    "potential_clamp_fraction",
+    "hand_potential_start_m",
+    "hand_limit_m",
+    "workspace_gain_rho",
+    "polygon_activation_distance_m",
+    "hand_activation_distance_m",
+    "polygon_limit_distance_m",
+    "master_to_robot_yaw_rad",
+    "max_force_N",
+    "max_torque_N_m",
+)
+
+
+@njit(cache=True, inline="always")
+def _tan2_barrier(s, gain, clamp):
+    """haptics._tan2_barrier_float: (the barrier, its slope)."""
+    s_max = 1.0 - clamp
+    t = math.tan((0.5 * math.pi) * min(max(s, 0.0), s_max))
+    slope = gain * math.pi * t * (1.0 + t * t)
+    return gain * t * t + slope * max(s - s_max, 0.0), slope
+
+
+@njit(cache=True)
+def _balance_terms(x, y, normals, offsets, d_l, mu, clamp, d):
+    """haptics._balance_terms: (H_b, dH_b/dx, dH_b/dy); the edge distances into d."""
+    H, gx, gy = 0.0, 0.0, 0.0
+    for i in range(normals.shape[0]):
+        nx, ny, dl = normals[i, 0], normals[i, 1], d_l[i]
+        di = offsets[i] - (nx * x + ny * y)
+        h, dh_ds = _tan2_barrier(1.0 - di / dl, mu, clamp)
+        H += h
+        gx += dh_ds / dl * nx
+        gy += dh_ds / dl * ny
+        d[i] = di
+    return H, gx, gy
+
+
+@njit(cache=True)
+def _workspace_terms(c, P, d_s, d_th, rho, clamp, h, grad, d):
+    """haptics._workspace_terms for the two hands P (2, 3) and the CoM c, into h (2), grad (2, 3), d (2)."""
+    span = d_th - d_s
+    for k in range(2):
+        rx, ry, rz = P[k, 0] - c[0], P[k, 1] - c[1], P[k, 2] - c[2]
+        di = math.sqrt(rx * rx + ry * ry + rz * rz)
+        hi, dh_ds = _tan2_barrier((di - d_s) / span, rho, clamp)
+        scale = dh_ds / (span * di) if di > 0.0 else 0.0
+        h[k] = hi
+        grad[k, 0], grad[k, 1], grad[k, 2] = scale * rx, scale * ry, scale * rz
+        d[k] = di
+
+
+@njit(cache=True)
+def haptics_kernel(
+    p_WCm, P_WH, J_nu, normals, offsets, d_l, desired_positions, use_desired,
+    handle_twists, coupled_handle_twists, settings, guidance_enabled, damping,
+):  # fmt: skip
+    """haptics.compute_haptics with the kinematics' stack J_nu (24 x 31: feet, then hands): (H_b,
+    h_hands (2), dH_b/dp_xy (2), dH_d/dp_H (2, 3), edge distances (N), hand distances (2), alpha,
+    alpha_polygon, alpha_hands (2), nu_des (31), v_tilde (12), the hands' command (12, robot
+    frame), the feedback force (12, master frame), whether the feet's 12 x 12 solve was
+    non-singular (else the caller takes the reference's least squares)).
+
+    P_WH: the hand points (2, 3); normals, offsets, d_l: polygon_geometry; desired_positions (9)
+    used for the gradients when use_desired; settings: HAPTIC_SETTINGS; damping (2): the handles'
+    rotational and translational damping, signed as cue_forces applies them.
+    """
+    mu, clamp, d_s, d_th, rho = settings[0], settings[1], settings[2], settings[3], settings[4]
+    d_p, d_act, d_lim, yaw, f_max, tau_max = (
+        settings[5],
+        settings[6],
+        settings[7],
+        settings[8],
+        settings[9],
+        settings[10],
+    )
+    edge_d = np.empty(normals.shape[0])
+    H_b, gx, gy = _balance_terms(p_WCm[0], p_WCm[1], normals, offsets, d_l, mu, clamp, edge_d)
+    h_hands, dHd, hand_d = np.empty(2), np.empty((2, 3)), np.empty(2)
+    _workspace_terms(p_WCm, P_WH, d_s, d_th, rho, clamp, h_hands, dHd, hand_d)
+    # Eq. (20): alpha.
+    alpha_polygon = min(max((d_p - edge_d.min()) / (d_p - d_lim), 0.0), 1.0)
+    alpha_hands = np.empty(2)
+    for k in range(2):
+        alpha_hands[k] = min(max((hand_d[k] - d_act) / (d_th - d_act), 0.0), 1.0)
+    alpha = max(alpha_polygon, alpha_hands.max())
+    if use_desired:
+        scratch_d, scratch_h, scratch_hd = np.empty(normals.shape[0]), np.empty(2), np.empty(2)
+        _, gx, gy = _balance_terms(
+            desired_positions[0], desired_positions[1], normals, offsets, d_l, mu, clamp, scratch_d
+        )
+        hands = np.ascontiguousarray(desired_positions[3:]).reshape(2, 3)
+        _workspace_terms(desired_positions[:3], hands, d_s, d_th, rho, clamp, scratch_h, dHd, scratch_hd)
+    # nu_des (eq. 16): minus the gradient through the hands' translational rows.
+    cols = J_nu.shape[1]
+    nu_des = np.zeros(cols)
+    for k in range(2):
+        r = 15 + 6 * k
+        for j in range(cols):
+            nu_des[j] -= dHd[k, 0] * J_nu[r, j] + dHd[k, 1] * J_nu[r + 1, j] + dHd[k, 2] * J_nu[r + 2, j]
+    nu_des[3] -= gx
+    nu_des[4] -= gy
+    for j in range(3):
+        nu_des[3 + j] += dHd[0, j] + dHd[1, j]
+    # v_tilde (eq. 21): the hands' twists in nu_des's part that moves neither foot.
+    J_bal = np.ascontiguousarray(J_nu[:12])
+    lam, ok = lu_solve_kernel(_mm(J_bal, J_bal.T.copy()), _mv(J_bal, nu_des))
+    n = nu_des - _mtv(J_bal, lam[:, 0])
+    v_tilde = _mv(np.ascontiguousarray(J_nu[12:24]), n)
+    # The command (eq. 22), robot frame: R_k v_m, scaled where it opposes v_tilde.
+    c, s = math.cos(yaw), math.sin(yaw)
+    command = np.empty(12)
+    for k in range(4):
+        o = 3 * k
+        x, y = coupled_handle_twists[o], coupled_handle_twists[o + 1]
+        command[o], command[o + 1], command[o + 2] = (
+            c * x - s * y,
+            s * x + c * y,
+            coupled_handle_twists[o + 2],
+        )
+    if guidance_enabled:
+        for k in range(2):
+            o = 6 * k
+            if _dot(v_tilde[o : o + 6], command[o : o + 6]) < 0.0:
+                for j in range(6):
+                    command[o + j] *= 1.0 - alpha
+    # The feedback force (eq. 23 corrected): damping, the cue along v_tilde's translation, capped.
+    force = np.empty(12)
+    for k in range(2):
+        o = 6 * k
+        for j in range(3):
+            force[o + j] = damping[0] * handle_twists[o + j]
+            force[o + 3 + j] = damping[1] * handle_twists[o + 3 + j]
+    if guidance_enabled and alpha > 0.0:
+        gain = f_max * alpha
+        cm, sm = math.cos(-yaw), math.sin(-yaw)
+        for o in (3, 9):
+            x, y, z = v_tilde[o], v_tilde[o + 1], v_tilde[o + 2]
+            norm = math.sqrt(x * x + y * y + z * z)
+            if norm > 0.0:
+                x, y, z = x / norm, y / norm, z / norm
+                force[o] += gain * (cm * x - sm * y)
+                force[o + 1] += gain * (sm * x + cm * y)
+                force[o + 2] += gain * z
+    for o in range(0, 12, 3):
+        bound = tau_max if o % 6 == 0 else f_max
+        norm = math.sqrt(force[o] * force[o] + force[o + 1] * force[o + 1] + force[o + 2] * force[o + 2])
+        if norm > bound:
+            scale = bound / norm
+            force[o], force[o + 1], force[o + 2] = (
+                force[o] * scale,
+                force[o + 1] * scale,
+                force[o + 2] * scale,
+            )
+    dHb = np.empty(2)
+    dHb[0], dHb[1] = gx, gy
+    return (
+        H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands,
+        nu_des, v_tilde, command, force, ok,
+    )  # fmt: skip
+
+
 def warm_up() -> None:
     """Compiles (or loads from the cache) every public kernel with the argument types the blocks
     use, so that a run's first step pays no compile."""
@@ -747,3 +913,8 @@ def warm_up() -> None:
     integrate_desired_poses_kernel(
         x, zeros(6), zeros(6), zeros(12), False, True, 0.001, stack5, zeros(3), *polygon
     )
+    geometry = (np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]]), np.ones(3), np.ones(3))
+    settings = np.ones(len(HAPTIC_SETTINGS))
+    settings[1] = 0.01
+    twists = (zeros(12), zeros(12), settings, True, np.ones(2))
+    haptics_kernel(zeros(3), zeros((2, 3)) + 1.0, J, *geometry, zeros(9), False, *twists)
