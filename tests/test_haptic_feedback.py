@@ -680,9 +680,14 @@ def test_system_keeps_the_polygon_geometry_only_while_the_polygon_is_unchanged(k
     for V in (paper_polygon, moved, paper_polygon):
         system.support_polygon_input.FixValue(context, V)
         fresh = compute_haptics(kin_forward, V, v_m, v_m, cfg)
-        np.testing.assert_array_equal(system.feedback_force_output.Eval(context), fresh.feedback_force)
-        np.testing.assert_array_equal(system.balance_potential_output.Eval(context), [fresh.H_b])
-        np.testing.assert_array_equal(system.desired_state_velocity_output.Eval(context), fresh.nu_des)
+        # To round-off: the block computes with the compiled kernel (tests/test_kernels.py); a stale
+        # memo would be off by the 2 cm move's effect, many orders more.
+        for port, expected in (
+            (system.feedback_force_output, fresh.feedback_force),
+            (system.balance_potential_output, [fresh.H_b]),
+            (system.desired_state_velocity_output, fresh.nu_des),
+        ):
+            np.testing.assert_allclose(port.Eval(context), expected, rtol=1e-12, atol=1e-12)
     assert (
         compute_haptics(kin_forward, moved, v_m, v_m, cfg).H_b
         != compute_haptics(kin_forward, paper_polygon, v_m, v_m, cfg).H_b

@@ -914,7 +914,6 @@ def warm_up() -> None:
         x, zeros(6), zeros(6), zeros(12), False, True, 0.001, stack5, zeros(3), *polygon
     )
     geometry = (np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]]), np.ones(3), np.ones(3))
-    settings = np.ones(len(HAPTIC_SETTINGS))
-    settings[1] = 0.01
+    settings = np.array([1.0, 0.01, 0.5, 1.0, 1.0, 0.02, 0.7, 0.0, 0.0, 15.0, 1.0])  # HAPTIC_SETTINGS
     twists = (zeros(12), zeros(12), settings, True, np.ones(2))
     haptics_kernel(zeros(3), zeros((2, 3)) + 1.0, J, *geometry, zeros(9), False, *twists)
