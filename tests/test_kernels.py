@@ -384,3 +384,40 @@ def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled)
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field.name)
             alphas.append(expected.alpha)
     assert min(alphas) == 0.0 and max(alphas) > 0.5
+
+
+# ----------------------------------------------------------------------------- the HUG master
+
+
+def test_master_update_equals_the_reference():
+    """MasterLaw.update (master_update_kernel) gives master_update's next state, fault code and
+    event time, on random states and forces with every fault (non-finite forces, a pose jump, a
+    timeout), a fault held, cleared at rest, kept while a handle moves, and latched with "stop"."""
+    from teleop_drake.maths.master import MasterConfig, MasterLaw, master_update
+
+    rng = np.random.default_rng(15)
+    codes = set()
+    for k in range(400):
+        config = MasterConfig(on_operator_fault="stop" if k % 5 == 0 else "hold")
+        state = np.zeros(26)
+        for i in (0, 13):
+            state[i : i + 3] = rng.normal(scale=0.3, size=3)
+            state[i + 3 : i + 7] = rng.normal(size=4) * rng.uniform(0.8, 1.2)
+            state[i + 7 : i + 13] = rng.normal(scale=rng.choice([0.01, 0.5]), size=6)
+        F_h = rng.normal(scale=rng.choice([1.0, 30.0, 3e4]), size=12)  # 3e4 N: a pose jump
+        F_m = rng.normal(scale=10.0, size=12)
+        if k % 7 == 0:
+            F_h[rng.integers(12)] = np.nan
+        if k % 11 == 0:
+            F_m[rng.integers(12)] = np.inf
+        t = float(rng.uniform(0.0, 10.0))
+        sample_time = t - float(rng.choice([0.0, 0.001, 0.5]))
+        code, last_event = int(rng.integers(0, 4)), t - float(rng.uniform(0.0, 0.5))
+        expected = master_update(state, F_h, F_m, config, 0.001, t, sample_time, code, last_event)
+        got = MasterLaw(config).update(state, F_h, F_m, 0.001, t, sample_time, code, last_event)
+        np.testing.assert_allclose(got[0], expected[0], rtol=1e-12, atol=1e-12)
+        assert (got[1], got[2]) == (expected[1], expected[2])
+        codes.add((code, expected[1]))
+    # Each fault detected, and a held fault both cleared and kept.
+    assert {1, 2, 3} <= {new for _, new in codes}
+    assert any(old and not new for old, new in codes) and any(old and old == new for old, new in codes)

@@ -8,19 +8,16 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex, ValueProducer
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.common.validation import all_finite, require_positive
+from teleop_drake.common.validation import require_positive
 from teleop_drake.maths.master import (
     ARMS,
     MasterConfig,
+    MasterLaw,
     coupled_twists,
-    detect_operator_fault,
     handle_positions,
     handle_quaternions,
     handle_twists,
-    handles_at_rest,
     initial_master_state,
-    master_step,
-    update_fault_state,
     validate_master_config,
 )
 
@@ -116,7 +113,7 @@ class HugMaster(LeafSystem):
         self._model_config_cache = self.DeclareCacheEntry(
             description="master config with the device parameters",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make(config).Clone,
+                allocate=AbstractValue.Make((config, MasterLaw(config))).Clone,
                 calc=lambda context, value: value.set_value(self._calc_model_config(context)),
             ),
             prerequisites_of_calc={
@@ -169,35 +166,25 @@ class HugMaster(LeafSystem):
     def model_config(self, context) -> MasterConfig:
         """The MasterConfig with the device parameters in ``context`` (cached while they do not
         change; do not modify it)."""
-        return self._model_config_cache.Eval(context)
+        return self._model_config_cache.Eval(context)[0]
 
-    def _calc_model_config(self, context) -> MasterConfig:
+    def _calc_model_config(self, context) -> tuple[MasterConfig, MasterLaw]:
+        """(the MasterConfig with the context's device parameters, its MasterLaw)."""
         values = context.get_numeric_parameter(int(self.device_parameters_index)).get_value()
-        return dataclasses.replace(
+        config = dataclasses.replace(
             self._config, **dict(zip(DEVICE_PARAMETERS, map(float, values), strict=True))
         )
+        return config, MasterLaw(config)
 
     def _update(self, context, discrete_state):
-        t = context.get_time()
-        config = self.model_config(context)
-        state = self.device_state(context)
-        code, last_event_s = self.fault_state(context)
-        F_h = self.operator_force_input.Eval(context)
-        F_m = self.haptic_force_input.Eval(context)
-        if not all_finite(F_m):
-            F_m = np.where(np.isfinite(F_m), F_m, 0.0)
-        # A force that is not finite is not applied (detect_operator_fault reports it).
-        F_total = F_m + F_h if all_finite(F_h) else F_m
-        state_next = master_step(state, F_total, config, self.time_step_s)
-        sample_time = float(self.operator_sample_time_input.Eval(context)[0])
-        detected = detect_operator_fault(F_h, state, state_next, t, sample_time, config, self.time_step_s)
-        code, last_event_s = update_fault_state(
-            int(code),
-            float(last_event_s),
-            detected,
-            t,
-            config,
-            handles_at_rest(handle_twists(state_next), config),
+        state_next, code, last_event_s = self._model_config_cache.Eval(context)[1].update(
+            self.device_state(context),
+            self.operator_force_input.Eval(context),
+            self.haptic_force_input.Eval(context),
+            self.time_step_s,
+            context.get_time(),
+            float(self.operator_sample_time_input.Eval(context)[0]),
+            *self.fault_state(context),
         )
         discrete_state.get_mutable_vector(self.device_state_index).SetFromVector(state_next)
         discrete_state.get_mutable_vector(self.fault_state_index).SetFromVector([float(code), last_event_s])

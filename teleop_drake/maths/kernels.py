@@ -879,6 +879,63 @@ def haptics_kernel(
     )  # fmt: skip
 
 
+# --- the HUG master ---------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def master_update_kernel(state, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold):
+    """HugMaster's update (master.master_update, the reference): (the next 26-vector of master_step,
+    the fault code, the time of the last fault event).
+
+    device: (translational_mass_kg, rotational_inertia_kg_m2, translational_friction_N_s_per_m,
+    rotational_friction_N_m_s_per_rad); safety: (max_speed_m_s, operator_timeout_s,
+    fault_recovery_s, rearm_max_speed_m_s, rearm_max_angular_speed_rad_s); hold: on_operator_fault
+    is "hold". A non-finite haptic force entry counts as 0, a non-finite operator force as none.
+    """
+    m, inertia, b, b_r = device[0], device[1], device[2], device[3]
+    operator_finite = True
+    for i in range(12):
+        if not math.isfinite(F_h[i]):
+            operator_finite = False
+    F = np.empty(12)
+    for i in range(12):
+        f = F_m[i] if math.isfinite(F_m[i]) else 0.0
+        F[i] = f + F_h[i] if operator_finite else f
+    out = np.empty(26)
+    for k in range(2):
+        i = 13 * k
+        for j in range(3):
+            w_next = (inertia / dt * state[i + 7 + j] + F[6 * k + j]) / (inertia / dt + b_r)
+            v_next = (m / dt * state[i + 10 + j] + F[6 * k + 3 + j]) / (m / dt + b)
+            out[i + 7 + j] = w_next
+            out[i + 10 + j] = v_next
+            out[i + j] = state[i + j] + dt * v_next
+        q = turn_quaternion_kernel(state[i + 3 : i + 7], dt * out[i + 7], dt * out[i + 8], dt * out[i + 9])
+        out[i + 3], out[i + 4], out[i + 5], out[i + 6] = q
+    # detect_operator_fault, then update_fault_state.
+    detected = 0
+    if not operator_finite:
+        detected = 1
+    else:
+        for i in (0, 13):
+            dx, dy, dz = out[i] - state[i], out[i + 1] - state[i + 1], out[i + 2] - state[i + 2]
+            if not math.sqrt(dx * dx + dy * dy + dz * dz) <= safety[0] * dt:
+                detected = 2
+                break
+        if detected == 0 and (not math.isfinite(sample_time) or t - sample_time > safety[1]):
+            detected = 3
+    if detected != 0:
+        return out, detected, t
+    if code != 0 and hold and t - last_event_s >= safety[2]:
+        for i in (7, 20):  # handles_at_rest: angular, then linear, per arm
+            if not math.sqrt(out[i] ** 2 + out[i + 1] ** 2 + out[i + 2] ** 2) <= safety[4]:
+                return out, code, last_event_s
+            if not math.sqrt(out[i + 3] ** 2 + out[i + 4] ** 2 + out[i + 5] ** 2) <= safety[3]:
+                return out, code, last_event_s
+        return out, 0, last_event_s
+    return out, code, last_event_s
+
+
 def warm_up() -> None:
     """Compiles (or loads from the cache) every public kernel with the argument types the blocks
     use, so that a run's first step pays no compile."""
@@ -917,3 +974,6 @@ def warm_up() -> None:
     settings = np.array([1.0, 0.01, 0.5, 1.0, 1.0, 0.02, 0.7, 0.0, 0.0, 15.0, 1.0])  # HAPTIC_SETTINGS
     twists = (zeros(12), zeros(12), settings, True, np.ones(2))
     haptics_kernel(zeros(3), zeros((2, 3)) + 1.0, J, *geometry, zeros(9), False, *twists)
+    state = zeros(26)
+    state[3] = state[16] = 1.0
+    master_update_kernel(state, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True)

@@ -35,6 +35,7 @@ from pydrake.math import RigidTransform
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import all_finite, require_non_negative, require_positive
+from teleop_drake.maths.kernels import master_update_kernel
 from teleop_drake.maths.rotations import turn_quaternion
 
 ARMS = ("right", "left")
@@ -251,3 +252,80 @@ def coupled_twists(twists: np.ndarray, clutch: np.ndarray, fault_code: int) -> n
         if not math.isfinite(c) or c >= 0.5:
             out[6 * k : 6 * k + 6] = 0.0
     return out
+
+
+def master_update(
+    state: np.ndarray,
+    F_h: np.ndarray,
+    F_m: np.ndarray,
+    config: MasterConfig,
+    time_step_s: float,
+    t: float,
+    sample_time: float,
+    code: int,
+    last_event_s: float,
+) -> tuple[np.ndarray, int, float]:
+    """HugMaster's update at time t, the reference (kernels.master_update_kernel is its compiled
+    twin): (the next state of master_step, the fault code, the time of the last fault event).
+
+    F_h: the operator's wrenches (a non-finite one is not applied, and is fault 1); F_m: the
+    haptic force (a non-finite entry counts as 0); sample_time: when the operator source made
+    its current sample; code, last_event_s: the fault state before the step."""
+    F_m = np.asarray(F_m, float)
+    if not all_finite(F_m):
+        F_m = np.where(np.isfinite(F_m), F_m, 0.0)
+    F_total = F_m + F_h if all_finite(F_h) else F_m
+    state_next = master_step(state, F_total, config, time_step_s)
+    detected = detect_operator_fault(F_h, state, state_next, t, sample_time, config, time_step_s)
+    code, last_event_s = update_fault_state(
+        int(code),
+        float(last_event_s),
+        detected,
+        t,
+        config,
+        handles_at_rest(handle_twists(state_next), config),
+    )
+    return state_next, code, last_event_s
+
+
+class MasterLaw:
+    """master_update with the config's numbers as arrays, computed by master_update_kernel (its
+    compiled twin, tested equal to it): HugMaster's per-step path."""
+
+    def __init__(self, config: MasterConfig):
+        self.device = np.array(
+            [
+                config.translational_mass_kg,
+                config.rotational_inertia_kg_m2,
+                config.translational_friction_N_s_per_m,
+                config.rotational_friction_N_m_s_per_rad,
+            ],
+            float,
+        )
+        self.safety = np.array(
+            [
+                config.max_speed_m_s,
+                config.operator_timeout_s,
+                config.fault_recovery_s,
+                config.rearm_max_speed_m_s,
+                config.rearm_max_angular_speed_rad_s,
+            ],
+            float,
+        )
+        self.hold = config.on_operator_fault == "hold"
+
+    def update(self, state, F_h, F_m, time_step_s, t, sample_time, code, last_event_s):
+        """master_update(state, F_h, F_m, config, time_step_s, t, sample_time, code, last_event_s)."""
+        return master_update_kernel(
+            state,
+            F_h,
+            F_m,
+            self.device,
+            time_step_s,
+            t,
+            sample_time,
+            int(code),
+            float(last_event_s),
+            self.safety,
+            self.hold,
+        )
