@@ -421,3 +421,28 @@ def test_master_update_equals_the_reference():
     # Each fault detected, and a held fault both cleared and kept.
     assert {1, 2, 3} <= {new for _, new in codes}
     assert any(old and not new for old, new in codes) and any(old and old == new for old, new in codes)
+
+
+def test_human_arm_force_equals_the_reference():
+    """human_arm_force_kernel is human_arm_force (and so reference_human_arm_force), on random
+    goals, handle poses and twists, with forces and torques both under and over their bounds."""
+    from teleop_drake.maths.human_arm import human_arm_force, reference_human_arm_force
+
+    rng = np.random.default_rng(16)
+    capped = 0
+    for _ in range(300):
+        goal_p, p = rng.normal(scale=0.2, size=6), rng.normal(scale=0.2, size=6)
+        goal_q, q = rng.normal(size=8), rng.normal(size=8)
+        twists = rng.normal(scale=0.3, size=12)
+        gains = np.array(
+            [rng.uniform(50, 500), rng.uniform(1, 30), rng.uniform(1, 10), rng.uniform(0.1, 1), 20.0, 2.0]
+        )
+        expected = human_arm_force(goal_p, goal_q, p, q, twists, gains)
+        np.testing.assert_allclose(
+            reference_human_arm_force(goal_p, goal_q, p, q, twists, gains), expected, atol=1e-9
+        )
+        np.testing.assert_allclose(
+            kernels.human_arm_force_kernel(goal_p, goal_q, p, q, twists, gains), expected, rtol=0, atol=1e-12
+        )
+        capped += np.linalg.norm(expected[3:6]) > 20.0 - 1e-9
+    assert 0 < capped < 300

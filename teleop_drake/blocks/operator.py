@@ -37,11 +37,11 @@ from teleop_drake.maths.human_arm import (
     advance_scripted_goal,
     gamepad_goal_velocities,
     hands_held,
-    human_arm_force,
     validate_human_operator_config,
     validate_meshcat_operator_config,
     validate_scripted_operator_config,
 )
+from teleop_drake.maths.kernels import human_arm_force_kernel
 from teleop_drake.maths.master import ARMS
 
 # ----------------------------------------------------------------------------------------------
@@ -120,7 +120,7 @@ class _CompliantHumanArm(LeafSystem):
 
     def _calc_operator_force(self, context, out):
         out.SetFromVector(
-            human_arm_force(
+            human_arm_force_kernel(
                 self.goal_positions(context),
                 context.get_numeric_parameter(self.goal_quaternions_index).get_value(),
                 self.handle_positions_input.Eval(context),

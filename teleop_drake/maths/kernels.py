@@ -936,6 +936,58 @@ def master_update_kernel(state, F_h, F_m, device, dt, t, sample_time, code, last
     return out, code, last_event_s
 
 
+# --- the operator's arm ------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def human_arm_force_kernel(goal_positions, goal_quaternions, positions, quaternions, twists, gains):
+    """human_arm.human_arm_force: the compliant human arm's force (12,) on both handles, [tau; f]
+    per arm (gains: K, D, K_r, D_r, f_max, tau_max)."""
+    K, D, K_r, D_r, f_max, tau_max = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
+    F = np.empty(12)
+    for k in range(2):
+        # rotations.rotation_error_floats: the vector part of q_goal q^-1 (w >= 0), scaled to its angle.
+        a1, b1, c1, d1 = (
+            goal_quaternions[4 * k],
+            goal_quaternions[4 * k + 1],
+            goal_quaternions[4 * k + 2],
+            goal_quaternions[4 * k + 3],
+        )
+        a2, b2, c2, d2 = (
+            quaternions[4 * k],
+            quaternions[4 * k + 1],
+            quaternions[4 * k + 2],
+            quaternions[4 * k + 3],
+        )
+        n1 = math.sqrt(a1 * a1 + b1 * b1 + c1 * c1 + d1 * d1)
+        n2 = math.sqrt(a2 * a2 + b2 * b2 + c2 * c2 + d2 * d2)
+        a1, b1, c1, d1 = a1 / n1, b1 / n1, c1 / n1, d1 / n1
+        a2, b2, c2, d2 = a2 / n2, -b2 / n2, -c2 / n2, -d2 / n2
+        w = a1 * a2 - b1 * b2 - c1 * c2 - d1 * d2
+        x = a1 * b2 + b1 * a2 + c1 * d2 - d1 * c2
+        y = a1 * c2 - b1 * d2 + c1 * a2 + d1 * b2
+        z = a1 * d2 + b1 * c2 - c1 * b2 + d1 * a2
+        if w < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+        n = math.sqrt(x * x + y * y + z * z)
+        e0 = e1 = e2 = 0.0
+        if n != 0.0:
+            scale = 2.0 * math.atan2(n, w) / n
+            e0, e1, e2 = x * scale, y * scale, z * scale
+        o = 6 * k
+        F[o] = K_r * e0 - D_r * twists[o]
+        F[o + 1] = K_r * e1 - D_r * twists[o + 1]
+        F[o + 2] = K_r * e2 - D_r * twists[o + 2]
+        for j in range(3):
+            F[o + 3 + j] = K * (goal_positions[3 * k + j] - positions[3 * k + j]) - D * twists[o + 3 + j]
+        for start, bound in ((o, tau_max), (o + 3, f_max)):
+            norm = math.sqrt(F[start] ** 2 + F[start + 1] ** 2 + F[start + 2] ** 2)
+            if norm > bound:
+                for j in range(3):
+                    F[start + j] *= bound / norm
+    return F
+
+
 def warm_up() -> None:
     """Compiles (or loads from the cache) every public kernel with the argument types the blocks
     use, so that a run's first step pays no compile."""
@@ -977,3 +1029,5 @@ def warm_up() -> None:
     state = zeros(26)
     state[3] = state[16] = 1.0
     master_update_kernel(state, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True)
+    quaternions = np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0])
+    human_arm_force_kernel(zeros(6), quaternions, zeros(6), quaternions, zeros(12), np.ones(6))
