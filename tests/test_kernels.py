@@ -446,3 +446,46 @@ def test_human_arm_force_equals_the_reference():
         )
         capped += np.linalg.norm(expected[3:6]) > 20.0 - 1e-9
     assert 0 < capped < 300
+
+
+def test_scripted_operator_step_equals_the_reference():
+    """ScriptedOperatorLaw.step (scripted_operator_kernel) gives scripted_operator_step's goals and
+    behaviour state on random runs of 400 steps (hands lagging behind the handles so that they look
+    held, and let go, a cue felt, the task given up and done), and None for non-finite positions."""
+    from teleop_drake.maths.human_arm import HumanOperatorConfig, ScriptedOperatorLaw, scripted_operator_step
+
+    rng = np.random.default_rng(17)
+    seen = np.zeros(3)
+    for run in range(6):
+        config = HumanOperatorConfig(
+            dominant_hand="left" if run % 2 else "right",
+            reach_direction=list(rng.normal(size=3)),
+            done_after_s=0.2,
+            lag_time_constant_s=0.05,
+            start_s=0.05,
+        )
+        law = ScriptedOperatorLaw(config)
+        start = rng.normal(scale=0.3, size=6)
+        goals, b = start.copy(), np.zeros(25)
+        handles, hands = start.copy(), start.copy()
+        for step in range(400):
+            t = 0.001 * step
+            handles = handles + rng.normal(scale=0.002, size=6)
+            # A hand stops following its handle in stretches (held), as a robot hand at its limit.
+            hands = hands + (rng.normal(scale=0.002, size=6) if (step // 50) % 3 else 0.0)
+            force = rng.normal(scale=5.0, size=12)
+            if step % 97 == 0:
+                force[4] = np.nan
+            bad_handles = handles.copy()
+            if step % 53 == 0:
+                bad_handles[2] = np.nan
+            expected = scripted_operator_step(b, goals, bad_handles, hands, force, t, start, config, 0.001)
+            got = law.step(b, goals, bad_handles, hands, force, t, start, 0.001)
+            if expected is None:
+                assert got is None
+                continue
+            np.testing.assert_allclose(got[0], expected[0], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(got[1], expected[1], rtol=0, atol=1e-12)
+            goals, b = expected
+            seen += (b[20] + b[21] > 0, b[0] > 0.5, b[24] > 0.5)
+    assert np.all(seen > 0)

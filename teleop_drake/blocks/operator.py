@@ -24,7 +24,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterI
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.operator_log import OperatorLog, load_operator_log
-from teleop_drake.common.validation import all_finite, require_positive
+from teleop_drake.common.validation import require_positive
 from teleop_drake.maths.human_arm import (
     ARM_GAIN_FIELDS,
     TIME_EPSILON_S,
@@ -32,11 +32,10 @@ from teleop_drake.maths.human_arm import (
     HumanOperatorConfig,
     MeshcatOperatorConfig,
     ScriptedOperatorConfig,
+    ScriptedOperatorLaw,
     active_segment,
-    advance_human_goals,
     advance_scripted_goal,
     gamepad_goal_velocities,
-    hands_held,
     validate_human_operator_config,
     validate_meshcat_operator_config,
     validate_scripted_operator_config,
@@ -273,6 +272,7 @@ class HumanOperator(_CompliantHumanArm):
         # gave up (1), initialised (1), initial handle positions (6), initial hand positions (6),
         # low-passed offsets (6), held flags (2), progress mark (advance, time) (2), done (1).
         self.behaviour_index = self.DeclareDiscreteState(np.zeros(25))
+        self._law = ScriptedOperatorLaw(config)
         self.clutch_output = self.DeclareVectorOutputPort(
             "clutch",
             2,
@@ -291,42 +291,19 @@ class HumanOperator(_CompliantHumanArm):
         return bool(context.get_discrete_state(self.behaviour_index).get_value()[24] > 0.5)
 
     def _update(self, context, discrete_state):
-        config = self._config
-        b = np.array(context.get_discrete_state(self.behaviour_index).get_value())
-        handles = np.asarray(self.handle_positions_input.Eval(context), float)
-        hands = np.asarray(self.end_effector_positions_input.Eval(context), float)[6:12]
-        if not (all_finite(handles) and all_finite(hands)):
-            return  # the state stays as it is
-        if b[1] < 0.5:
-            b[1], b[2:8], b[8:14] = 1.0, handles, hands
-            b[23] = max(config.start_s, context.get_time())  # the progress clock starts with the task
-        goals = np.array(self.goal_positions(context))
-        offset = (handles - b[2:8]) - (hands - b[8:14])
-        b[14:20] += (self._dt / config.lag_time_constant_s) * (offset - b[14:20])
-        held = hands_held(offset - b[14:20], b[20:22] > 0.5, config.held_lag_m)
-        b[20:22] = held
-        if context.get_time() >= config.start_s - TIME_EPSILON_S:
-            d = np.asarray(config.reach_direction, float)
-            k = 3 * ARMS.index(config.dominant_hand)
-            advance = float((hands[k : k + 3] - b[8 + k : 11 + k]) @ d) / float(np.linalg.norm(d))
-            t = context.get_time()
-            if not b[22] <= advance - config.progress_m:  # no new progress (NaN counts as none)
-                if t - b[23] >= config.done_after_s - TIME_EPSILON_S:
-                    b[24] = 1.0
-            else:
-                b[22], b[23] = advance, t
-            goals, gave_up = advance_human_goals(
-                goals,
-                b[0] > 0.5,
-                held,
-                handles,
-                self._initial_goal_positions,
-                np.asarray(self.haptic_force_input.Eval(context), float),
-                config,
-                self._dt,
-                done=b[24] > 0.5,
-            )
-            b[0] = float(gave_up)
+        step = self._law.step(
+            context.get_discrete_state(self.behaviour_index).get_value(),
+            self.goal_positions(context),
+            self.handle_positions_input.Eval(context),
+            self.end_effector_positions_input.Eval(context)[6:12],
+            self.haptic_force_input.Eval(context),
+            context.get_time(),
+            self._initial_goal_positions,
+            self._dt,
+        )
+        if step is None:
+            return  # positions not finite: the state stays as it is
+        goals, b = step
         discrete_state.get_mutable_vector(self.goal_positions_index).SetFromVector(goals)
         discrete_state.get_mutable_vector(self.behaviour_index).SetFromVector(b)
 

@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.common.validation import is_number
+from teleop_drake.common.validation import all_finite, is_number
+from teleop_drake.maths.kernels import scripted_operator_kernel
 from teleop_drake.maths.master import ARMS
 from teleop_drake.maths.rotations import rotation_error_floats, rotation_error_quaternion
 
@@ -407,3 +408,88 @@ def gamepad_goal_velocities(
     left = np.array([-axis(3), -axis(2), button(5) - button(7)])
     clutch = np.array([1.0 if button(0) >= 0.5 else 0.0, 1.0 if button(1) >= 0.5 else 0.0])
     return speed_m_s * np.concatenate([right, left]), clutch
+
+
+def scripted_operator_step(
+    behaviour: np.ndarray,
+    goals: np.ndarray,
+    handles: np.ndarray,
+    hands: np.ndarray,
+    haptic_force: np.ndarray,
+    t: float,
+    start_goals: np.ndarray,
+    config: HumanOperatorConfig,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """ScriptedOperator's update at time t, the reference (kernels.scripted_operator_kernel is its
+    compiled twin): (the goals (6), the behaviour state (25)) after one step, or None when the
+    handle or hand positions are not finite (the human then holds everything as it is).
+
+    behaviour: the 25-vector of ScriptedOperator's state; handles (6) and hands (6): the handles'
+    and the robot hands' positions (m); haptic_force (12): the felt F_m; start_goals (6): the
+    goals at the start."""
+    b = np.array(behaviour, float)
+    if not (all_finite(handles) and all_finite(hands)):
+        return None
+    if b[1] < 0.5:
+        b[1], b[2:8], b[8:14] = 1.0, handles, hands
+        b[23] = max(config.start_s, t)  # the progress clock starts with the task
+    goals = np.array(goals, float)
+    offset = (handles - b[2:8]) - (hands - b[8:14])
+    b[14:20] += (dt / config.lag_time_constant_s) * (offset - b[14:20])
+    held = hands_held(offset - b[14:20], b[20:22] > 0.5, config.held_lag_m)
+    b[20:22] = held
+    if t >= config.start_s - TIME_EPSILON_S:
+        d = np.asarray(config.reach_direction, float)
+        k = 3 * ARMS.index(config.dominant_hand)
+        advance = float((hands[k : k + 3] - b[8 + k : 11 + k]) @ d) / float(np.linalg.norm(d))
+        if not b[22] <= advance - config.progress_m:  # no new progress (NaN counts as none)
+            if t - b[23] >= config.done_after_s - TIME_EPSILON_S:
+                b[24] = 1.0
+        else:
+            b[22], b[23] = advance, t
+        goals, gave_up = advance_human_goals(
+            goals,
+            b[0] > 0.5,
+            held,
+            handles,
+            start_goals,
+            np.asarray(haptic_force, float),
+            config,
+            dt,
+            done=b[24] > 0.5,
+        )
+        b[0] = float(gave_up)
+    return goals, b
+
+
+class ScriptedOperatorLaw:
+    """scripted_operator_step with the config as an array, computed by scripted_operator_kernel
+    (its compiled twin, tested equal to it): ScriptedOperator's per-step path."""
+
+    def __init__(self, config: HumanOperatorConfig):
+        d = np.asarray(config.reach_direction, float)
+        self.settings = np.array(
+            [
+                config.start_s,
+                config.lag_time_constant_s,
+                config.held_lag_m,
+                config.progress_m,
+                config.done_after_s,
+                config.reach_speed_m_s,
+                config.yield_gain_m_per_N_s,
+                config.max_retreat_m,
+                config.max_lead_m,
+                float(ARMS.index(config.dominant_hand)),
+                TIME_EPSILON_S,
+                *d,
+            ],
+            float,
+        )
+
+    def step(self, behaviour, goals, handles, hands, haptic_force, t, start_goals, dt):
+        """scripted_operator_step(behaviour, goals, handles, hands, haptic_force, t, start_goals, config, dt)."""
+        goals, b, ok = scripted_operator_kernel(
+            behaviour, goals, handles, hands, haptic_force, t, start_goals, self.settings, dt
+        )
+        return (goals, b) if ok else None

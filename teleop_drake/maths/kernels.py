@@ -988,6 +988,104 @@ def human_arm_force_kernel(goal_positions, goal_quaternions, positions, quaterni
     return F
 
 
+@njit(cache=True)
+def scripted_operator_kernel(behaviour, goals, handles, hands, haptic_force, t, start_goals, settings, dt):
+    """human_arm.scripted_operator_step: (goals (6), behaviour (25), whether the positions were
+    finite; else the first two are the inputs' copies and mean nothing).
+
+    settings: start_s, lag_time_constant_s, held_lag_m, progress_m, done_after_s, reach_speed_m_s,
+    yield_gain_m_per_N_s, max_retreat_m, max_lead_m, the dominant arm's index, the time epsilon,
+    then the reach direction (3), as ScriptedOperatorLaw packs them."""
+    b = behaviour.copy()
+    out = goals.copy()
+    for i in range(6):
+        if not (math.isfinite(handles[i]) and math.isfinite(hands[i])):
+            return out, b, False
+    start_s, lag_tc, held_lag, progress, done_after = (
+        settings[0],
+        settings[1],
+        settings[2],
+        settings[3],
+        settings[4],
+    )
+    reach_speed, yield_gain, max_retreat, max_lead = settings[5], settings[6], settings[7], settings[8]
+    dominant, eps = int(settings[9]), settings[10]
+    d0, d1, d2 = settings[11], settings[12], settings[13]
+    if b[1] < 0.5:
+        b[1] = 1.0
+        b[2:8] = handles
+        b[8:14] = hands
+        b[23] = max(start_s, t)
+    offset = np.empty(6)
+    for i in range(6):
+        offset[i] = (handles[i] - b[2 + i]) - (hands[i] - b[8 + i])
+        b[14 + i] += (dt / lag_tc) * (offset[i] - b[14 + i])
+    held = np.empty(2, np.bool_)
+    for k in range(2):
+        x, y, z = (
+            offset[3 * k] - b[14 + 3 * k],
+            offset[3 * k + 1] - b[15 + 3 * k],
+            offset[3 * k + 2] - b[16 + 3 * k],
+        )
+        lag = math.sqrt(x * x + y * y + z * z)
+        if not math.isfinite(lag):
+            lag = 0.0
+        held[k] = lag > 0.5 * held_lag if b[20 + k] > 0.5 else lag > held_lag
+    b[20] = 1.0 if held[0] else 0.0
+    b[21] = 1.0 if held[1] else 0.0
+    if t >= start_s - eps:
+        d_norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        k = 3 * dominant
+        advance = (
+            (hands[k] - b[8 + k]) * d0 + (hands[k + 1] - b[9 + k]) * d1 + (hands[k + 2] - b[10 + k]) * d2
+        ) / d_norm
+        if not b[22] <= advance - progress:
+            if t - b[23] >= done_after - eps:
+                b[24] = 1.0
+        else:
+            b[22], b[23] = advance, t
+        # advance_human_goals.
+        u0, u1, u2 = d0 / d_norm, d1 / d_norm, d2 / d_norm
+        gave_up = b[0] > 0.5 or (held[0] and held[1])
+        done = b[24] > 0.5
+        for arm in range(2):
+            o = 3 * arm
+            g0, g1, g2 = out[o], out[o + 1], out[o + 2]
+            if done:
+                pass
+            elif arm == dominant or not gave_up:
+                g0, g1, g2 = (
+                    g0 + dt * reach_speed * u0,
+                    g1 + dt * reach_speed * u1,
+                    g2 + dt * reach_speed * u2,
+                )
+            elif held[dominant] and not held[arm]:
+                f = np.empty(3)
+                for j in range(3):
+                    value = haptic_force[6 * arm + 3 + j]
+                    f[j] = value if math.isfinite(value) else 0.0
+                g0, g1, g2 = (
+                    g0 + dt * yield_gain * f[0],
+                    g1 + dt * yield_gain * f[1],
+                    g2 + dt * yield_gain * f[2],
+                )
+                behind = (
+                    (g0 - start_goals[o]) * u0
+                    + (g1 - start_goals[o + 1]) * u1
+                    + (g2 - start_goals[o + 2]) * u2
+                )
+                behind += max_retreat
+                if behind < 0.0:
+                    g0, g1, g2 = g0 - behind * u0, g1 - behind * u1, g2 - behind * u2
+            e0, e1, e2 = g0 - handles[o], g1 - handles[o + 1], g2 - handles[o + 2]
+            norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if norm > max_lead:
+                e0, e1, e2 = e0 * (max_lead / norm), e1 * (max_lead / norm), e2 * (max_lead / norm)
+            out[o], out[o + 1], out[o + 2] = handles[o] + e0, handles[o + 1] + e1, handles[o + 2] + e2
+        b[0] = 1.0 if gave_up else 0.0
+    return out, b, True
+
+
 def warm_up() -> None:
     """Compiles (or loads from the cache) every public kernel with the argument types the blocks
     use, so that a run's first step pays no compile."""
@@ -1031,3 +1129,7 @@ def warm_up() -> None:
     master_update_kernel(state, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True)
     quaternions = np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0])
     human_arm_force_kernel(zeros(6), quaternions, zeros(6), quaternions, zeros(12), np.ones(6))
+    settings = np.array([0.5, 1.0, 0.02, 0.01, 5.0, 0.03, 0.005, 0.4, 0.07, 0.0, 1e-9, 1.0, 0.0, 0.0])
+    scripted_operator_kernel(
+        zeros(25), zeros(6), zeros(6), zeros(6), zeros(12), 1.0, zeros(6), settings, 0.001
+    )
