@@ -489,3 +489,25 @@ def test_scripted_operator_step_equals_the_reference():
             goals, b = expected
             seen += (b[20] + b[21] > 0, b[0] > 0.5, b[24] > 0.5)
     assert np.all(seen > 0)
+
+
+def test_hand_share_equals_the_reference():
+    """hand_share_kernel is hand_share_limit on random convex polygons and CoM positions inside, near
+    and past the edges (share 1, between, and 0), and reports a polygon with a repeated vertex."""
+    from teleop_drake.maths.compliance import hand_share_limit
+
+    rng = np.random.default_rng(18)
+    shares = []
+    for _ in range(300):
+        angles = np.sort(rng.uniform(0, 2 * np.pi, int(rng.integers(3, 9))))
+        V = np.column_stack([np.cos(angles), np.sin(angles)]) * rng.uniform(0.05, 0.2)
+        p = rng.normal(scale=0.1, size=2)
+        margin = float(rng.choice([0.0, 0.02, 0.05]))
+        expected = hand_share_limit(p, V, margin)
+        share, ok = kernels.hand_share_kernel(p[0], p[1], V, margin)
+        assert ok
+        assert share == pytest.approx(expected, abs=1e-12)
+        shares.append(expected)
+    assert min(shares) == 0.0 and max(shares) == 1.0 and any(0 < s < 1 for s in shares)
+    V = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    assert not kernels.hand_share_kernel(0.1, 0.1, V, 0.02)[1]

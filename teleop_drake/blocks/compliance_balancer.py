@@ -18,7 +18,7 @@ from teleop_drake.maths.compliance import (
     make_wrench_qp,
     validate_balancer_config,
 )
-from teleop_drake.maths.kernels import pose_matrices_kernel, pose_vectors_kernel
+from teleop_drake.maths.kernels import hand_share_kernel, pose_matrices_kernel, pose_vectors_kernel
 from teleop_drake.maths.rotations import pose_to_vector
 from teleop_drake.maths.wrench_distribution import (
     CopRectangle,
@@ -230,7 +230,9 @@ class ComplianceBalancer(LeafSystem):
         for the next state, the limited flags (3)); the command and the held-pose update both
         read it.
         """
-        D = np.stack([port.Eval(context).GetAsMatrix4() for port in self._pose_inputs])
+        D = np.empty((3, 4, 4))
+        for i, port in enumerate(self._pose_inputs):
+            D[i] = port.Eval(context).GetAsMatrix4()
         invalid = _ALL_VALID
         # A sum is finite when every entry is (the exact test only where it is not).
         if not math.isfinite(D.sum()):
@@ -255,7 +257,10 @@ class ComplianceBalancer(LeafSystem):
         if self.support_polygon_input.HasValue(context):
             polygon = self.support_polygon_input.Eval(context)
             if len(polygon) >= 3 and self._config.limits.keep_com_in_polygon:
-                share = hand_share_limit(kin.p_WCm[:2], polygon, self._config.limits.com_margin_m)
+                margin = self._config.limits.com_margin_m
+                share, ok = hand_share_kernel(kin.p_WCm[0], kin.p_WCm[1], polygon, margin)
+                if not ok:
+                    share = hand_share_limit(kin.p_WCm[:2], polygon, margin)
         value.set_value(
             self._law.command(
                 kin,

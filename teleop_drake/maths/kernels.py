@@ -298,6 +298,25 @@ def pose_matrices_kernel(x):
     return out
 
 
+@njit(cache=True)
+def hand_share_kernel(x, y, V, com_margin_m):
+    """compliance.hand_share_limit for the CoM (x, y) and the convex CCW polygon V (N, 2): (the
+    hands' share in [0, 1], whether every edge had a length; else the reference raises)."""
+    if com_margin_m <= 0.0:
+        return 1.0, True
+    n = V.shape[0]
+    distance = np.inf
+    for i in range(n):
+        j = (i + 1) % n
+        dx, dy = V[j, 0] - V[i, 0], V[j, 1] - V[i, 1]
+        length = math.sqrt(dx * dx + dy * dy)
+        if not length > 0.0:
+            return 1.0, False
+        nx, ny = dy / length, -dx / length
+        distance = min(distance, (nx * V[i, 0] + ny * V[i, 1]) - (nx * x + ny * y))
+    return min(max(distance / com_margin_m, 0.0), 1.0), True
+
+
 # --- linear algebra ---------------------------------------------------------------------------------
 # Loops, not numpy's matrix product: numba's np.dot and @ need SciPy's BLAS, which the project does
 # not otherwise depend on; at these sizes (up to 24 x 31) the loops are as fast.
@@ -1133,3 +1152,4 @@ def warm_up() -> None:
     scripted_operator_kernel(
         zeros(25), zeros(6), zeros(6), zeros(6), zeros(12), 1.0, zeros(6), settings, 0.001
     )
+    hand_share_kernel(0.0, 0.0, geometry[0] + 0.0, 0.02)
