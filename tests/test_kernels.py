@@ -354,7 +354,8 @@ def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled)
     not, finite or not), with the damping printed and corrected."""
     import dataclasses
 
-    from teleop_drake.maths.haptics import HapticConfig, HapticsLaw, compute_haptics, polygon_geometry
+    from teleop_drake.maths.haptics import HapticConfig, compute_haptics, polygon_geometry
+    from teleop_drake.maths.haptics_law import HapticsLaw
 
     rng = np.random.default_rng(14)
     alphas = []

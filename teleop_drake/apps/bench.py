@@ -21,6 +21,7 @@ from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOut
 
 from teleop_drake.blocks.stand_in_controller import default_standing_gains, static_standing_torques
 from teleop_drake.builders.plant import add_standing_systems
+from teleop_drake.maths.kernels import warm_up as warm_up_kernels
 from teleop_drake.robot.model import actuated_joint_indices
 
 
@@ -305,6 +306,7 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     }
     full = "full teleoperation loop (experiment3)"
     results: dict[str, float] = {}
+    warm_up_kernels()  # compiled (or loaded from the cache) before any timing
     print(
         f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster): "
         f"the fastest of {max(1, round(duration_s / WINDOW_S))} windows of {WINDOW_S:g} s, the median beside it"

@@ -9,10 +9,10 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 from teleop_drake.maths.haptics import (
     HapticConfig,
     HapticResult,
-    HapticsLaw,
     polygon_geometry,
     validate_haptic_config,
 )
+from teleop_drake.maths.haptics_law import HapticsLaw
 from teleop_drake.robot.kinematics import KinematicsResults
 
 

@@ -41,7 +41,6 @@ import numpy as np
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import all_finite, is_number
-from teleop_drake.maths.kernels import HAPTIC_SETTINGS, haptics_kernel
 from teleop_drake.maths.polygon import polygon_area, polygon_centroid, polygon_edges, simplify_convex_polygon
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
@@ -647,59 +646,3 @@ def compute_haptics(
         hand_velocity_command=command,
         feedback_force=cue_forces(v_tilde, alpha, handle_twists, config),
     )
-
-
-_NO_DESIRED_POSITIONS = np.zeros(9)
-
-
-class HapticsLaw:
-    """compute_haptics with its settings as arrays, computed by haptics_kernel, its compiled twin
-    (teleop_drake.maths.kernels; tested equal to it): the per-step path of HapticFeedback. Where the
-    kinematics carry no feet-then-hands stack, or the feet's Jacobian is singular (the reference
-    then takes least squares), it is compute_haptics itself."""
-
-    def __init__(self, config: HapticConfig):
-        self.config = config
-        self.settings = np.array([float(getattr(config, name)) for name in HAPTIC_SETTINGS])
-        sign = -1.0 if config.damping_sign == "corrected" else 1.0
-        self.damping = sign * np.array(
-            [config.damping_rotational_N_m_s_per_rad, config.damping_translational_N_s_per_m], float
-        )
-
-    def compute(
-        self,
-        kin: KinematicsResults,
-        vertices: np.ndarray,
-        handle_twists: np.ndarray,
-        coupled_handle_twists: np.ndarray,
-        desired_positions_W: np.ndarray | None,
-        geometry: tuple[np.ndarray, np.ndarray, np.ndarray],
-    ) -> HapticResult:
-        """compute_haptics(kin, vertices, handle_twists, coupled_handle_twists, config,
-        desired_positions_W, geometry)."""
-        config = self.config
-        stack = kin.stack
-        if stack is not None and stack.names == FEET + HANDS:
-            use_desired = desired_positions_W is not None and all_finite(desired_positions_W)
-            (H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands, nu_des, v_tilde,
-             command, force, ok) = haptics_kernel(
-                kin.p_WCm,
-                np.ascontiguousarray(kin.pose_stack[3:5, :3, 3]),
-                stack.J_nu,
-                *geometry,
-                desired_positions_W if use_desired else _NO_DESIRED_POSITIONS,
-                use_desired,
-                handle_twists,
-                coupled_handle_twists,
-                self.settings,
-                config.guidance_enabled,
-                self.damping,
-            )  # fmt: skip
-            if ok:
-                return HapticResult(
-                    H_b, float(h_hands.sum()), h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon,
-                    alpha_hands, nu_des, v_tilde, command, force,
-                )  # fmt: skip
-        return compute_haptics(
-            kin, vertices, handle_twists, coupled_handle_twists, config, desired_positions_W, geometry
-        )

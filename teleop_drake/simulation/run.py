@@ -30,6 +30,7 @@ from teleop_drake.builders.balancing import add_balancing_systems
 from teleop_drake.builders.scenario import Scenario, scenario_to_dict, validate_scenario
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.files import prepare_output_dir
+from teleop_drake.maths.kernels import warm_up as warm_up_kernels
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.maths.wrench_distribution import constraint_violation
 from teleop_drake.simulation.view import frame_camera
@@ -387,6 +388,9 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     validate_scenario(scenario)
     output_dir = prepare_output_dir(options.output_dir)
     events = _Events(echo)
+    # The compiled kernels, compiled or loaded from numba's cache now: not in the first steps,
+    # where a compile would stall a run paced at real time.
+    warm_up_kernels()
 
     meshcat = None
     if options.meshcat:

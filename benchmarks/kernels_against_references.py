@@ -1,0 +1,133 @@
+"""What the compiled kernels buy: each per-step function of the loop, its reference (numpy, Drake's
+types, or Python floats) against its compiled twin in teleop_drake.maths.kernels, on the same inputs
+(the robot standing at its keyframe, experiment III's settings), in one run, printed as times and
+ratios (best of 7 repeats of 200 calls each).
+
+    .venv/bin/python benchmarks/kernels_against_references.py
+
+The kernels' equality with their references (1e-9) is tested in tests/test_kernels.py; this only
+times them. It also prints what the first compile costs (numba's on-disk cache cleared for a
+fresh process is not measured here: see the README's "Compiled maths").
+"""
+
+from __future__ import annotations
+
+import time
+import timeit
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+
+def _best_us(function, number: int = 200, repeat: int = 7) -> float:
+    return min(timeit.repeat(function, number=number, repeat=repeat)) / number * 1e6
+
+
+def main() -> None:
+    from teleop_drake.builders.scenario import load_scenario
+    from teleop_drake.builders.teleop import build_teleop_diagram
+    from teleop_drake.maths import kernels
+    from teleop_drake.maths.command_limits import (
+        DesiredPoseLimits,
+        initial_pose_references,
+        limit_desired_poses,
+    )
+    from teleop_drake.maths.compliance import BalancerLaw, reference_balancer_command
+    from teleop_drake.maths.haptics import compute_haptics, polygon_geometry
+    from teleop_drake.maths.haptics_law import HapticsLaw
+    from teleop_drake.maths.master import MasterLaw, master_update
+    from teleop_drake.maths.null_space import com_velocity_command, task_jacobian_and_velocities
+
+    start = time.perf_counter()
+    kernels.warm_up()
+    print(f"warm_up (compile, or load from numba's cache): {time.perf_counter() - start:.2f} s")
+
+    scenario = load_scenario("experiment3")
+    diagram, systems = build_teleop_diagram(scenario)
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.2)
+    root = simulator.get_context()
+    balancer = systems.balancing.balancer
+    context = balancer.GetMyContextFromRoot(root)
+    kin = balancer.robot_kinematics_input.Eval(context)
+    polygon = balancer.support_polygon_input.Eval(context)
+    poses = [port.Eval(context) for port in balancer._pose_inputs]
+    D = np.stack([X.GetAsMatrix4() for X in poses])
+    hands = {"right_hand": poses[1], "left_hand": poses[2]}
+    X_WH = {name: kin.end_effectors[name].X_WE for name in hands}
+    limits = balancer._pose_limits
+    config = scenario.balancer
+    qp = balancer.wrench_qp_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
+    q_posture = context.get_numeric_parameter(balancer._q_posture).value().copy()
+    law = BalancerLaw(config, balancer._limits, balancer._v_idx, balancer._arm_joints)
+    haptic_config = scenario.teleop.haptics
+    twists = np.linspace(-0.05, 0.05, 12)
+    geometry = tuple(np.array(part, float) for part in polygon_geometry(polygon))
+    haptics = HapticsLaw(haptic_config)
+    master_config = scenario.teleop.master
+    master = MasterLaw(master_config)
+    state = np.zeros(26)
+    state[3] = state[16] = 1.0
+    nullspace = scenario.teleop.nullspace
+    J, y = task_jacobian_and_velocities(kin, twists)
+    speeds = np.array(
+        [
+            nullspace.max_com_speed_m_s,
+            nullspace.max_com_angular_speed_rad_s,
+            nullspace.max_com_command_speed_m_s,
+            nullspace.max_com_command_angular_speed_rad_s,
+        ]
+    )
+    nu_des = np.linspace(-0.01, 0.01, 31)
+    X_C0 = initial_pose_references({"com": poses[0], **hands})
+    limits = DesiredPoseLimits(X_C0, config.limits)
+    rows = [
+        (
+            "balancer law (demand, QP, torques)",
+            lambda: reference_balancer_command(
+                kin,
+                poses[0],
+                hands,
+                config,
+                qp,
+                q_posture,
+                balancer._limits,
+                balancer._v_idx,
+                balancer._arm_joints,
+            ),
+            lambda: law.command(kin, D, qp, q_posture),
+        ),
+        (
+            "command limits",
+            lambda: limit_desired_poses(
+                poses[0], hands, kin.X_WC, kin.p_WCm, X_WH, polygon, X_C0, config.limits
+            ),
+            lambda: limits.apply(D, kin.pose_stack, kin.p_WCm, polygon),
+        ),
+        (
+            "haptic feedback",
+            lambda: compute_haptics(kin, polygon, twists, twists, haptic_config, None, geometry),
+            lambda: haptics.compute(kin, polygon, twists, twists, None, geometry),
+        ),
+        (
+            "null-space CoM command",
+            lambda: com_velocity_command(kin, twists, nu_des, nullspace),
+            lambda: kernels.com_velocity_command_kernel(
+                J, y, nu_des, kernels.FIRST_TERM_ADJOINT, 1.0, speeds
+            ),
+        ),
+        (
+            "HUG master step and faults",
+            lambda: master_update(state, twists, twists, master_config, 0.001, 1.0, 1.0, 0, 0.0),
+            lambda: master.update(state, twists, twists, 0.001, 1.0, 1.0, 0, 0.0),
+        ),
+    ]
+    print(f"{'function':38s} {'reference us':>13s} {'kernel us':>10s} {'ratio':>7s}")
+    for name, reference, compiled in rows:
+        a, b = _best_us(reference), _best_us(compiled)
+        print(f"{name:38s} {a:13.1f} {b:10.1f} {a / b:7.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,153 @@
+"""Compiled twins of the per-step maths (numba, nopython mode, compiled once and cached on disk).
+
+Each kernel here computes what a reference function of ``teleop_drake.maths`` computes, on plain
+arrays, so that a block's step is one call instead of dozens of numpy and pydrake calls on 3- to
+6-vectors (each of which costs more than its flops). The reference functions stay the
+definition: every kernel is tested against its reference at 1e-9 on random inputs
+(``tests/test_kernels.py``), and the docstrings name the reference.
+
+Conventions: a pose is a 4 x 4 homogeneous matrix (``RigidTransform.GetAsMatrix4()``), a stack of
+poses an (n, 4, 4) array; a quaternion is (w, x, y, z).
+
+The cache. numba checks a cached kernel against the file that defines it, not against the files
+of the functions it calls, so after an edit of a helper module a kernel elsewhere could load
+stale machine code. The cache therefore lives in a folder named by a digest of every source file
+of this package (``__pycache__/numba-<digest>`` here, or under ``$NUMBA_CACHE_DIR`` when that is
+set): a change anywhere in the package starts a fresh cache. This package sets numba's
+``config.CACHE_DIR`` for the process, before its kernels are defined.
+
+First use compiles (about a second per kernel, some 20 s in all; later processes load them from
+the cache in well under a second); ``warm_up()`` compiles or loads them all at once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+import numpy as np
+
+
+def _cache_dir() -> str:
+    here = Path(__file__).parent
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(here.glob("*.py")))).hexdigest()[:16]
+    base = os.environ.get("NUMBA_CACHE_DIR") or str(here / "__pycache__")
+    return os.path.join(base, f"numba-{digest}")
+
+
+numba.config.CACHE_DIR = _cache_dir()
+
+from teleop_drake.maths.kernels.balancer import (  # noqa: E402
+    balancer_demand_kernel,
+    balancer_torques_kernel,
+    wrench_qp_cost_kernel,
+)
+from teleop_drake.maths.kernels.limits import (  # noqa: E402
+    LIMIT_FIELDS,
+    POLYGON_CENTROID,
+    POLYGON_NONE,
+    POLYGON_PROJECT,
+    hand_share_kernel,
+    limit_desired_poses_kernel,
+)
+from teleop_drake.maths.kernels.linear_algebra import lu_solve_kernel  # noqa: E402
+from teleop_drake.maths.kernels.rotations import (  # noqa: E402
+    pose_matrices_kernel,
+    pose_vectors_kernel,
+    quaternion_matrix_kernel,
+    rotation_error_kernel,
+    turn_quaternion_kernel,
+)
+from teleop_drake.maths.kernels.teleop import (  # noqa: E402
+    FIRST_TERM_ADJOINT,
+    FIRST_TERM_PSEUDO_INVERSE,
+    HAPTIC_SETTINGS,
+    com_velocity_command_kernel,
+    haptics_kernel,
+    human_arm_force_kernel,
+    integrate_desired_poses_kernel,
+    limit_hand_velocity_kernel,
+    master_update_kernel,
+    scripted_operator_kernel,
+)
+
+__all__ = [
+    "FIRST_TERM_ADJOINT",
+    "FIRST_TERM_PSEUDO_INVERSE",
+    "HAPTIC_SETTINGS",
+    "LIMIT_FIELDS",
+    "POLYGON_CENTROID",
+    "POLYGON_NONE",
+    "POLYGON_PROJECT",
+    "balancer_demand_kernel",
+    "balancer_torques_kernel",
+    "com_velocity_command_kernel",
+    "hand_share_kernel",
+    "haptics_kernel",
+    "human_arm_force_kernel",
+    "integrate_desired_poses_kernel",
+    "limit_desired_poses_kernel",
+    "limit_hand_velocity_kernel",
+    "lu_solve_kernel",
+    "master_update_kernel",
+    "pose_matrices_kernel",
+    "pose_vectors_kernel",
+    "quaternion_matrix_kernel",
+    "rotation_error_kernel",
+    "scripted_operator_kernel",
+    "turn_quaternion_kernel",
+    "warm_up",
+    "wrench_qp_cost_kernel",
+]
+
+
+def warm_up() -> None:
+    """Compiles (or loads from the cache) every public kernel with the argument types the blocks
+    use, so that a run's first step pays no compile."""
+    eye = np.eye(4)
+    stack3, stack2, stack5 = np.stack([eye] * 3), np.stack([eye] * 2), np.stack([eye] * 5)
+    bounds = np.ones(len(LIMIT_FIELDS))
+    no_polygon, zeros = np.zeros((0, 2)), np.zeros
+    limit_desired_poses_kernel(stack3, eye, zeros(3), stack2, 0, no_polygon, zeros(2), eye, stack2, bounds)
+    pose_vectors_kernel(stack3)
+    pose_matrices_kernel(np.array([[0.0, 0, 0, 1, 0, 0, 0]]))
+    rotation_error_kernel(eye, eye)
+    quaternion_matrix_kernel(np.array([1.0, 0, 0, 0]), np.eye(4))
+    turn_quaternion_kernel(np.array([1.0, 0, 0, 0]), 0.0, 0.0, 0.0)
+    lu_solve_kernel(np.eye(2), np.ones(2))
+    A = np.hstack([np.eye(6), np.eye(6)])
+    H, g = zeros((13, 13)), zeros(13)
+    wrench_qp_cost_kernel(A, zeros(6), zeros(6), zeros(12), np.ones(12), 1.0, 1.0, 0.01, 1.0, H, g)
+    W, A, b, h = balancer_demand_kernel(
+        stack3, stack5, zeros(3), zeros(18), 1.0, 9.81, np.ones(18), np.ones(18)
+    )
+    J = zeros((24, 31))
+    J[:, 7:] = np.eye(24)
+    joints = (zeros(25), zeros(25), zeros(25), np.arange(25), zeros(25), np.ones(25))
+    balancer_torques_kernel(zeros(12), 1.0, W, stack5, J, 1.0, 1.0, *joints)
+    limit_hand_velocity_kernel(zeros(12), zeros(12), np.ones(4), 0.001)
+    J = zeros((24, 31))
+    J[:, :24] = np.eye(24)
+    com_velocity_command_kernel(J, zeros(24), zeros(31), FIRST_TERM_ADJOINT, 1.0, np.ones(4))
+    x = zeros(37)
+    x[3] = x[10] = x[17] = 1.0
+    polygon = (0, no_polygon, zeros(2), eye, stack2, bounds)
+    integrate_desired_poses_kernel(
+        x, zeros(6), zeros(6), zeros(12), False, True, 0.001, stack5, zeros(3), *polygon
+    )
+    geometry = (np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]]), np.ones(3), np.ones(3))
+    settings = np.array([1.0, 0.01, 0.5, 1.0, 1.0, 0.02, 0.7, 0.0, 0.0, 15.0, 1.0])  # HAPTIC_SETTINGS
+    twists = (zeros(12), zeros(12), settings, True, np.ones(2))
+    haptics_kernel(zeros(3), zeros((2, 3)) + 1.0, J, *geometry, zeros(9), False, *twists)
+    state = zeros(26)
+    state[3] = state[16] = 1.0
+    master_update_kernel(state, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True)
+    quaternions = np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0])
+    human_arm_force_kernel(zeros(6), quaternions, zeros(6), quaternions, zeros(12), np.ones(6))
+    settings = np.array([0.5, 1.0, 0.02, 0.01, 5.0, 0.03, 0.005, 0.4, 0.07, 0.0, 1e-9, 1.0, 0.0, 0.0])
+    scripted_operator_kernel(
+        zeros(25), zeros(6), zeros(6), zeros(6), zeros(12), 1.0, zeros(6), settings, 0.001
+    )
+    hand_share_kernel(0.0, 0.0, geometry[0] + 0.0, 0.02)

@@ -1,0 +1,187 @@
+"""The compliance balancer's law and the foot-wrench QP's cost, compiled."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from teleop_drake.maths.kernels.linear_algebra import (
+    dot,
+    lu_solve_kernel,
+    mat_mul,
+    mat_t_mul,
+    mat_t_vec,
+    mat_vec,
+)
+from teleop_drake.maths.kernels.rotations import rotation_error_kernel
+
+# --- the foot-wrench QP's cost ------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def wrench_qp_cost_kernel(
+    A, b, h, F_def, q_diagonal, roll_weight, pitch_weight, hand_yield_weight, eps, H, g
+):
+    """wrench_distribution.wrench_qp_cost for two feet (A: 6 x 12), written into H (13 x 13) and
+    g (13); returns whether A A^T was invertible (else H and g are not meaningful)."""
+    n = A.shape[1]
+    c, s = A[3, 3] + A[3, 9], A[4, 3] + A[4, 9]
+    norm = math.hypot(c, s)
+    if not norm > 0.0:
+        c, s = 1.0, 0.0
+    else:
+        c, s = c / norm, s / norm
+    W = np.eye(6)
+    W[0, 0] = roll_weight * c * c + pitch_weight * s * s
+    W[1, 1] = roll_weight * s * s + pitch_weight * c * c
+    W[0, 1] = W[1, 0] = (roll_weight - pitch_weight) * c * s
+    WA = mat_mul(W, A)
+    Wh = mat_vec(W, h)
+    hWh = dot(h, Wh)
+    w = hand_yield_weight * hWh + eps
+    AAt_inv_A, ok = lu_solve_kernel(mat_mul(A, A.T.copy()), A)
+    if not ok:
+        return False
+    P = -mat_t_mul(A, AAt_inv_A)
+    for i in range(n):
+        P[i, i] += 1.0
+    PQ = P.copy()
+    for i in range(n):
+        for j in range(n):
+            PQ[i, j] *= q_diagonal[j]
+    PQP = mat_mul(PQ, P)
+    AtWA = mat_t_mul(A, WA)
+    AtWh = mat_t_vec(A, Wh)
+    PQPF = mat_vec(PQP, F_def)
+    WAtb = mat_t_vec(WA, b)
+    for i in range(n):
+        for j in range(n):
+            H[i, j] = 2.0 * (AtWA[i, j] + PQP[i, j])
+        H[i, n] = -2.0 * AtWh[i]
+        H[n, i] = -2.0 * AtWh[i]
+        g[i] = -2.0 * (PQPF[i] + WAtb[i])
+    H[n, n] = 2.0 * (hWh + w)
+    g[n] = -2.0 * (w - dot(Wh, b))
+    return True
+
+
+# --- the compliance balancer's law ---------------------------------------------------------------------
+
+
+@njit(cache=True)
+def balancer_demand_kernel(D, E, p_WCm, V, mass_kg, gravity, stiffness, damping):
+    """The balancer law's wrenches before the QP (compliance.BalancerLaw.command's first part):
+    (W (18): the spring-dampers' wrenches [tau; f] of the CoM frame and the hands, A (6 x 12): the
+    feet's wrench map at the CoM, b (6): b_0 = g_c + F_c, h (6): the hands' reactions at the CoM).
+
+    D: desired CoM frame, right and left hand poses (3, 4, 4); E: the CoM frame, right foot, left
+    foot, right hand, left hand poses now (5, 4, 4); p_WCm (3); V (18): V_WC and the hands' V_WE;
+    stiffness and damping (18): [rotational; translational] gains of the CoM frame and each hand.
+    """
+    W = np.empty(18)
+    for k in range(3):
+        B = E[0 if k == 0 else k + 2]
+        e0, e1, e2 = rotation_error_kernel(D[k], B)
+        i = 6 * k
+        W[i] = stiffness[i] * e0 - damping[i] * V[i]
+        W[i + 1] = stiffness[i + 1] * e1 - damping[i + 1] * V[i + 1]
+        W[i + 2] = stiffness[i + 2] * e2 - damping[i + 2] * V[i + 2]
+        for j in range(3):
+            W[i + 3 + j] = stiffness[i + 3 + j] * (D[k, j, 3] - B[j, 3]) - damping[i + 3 + j] * V[i + 3 + j]
+    c0, c1, c2 = p_WCm[0], p_WCm[1], p_WCm[2]
+    b = np.empty(6)
+    b[:5] = W[:5]
+    b[5] = mass_kg * gravity + W[5]
+    h = np.zeros(6)
+    for side in range(2):
+        M = E[3 + side]
+        k = 6 + 6 * side
+        rx, ry, rz = M[0, 3] - c0, M[1, 3] - c1, M[2, 3] - c2
+        tx, ty, tz, fx, fy, fz = W[k], W[k + 1], W[k + 2], W[k + 3], W[k + 4], W[k + 5]
+        h[0] += tx + (ry * fz - rz * fy)
+        h[1] += ty + (rz * fx - rx * fz)
+        h[2] += tz + (rx * fy - ry * fx)
+        h[3] += fx
+        h[4] += fy
+        h[5] += fz
+    A = np.zeros((6, 12))
+    for foot in range(2):
+        M = E[1 + foot]
+        o = 6 * foot
+        rx, ry, rz = M[0, 3] - c0, M[1, 3] - c1, M[2, 3] - c2
+        for j in range(3):
+            A[0, o + j] = M[0, j]
+            A[1, o + j] = M[1, j]
+            A[2, o + j] = M[2, j]
+            A[0, o + 3 + j] = ry * M[2, j] - rz * M[1, j]
+            A[1, o + 3 + j] = rz * M[0, j] - rx * M[2, j]
+            A[2, o + 3 + j] = rx * M[1, j] - ry * M[0, j]
+            A[3, o + 3 + j] = M[0, j]
+            A[4, o + 3 + j] = M[1, j]
+            A[5, o + 3 + j] = M[2, j]
+    return W, A, b, h
+
+
+@njit(cache=True)
+def balancer_torques_kernel(
+    F_S, scale, W, E, J_nu, kp, kd, q_posture, q_joints, v_joints, joint_index, joint_damping, limits
+):
+    """The balancer law's joint torques after the QP (compliance.BalancerLaw.command's last part):
+    (torques (25, clipped at limits), unclipped, the number at a limit, F_W (12): the foot
+    wrenches in the world, whether the posture's null direction came from the fast solve; when
+    it did not, the torques are not meaningful and the caller takes the reference's QR path).
+
+    F_S (12): the QP's foot wrenches (sole frames); scale: the hands' share s; W (18): as from
+    balancer_demand_kernel; E: the poses (5, 4, 4) as there; J_nu (24 x 31): feet then hands.
+    """
+    F_W = np.empty(12)
+    for foot in range(2):
+        M = E[1 + foot]
+        for part in range(2):
+            j = 6 * foot + 3 * part
+            x, y, z = F_S[j], F_S[j + 1], F_S[j + 2]
+            for r in range(3):
+                F_W[j + r] = M[r, 0] * x + M[r, 1] * y + M[r, 2] * z
+    rows, cols = J_nu.shape
+    tau = np.zeros(cols - 6)
+    u = np.zeros(len(joint_index))
+    if cols - 6 != rows + 1:
+        return u, u, 0, F_W, False
+    x, ok = lu_solve_kernel(np.ascontiguousarray(J_nu[:, 7:]), np.ascontiguousarray(J_nu[:, 6]))
+    if not ok:
+        return u, u, 0, F_W, False
+    x_norm_sq = 0.0
+    for i in range(rows):
+        x_norm_sq += x[i, 0] * x[i, 0]
+    if not math.sqrt(x_norm_sq) < 1e6:
+        return u, u, 0, F_W, False
+    # w = [-F_W; s W_hands; sigma] against [J_nu[:, 6:]; m], m = (-1, x).
+    m_q, m_v = -(q_posture[0] - q_joints[0]), -v_joints[0]
+    for i in range(rows):
+        m_q += (q_posture[i + 1] - q_joints[i + 1]) * x[i, 0]
+        m_v += v_joints[i + 1] * x[i, 0]
+    sigma = (kp * m_q - kd * m_v) / (1.0 + x_norm_sq)
+    for i in range(rows):
+        wi = -F_W[i] if i < 12 else scale * W[i - 6]
+        for j in range(cols - 6):
+            tau[j] += wi * J_nu[i, 6 + j]
+    tau[0] -= sigma
+    for j in range(1, cols - 6):
+        tau[j] += sigma * x[j - 1, 0]
+    clipped = np.empty(len(joint_index))
+    saturated = 0
+    for k in range(len(joint_index)):
+        value = tau[joint_index[k]] - joint_damping[k] * v_joints[joint_index[k]]
+        u[k] = value
+        limit = limits[k]
+        if value >= limit:
+            clipped[k] = limit
+            saturated += 1
+        elif value <= -limit:
+            clipped[k] = -limit
+            saturated += 1
+        else:
+            clipped[k] = value
+    return clipped, u, saturated, F_W, True

@@ -1,0 +1,108 @@
+"""Small dense linear algebra as loops: numba's np.dot and @ need SciPy's BLAS, which the project
+does not otherwise depend on; at these sizes (up to 24 x 31) the loops are as fast."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def mat_mul(A, B):
+    """A B."""
+    n, k = A.shape
+    m = B.shape[1]
+    C = np.zeros((n, m))
+    for i in range(n):
+        for p in range(k):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(m):
+                    C[i, j] += a * B[p, j]
+    return C
+
+
+@njit(cache=True)
+def mat_t_mul(A, B):
+    """A^T B."""
+    k, n = A.shape
+    m = B.shape[1]
+    C = np.zeros((n, m))
+    for p in range(k):
+        for i in range(n):
+            a = A[p, i]
+            if a != 0.0:
+                for j in range(m):
+                    C[i, j] += a * B[p, j]
+    return C
+
+
+@njit(cache=True)
+def mat_vec(A, x):
+    """A x."""
+    n, k = A.shape
+    y = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for p in range(k):
+            s += A[i, p] * x[p]
+        y[i] = s
+    return y
+
+
+@njit(cache=True)
+def mat_t_vec(A, x):
+    """A^T x."""
+    k, n = A.shape
+    y = np.zeros(n)
+    for p in range(k):
+        a = x[p]
+        for i in range(n):
+            y[i] += A[p, i] * a
+    return y
+
+
+@njit(cache=True)
+def dot(x, y):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i] * y[i]
+    return s
+
+
+@njit(cache=True)
+def lu_solve_kernel(A, B):
+    """np.linalg.solve(A, B) for a square A (n x n) and B (n) or (n x m), by LU with partial pivoting
+    (LAPACK's dgesv): (X, whether A was non-singular). A and B are not changed."""
+    n = A.shape[0]
+    LU = A.copy()
+    X = B.copy().reshape(n, -1)
+    for k in range(n):
+        p = k
+        big = abs(LU[k, k])
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > big:
+                big, p = abs(LU[i, k]), i
+        if big == 0.0:
+            return X, False
+        if p != k:
+            for j in range(n):
+                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+            for j in range(X.shape[1]):
+                X[k, j], X[p, j] = X[p, j], X[k, j]
+        inv = 1.0 / LU[k, k]
+        for i in range(k + 1, n):
+            f = LU[i, k] * inv
+            if f != 0.0:
+                LU[i, k] = f
+                for j in range(k + 1, n):
+                    LU[i, j] -= f * LU[k, j]
+                for j in range(X.shape[1]):
+                    X[i, j] -= f * X[k, j]
+    for k in range(n - 1, -1, -1):
+        for j in range(X.shape[1]):
+            s = X[k, j]
+            for i in range(k + 1, n):
+                s -= LU[k, i] * X[i, j]
+            X[k, j] = s / LU[k, k]
+    return X, True

@@ -1,0 +1,539 @@
+"""The teleoperation blocks' steps, compiled: the null-space integrator, the haptic shared control,
+the HUG master and the scripted operator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from teleop_drake.maths.kernels.limits import clamp_norm3, limit_desired_poses_kernel
+from teleop_drake.maths.kernels.linear_algebra import (
+    dot,
+    lu_solve_kernel,
+    mat_mul,
+    mat_t_mul,
+    mat_t_vec,
+    mat_vec,
+)
+from teleop_drake.maths.kernels.rotations import (
+    limit_rotation_kernel,
+    pose_matrices_kernel,
+    pose_vectors_kernel,
+    quaternion_matrix_kernel,
+    turn_quaternion_kernel,
+)
+
+# --- the null-space integrator ---------------------------------------------------------------------
+
+#: first_term modes of com_velocity_command_kernel (NullSpaceConfig.first_term; "mass_weighted"
+#: has no kernel).
+FIRST_TERM_PSEUDO_INVERSE, FIRST_TERM_ADJOINT = 0, 1
+
+
+@njit(cache=True)
+def limit_hand_velocity_kernel(v_h, v_h_last, speeds, dt):
+    """null_space.limit_hand_velocity: (v_h (12) within the speed and per-step acceleration limits,
+    whether a limit acted). speeds: (max angular speed, max angular acceleration, max speed, max
+    acceleration)."""
+    out = np.empty(12)
+    limited = False
+    for k in range(4):
+        o = 3 * k
+        speed, accel = (speeds[0], speeds[1]) if k % 2 == 0 else (speeds[2], speeds[3])
+        x0, x1, x2, fast = clamp_norm3(v_h[o], v_h[o + 1], v_h[o + 2], speed)
+        c0, c1, c2, sudden = clamp_norm3(
+            x0 - v_h_last[o], x1 - v_h_last[o + 1], x2 - v_h_last[o + 2], accel * dt
+        )
+        out[o], out[o + 1], out[o + 2] = v_h_last[o] + c0, v_h_last[o + 1] + c1, v_h_last[o + 2] + c2
+        limited = limited or fast or sudden
+    return out, limited
+
+
+@njit(cache=True, inline="always")
+def _twist_scale(t, max_speed, max_angular_speed):
+    """null_space._twist_scale."""
+    speed = math.sqrt(t[3] * t[3] + t[4] * t[4] + t[5] * t[5])
+    turn = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
+    scale = 1.0
+    if speed > max_speed:
+        scale = max_speed / speed
+    if turn * scale > max_angular_speed:
+        scale = max_angular_speed / turn
+    return scale
+
+
+@njit(cache=True)
+def com_velocity_command_kernel(J, y, nu_des, first_term, gain, speeds):
+    """null_space.com_velocity_command on the stacked task Jacobian J (24 x 31) and its end
+    effectors' twists y (24): (v_c (6), the null-space term's part of it (6), the first term,
+    the null-space term, whether every solve was non-singular).
+
+    first_term: FIRST_TERM_PSEUDO_INVERSE or FIRST_TERM_ADJOINT; gain: k, 0 with the null-space
+    term off; speeds: (max_com_speed, max_com_angular_speed, max_com_command_speed,
+    max_com_command_angular_speed). The null-space term's part is NullSpaceIntegrator's: the
+    projection of the saturated v_c on the sum, times the null-space term.
+    """
+    JJt = mat_mul(J, J.T.copy())
+    first = np.zeros(6)
+    null = np.zeros(6)
+    zero = np.zeros(6)
+    if first_term == FIRST_TERM_ADJOINT:
+        Ad = np.ascontiguousarray(J[:, :6])
+        x, ok = lu_solve_kernel(mat_t_mul(Ad, Ad), mat_t_vec(Ad, y))
+        if not ok:
+            return zero, zero, zero, zero, False
+        first[:] = x[:, 0]
+    else:
+        x, ok = lu_solve_kernel(JJt, y)
+        if not ok:
+            return zero, zero, zero, zero, False
+        first[:] = mat_t_vec(J, x[:, 0])[:6]
+    if gain > 0.0:
+        scaled = gain * nu_des
+        x, ok = lu_solve_kernel(JJt, mat_vec(J, scaled))
+        if not ok:
+            return zero, zero, zero, zero, False
+        nu_null = scaled - mat_t_vec(J, x[:, 0])
+        null[:] = nu_null[:6] * _twist_scale(nu_null[:6], speeds[0], speeds[1])
+    v_c = first + null
+    v_c *= _twist_scale(v_c, speeds[2], speeds[3])
+    total = first + null
+    total_sq = dot(total, total)
+    share = dot(v_c, total) / total_sq if total_sq > 0.0 else 0.0
+    return v_c, share * null, first, null, True
+
+
+@njit(cache=True)
+def integrate_desired_poses_kernel(
+    x, v_c, v_null, v_h, hands_limited, integrate_com_orientation, dt,
+    E, p_WCm, polygon_mode, inner, centroid, M_C0, M_C0H, bounds,
+):  # fmt: skip
+    """NullSpaceIntegrator's update: the next state (37) from the state x (37: the three desired
+    poses as (p, quaternion), the last limited hand command, the limit flags).
+
+    The CoM frame integrates v_c (its turn only with integrate_com_orientation), each hand its
+    part of v_h (rotations.integrate_pose); the poses then take the balancer's limits
+    (limit_desired_poses_kernel, arguments as there), and where the CoM's step was limited the
+    null-space term's turn goes only as far as its step was kept (null_space.blocked_null_space_fraction),
+    within the tilt limit. A limited pose is stored as pose_to_vector of its limited matrix.
+    """
+    out_x = x.copy()
+    w0, w1, w2 = (v_c[0], v_c[1], v_c[2]) if integrate_com_orientation else (0.0, 0.0, 0.0)
+    twists = np.empty((3, 6))
+    twists[0, 0], twists[0, 1], twists[0, 2] = w0, w1, w2
+    twists[0, 3:] = v_c[3:]
+    twists[1] = v_h[:6]
+    twists[2] = v_h[6:]
+    for i in range(3):
+        o = 7 * i
+        for j in range(3):
+            out_x[o + j] = x[o + j] + dt * twists[i, 3 + j]
+        q = turn_quaternion_kernel(x[o + 3 : o + 7], dt * twists[i, 0], dt * twists[i, 1], dt * twists[i, 2])
+        out_x[o + 3], out_x[o + 4], out_x[o + 5], out_x[o + 6] = q
+    D = pose_matrices_kernel(out_x[:21].copy().reshape(3, 7))
+    limited, flags = limit_desired_poses_kernel(
+        D, E[0], p_WCm, E[3:5], polygon_mode, inner, centroid, M_C0, M_C0H, bounds
+    )
+    if flags[0] != 0.0 and integrate_com_orientation:
+        # blocked_null_space_fraction of the CoM's step dt v_null.
+        s0, s1, s2 = dt * v_null[3], dt * v_null[4], dt * v_null[5]
+        length_sq = s0 * s0 + s1 * s1 + s2 * s2
+        kept = 1.0
+        if length_sq > 1e-24:
+            back = (
+                (out_x[0] - limited[0, 0, 3]) * s0
+                + (out_x[1] - limited[0, 1, 3]) * s1
+                + (out_x[2] - limited[0, 2, 3]) * s2
+            ) / length_sq
+            kept = min(max(1.0 - back, 0.0), 1.0)
+        if kept < 1.0:
+            r = 1.0 - kept
+            q = turn_quaternion_kernel(
+                x[3:7], dt * (w0 - r * v_null[0]), dt * (w1 - r * v_null[1]), dt * (w2 - r * v_null[2])
+            )
+            R = np.zeros((4, 4))
+            quaternion_matrix_kernel(np.array(q), R)
+            limit_rotation_kernel(R, M_C0, bounds[2], limited[0])
+    vectors = pose_vectors_kernel(limited)
+    for i in range(3):
+        if flags[i] != 0.0:
+            out_x[7 * i : 7 * i + 7] = vectors[i]
+    out_x[21:33] = v_h
+    out_x[33:36] = flags
+    out_x[36] = 1.0 if hands_limited else 0.0
+    return out_x
+
+
+# --- the haptic shared control ----------------------------------------------------------------------
+
+#: Indices into the ``settings`` array of haptics_kernel (HapticConfig's fields, see there).
+HAPTIC_SETTINGS = (
+    "balance_gain_mu",
+    "potential_clamp_fraction",
+    "hand_potential_start_m",
+    "hand_limit_m",
+    "workspace_gain_rho",
+    "polygon_activation_distance_m",
+    "hand_activation_distance_m",
+    "polygon_limit_distance_m",
+    "master_to_robot_yaw_rad",
+    "max_force_N",
+    "max_torque_N_m",
+)
+
+
+@njit(cache=True, inline="always")
+def _tan2_barrier(s, gain, clamp):
+    """haptics._tan2_barrier_float: (the barrier, its slope)."""
+    s_max = 1.0 - clamp
+    t = math.tan((0.5 * math.pi) * min(max(s, 0.0), s_max))
+    slope = gain * math.pi * t * (1.0 + t * t)
+    return gain * t * t + slope * max(s - s_max, 0.0), slope
+
+
+@njit(cache=True)
+def _balance_terms(x, y, normals, offsets, d_l, mu, clamp, d):
+    """haptics._balance_terms: (H_b, dH_b/dx, dH_b/dy); the edge distances into d."""
+    H, gx, gy = 0.0, 0.0, 0.0
+    for i in range(normals.shape[0]):
+        nx, ny, dl = normals[i, 0], normals[i, 1], d_l[i]
+        di = offsets[i] - (nx * x + ny * y)
+        h, dh_ds = _tan2_barrier(1.0 - di / dl, mu, clamp)
+        H += h
+        gx += dh_ds / dl * nx
+        gy += dh_ds / dl * ny
+        d[i] = di
+    return H, gx, gy
+
+
+@njit(cache=True)
+def _workspace_terms(c, P, d_s, d_th, rho, clamp, h, grad, d):
+    """haptics._workspace_terms for the two hands P (2, 3) and the CoM c, into h (2), grad (2, 3), d (2)."""
+    span = d_th - d_s
+    for k in range(2):
+        rx, ry, rz = P[k, 0] - c[0], P[k, 1] - c[1], P[k, 2] - c[2]
+        di = math.sqrt(rx * rx + ry * ry + rz * rz)
+        hi, dh_ds = _tan2_barrier((di - d_s) / span, rho, clamp)
+        scale = dh_ds / (span * di) if di > 0.0 else 0.0
+        h[k] = hi
+        grad[k, 0], grad[k, 1], grad[k, 2] = scale * rx, scale * ry, scale * rz
+        d[k] = di
+
+
+@njit(cache=True)
+def haptics_kernel(
+    p_WCm, P_WH, J_nu, normals, offsets, d_l, desired_positions, use_desired,
+    handle_twists, coupled_handle_twists, settings, guidance_enabled, damping,
+):  # fmt: skip
+    """haptics.compute_haptics with the kinematics' stack J_nu (24 x 31: feet, then hands): (H_b,
+    h_hands (2), dH_b/dp_xy (2), dH_d/dp_H (2, 3), edge distances (N), hand distances (2), alpha,
+    alpha_polygon, alpha_hands (2), nu_des (31), v_tilde (12), the hands' command (12, robot
+    frame), the feedback force (12, master frame), whether the feet's 12 x 12 solve was
+    non-singular (else the caller takes the reference's least squares)).
+
+    P_WH: the hand points (2, 3); normals, offsets, d_l: polygon_geometry; desired_positions (9)
+    used for the gradients when use_desired; settings: HAPTIC_SETTINGS; damping (2): the handles'
+    rotational and translational damping, signed as cue_forces applies them.
+    """
+    mu, clamp, d_s, d_th, rho = settings[0], settings[1], settings[2], settings[3], settings[4]
+    d_p, d_act, d_lim, yaw, f_max, tau_max = (
+        settings[5],
+        settings[6],
+        settings[7],
+        settings[8],
+        settings[9],
+        settings[10],
+    )
+    edge_d = np.empty(normals.shape[0])
+    H_b, gx, gy = _balance_terms(p_WCm[0], p_WCm[1], normals, offsets, d_l, mu, clamp, edge_d)
+    h_hands, dHd, hand_d = np.empty(2), np.empty((2, 3)), np.empty(2)
+    _workspace_terms(p_WCm, P_WH, d_s, d_th, rho, clamp, h_hands, dHd, hand_d)
+    # Eq. (20): alpha.
+    alpha_polygon = min(max((d_p - edge_d.min()) / (d_p - d_lim), 0.0), 1.0)
+    alpha_hands = np.empty(2)
+    for k in range(2):
+        alpha_hands[k] = min(max((hand_d[k] - d_act) / (d_th - d_act), 0.0), 1.0)
+    alpha = max(alpha_polygon, alpha_hands.max())
+    if use_desired:
+        scratch_d, scratch_h, scratch_hd = np.empty(normals.shape[0]), np.empty(2), np.empty(2)
+        _, gx, gy = _balance_terms(
+            desired_positions[0], desired_positions[1], normals, offsets, d_l, mu, clamp, scratch_d
+        )
+        hands = np.ascontiguousarray(desired_positions[3:]).reshape(2, 3)
+        _workspace_terms(desired_positions[:3], hands, d_s, d_th, rho, clamp, scratch_h, dHd, scratch_hd)
+    # nu_des (eq. 16): minus the gradient through the hands' translational rows.
+    cols = J_nu.shape[1]
+    nu_des = np.zeros(cols)
+    for k in range(2):
+        r = 15 + 6 * k
+        for j in range(cols):
+            nu_des[j] -= dHd[k, 0] * J_nu[r, j] + dHd[k, 1] * J_nu[r + 1, j] + dHd[k, 2] * J_nu[r + 2, j]
+    nu_des[3] -= gx
+    nu_des[4] -= gy
+    for j in range(3):
+        nu_des[3 + j] += dHd[0, j] + dHd[1, j]
+    # v_tilde (eq. 21): the hands' twists in nu_des's part that moves neither foot.
+    J_bal = np.ascontiguousarray(J_nu[:12])
+    lam, ok = lu_solve_kernel(mat_mul(J_bal, J_bal.T.copy()), mat_vec(J_bal, nu_des))
+    n = nu_des - mat_t_vec(J_bal, lam[:, 0])
+    v_tilde = mat_vec(np.ascontiguousarray(J_nu[12:24]), n)
+    # The command (eq. 22), robot frame: R_k v_m, scaled where it opposes v_tilde.
+    c, s = math.cos(yaw), math.sin(yaw)
+    command = np.empty(12)
+    for k in range(4):
+        o = 3 * k
+        x, y = coupled_handle_twists[o], coupled_handle_twists[o + 1]
+        command[o], command[o + 1], command[o + 2] = (
+            c * x - s * y,
+            s * x + c * y,
+            coupled_handle_twists[o + 2],
+        )
+    if guidance_enabled:
+        for k in range(2):
+            o = 6 * k
+            if dot(v_tilde[o : o + 6], command[o : o + 6]) < 0.0:
+                for j in range(6):
+                    command[o + j] *= 1.0 - alpha
+    # The feedback force (eq. 23 corrected): damping, the cue along v_tilde's translation, capped.
+    force = np.empty(12)
+    for k in range(2):
+        o = 6 * k
+        for j in range(3):
+            force[o + j] = damping[0] * handle_twists[o + j]
+            force[o + 3 + j] = damping[1] * handle_twists[o + 3 + j]
+    if guidance_enabled and alpha > 0.0:
+        gain = f_max * alpha
+        cm, sm = math.cos(-yaw), math.sin(-yaw)
+        for o in (3, 9):
+            x, y, z = v_tilde[o], v_tilde[o + 1], v_tilde[o + 2]
+            norm = math.sqrt(x * x + y * y + z * z)
+            if norm > 0.0:
+                x, y, z = x / norm, y / norm, z / norm
+                force[o] += gain * (cm * x - sm * y)
+                force[o + 1] += gain * (sm * x + cm * y)
+                force[o + 2] += gain * z
+    for o in range(0, 12, 3):
+        bound = tau_max if o % 6 == 0 else f_max
+        norm = math.sqrt(force[o] * force[o] + force[o + 1] * force[o + 1] + force[o + 2] * force[o + 2])
+        if norm > bound:
+            scale = bound / norm
+            force[o], force[o + 1], force[o + 2] = (
+                force[o] * scale,
+                force[o + 1] * scale,
+                force[o + 2] * scale,
+            )
+    dHb = np.empty(2)
+    dHb[0], dHb[1] = gx, gy
+    return (
+        H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands,
+        nu_des, v_tilde, command, force, ok,
+    )  # fmt: skip
+
+
+# --- the HUG master ---------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def master_update_kernel(state, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold):
+    """HugMaster's update (master.master_update, the reference): (the next 26-vector of master_step,
+    the fault code, the time of the last fault event).
+
+    device: (translational_mass_kg, rotational_inertia_kg_m2, translational_friction_N_s_per_m,
+    rotational_friction_N_m_s_per_rad); safety: (max_speed_m_s, operator_timeout_s,
+    fault_recovery_s, rearm_max_speed_m_s, rearm_max_angular_speed_rad_s); hold: on_operator_fault
+    is "hold". A non-finite haptic force entry counts as 0, a non-finite operator force as none.
+    """
+    m, inertia, b, b_r = device[0], device[1], device[2], device[3]
+    operator_finite = True
+    for i in range(12):
+        if not math.isfinite(F_h[i]):
+            operator_finite = False
+    F = np.empty(12)
+    for i in range(12):
+        f = F_m[i] if math.isfinite(F_m[i]) else 0.0
+        F[i] = f + F_h[i] if operator_finite else f
+    out = np.empty(26)
+    for k in range(2):
+        i = 13 * k
+        for j in range(3):
+            w_next = (inertia / dt * state[i + 7 + j] + F[6 * k + j]) / (inertia / dt + b_r)
+            v_next = (m / dt * state[i + 10 + j] + F[6 * k + 3 + j]) / (m / dt + b)
+            out[i + 7 + j] = w_next
+            out[i + 10 + j] = v_next
+            out[i + j] = state[i + j] + dt * v_next
+        q = turn_quaternion_kernel(state[i + 3 : i + 7], dt * out[i + 7], dt * out[i + 8], dt * out[i + 9])
+        out[i + 3], out[i + 4], out[i + 5], out[i + 6] = q
+    # detect_operator_fault, then update_fault_state.
+    detected = 0
+    if not operator_finite:
+        detected = 1
+    else:
+        for i in (0, 13):
+            dx, dy, dz = out[i] - state[i], out[i + 1] - state[i + 1], out[i + 2] - state[i + 2]
+            if not math.sqrt(dx * dx + dy * dy + dz * dz) <= safety[0] * dt:
+                detected = 2
+                break
+        if detected == 0 and (not math.isfinite(sample_time) or t - sample_time > safety[1]):
+            detected = 3
+    if detected != 0:
+        return out, detected, t
+    if code != 0 and hold and t - last_event_s >= safety[2]:
+        for i in (7, 20):  # handles_at_rest: angular, then linear, per arm
+            if not math.sqrt(out[i] ** 2 + out[i + 1] ** 2 + out[i + 2] ** 2) <= safety[4]:
+                return out, code, last_event_s
+            if not math.sqrt(out[i + 3] ** 2 + out[i + 4] ** 2 + out[i + 5] ** 2) <= safety[3]:
+                return out, code, last_event_s
+        return out, 0, last_event_s
+    return out, code, last_event_s
+
+
+# --- the operator's arm ------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def human_arm_force_kernel(goal_positions, goal_quaternions, positions, quaternions, twists, gains):
+    """human_arm.human_arm_force: the compliant human arm's force (12,) on both handles, [tau; f]
+    per arm (gains: K, D, K_r, D_r, f_max, tau_max)."""
+    K, D, K_r, D_r, f_max, tau_max = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
+    F = np.empty(12)
+    for k in range(2):
+        # rotations.rotation_error_floats: the vector part of q_goal q^-1 (w >= 0), scaled to its angle.
+        a1, b1, c1, d1 = (
+            goal_quaternions[4 * k],
+            goal_quaternions[4 * k + 1],
+            goal_quaternions[4 * k + 2],
+            goal_quaternions[4 * k + 3],
+        )
+        a2, b2, c2, d2 = (
+            quaternions[4 * k],
+            quaternions[4 * k + 1],
+            quaternions[4 * k + 2],
+            quaternions[4 * k + 3],
+        )
+        n1 = math.sqrt(a1 * a1 + b1 * b1 + c1 * c1 + d1 * d1)
+        n2 = math.sqrt(a2 * a2 + b2 * b2 + c2 * c2 + d2 * d2)
+        a1, b1, c1, d1 = a1 / n1, b1 / n1, c1 / n1, d1 / n1
+        a2, b2, c2, d2 = a2 / n2, -b2 / n2, -c2 / n2, -d2 / n2
+        w = a1 * a2 - b1 * b2 - c1 * c2 - d1 * d2
+        x = a1 * b2 + b1 * a2 + c1 * d2 - d1 * c2
+        y = a1 * c2 - b1 * d2 + c1 * a2 + d1 * b2
+        z = a1 * d2 + b1 * c2 - c1 * b2 + d1 * a2
+        if w < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+        n = math.sqrt(x * x + y * y + z * z)
+        e0 = e1 = e2 = 0.0
+        if n != 0.0:
+            scale = 2.0 * math.atan2(n, w) / n
+            e0, e1, e2 = x * scale, y * scale, z * scale
+        o = 6 * k
+        F[o] = K_r * e0 - D_r * twists[o]
+        F[o + 1] = K_r * e1 - D_r * twists[o + 1]
+        F[o + 2] = K_r * e2 - D_r * twists[o + 2]
+        for j in range(3):
+            F[o + 3 + j] = K * (goal_positions[3 * k + j] - positions[3 * k + j]) - D * twists[o + 3 + j]
+        for start, bound in ((o, tau_max), (o + 3, f_max)):
+            norm = math.sqrt(F[start] ** 2 + F[start + 1] ** 2 + F[start + 2] ** 2)
+            if norm > bound:
+                for j in range(3):
+                    F[start + j] *= bound / norm
+    return F
+
+
+@njit(cache=True)
+def scripted_operator_kernel(behaviour, goals, handles, hands, haptic_force, t, start_goals, settings, dt):
+    """human_arm.scripted_operator_step: (goals (6), behaviour (25), whether the positions were
+    finite; else the first two are the inputs' copies and mean nothing).
+
+    settings: start_s, lag_time_constant_s, held_lag_m, progress_m, done_after_s, reach_speed_m_s,
+    yield_gain_m_per_N_s, max_retreat_m, max_lead_m, the dominant arm's index, the time epsilon,
+    then the reach direction (3), as ScriptedOperatorLaw packs them."""
+    b = behaviour.copy()
+    out = goals.copy()
+    for i in range(6):
+        if not (math.isfinite(handles[i]) and math.isfinite(hands[i])):
+            return out, b, False
+    start_s, lag_tc, held_lag, progress, done_after = (
+        settings[0],
+        settings[1],
+        settings[2],
+        settings[3],
+        settings[4],
+    )
+    reach_speed, yield_gain, max_retreat, max_lead = settings[5], settings[6], settings[7], settings[8]
+    dominant, eps = int(settings[9]), settings[10]
+    d0, d1, d2 = settings[11], settings[12], settings[13]
+    if b[1] < 0.5:
+        b[1] = 1.0
+        b[2:8] = handles
+        b[8:14] = hands
+        b[23] = max(start_s, t)
+    offset = np.empty(6)
+    for i in range(6):
+        offset[i] = (handles[i] - b[2 + i]) - (hands[i] - b[8 + i])
+        b[14 + i] += (dt / lag_tc) * (offset[i] - b[14 + i])
+    held = np.empty(2, np.bool_)
+    for k in range(2):
+        x, y, z = (
+            offset[3 * k] - b[14 + 3 * k],
+            offset[3 * k + 1] - b[15 + 3 * k],
+            offset[3 * k + 2] - b[16 + 3 * k],
+        )
+        lag = math.sqrt(x * x + y * y + z * z)
+        if not math.isfinite(lag):
+            lag = 0.0
+        held[k] = lag > 0.5 * held_lag if b[20 + k] > 0.5 else lag > held_lag
+    b[20] = 1.0 if held[0] else 0.0
+    b[21] = 1.0 if held[1] else 0.0
+    if t >= start_s - eps:
+        d_norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        k = 3 * dominant
+        advance = (
+            (hands[k] - b[8 + k]) * d0 + (hands[k + 1] - b[9 + k]) * d1 + (hands[k + 2] - b[10 + k]) * d2
+        ) / d_norm
+        if not b[22] <= advance - progress:
+            if t - b[23] >= done_after - eps:
+                b[24] = 1.0
+        else:
+            b[22], b[23] = advance, t
+        # advance_human_goals.
+        u0, u1, u2 = d0 / d_norm, d1 / d_norm, d2 / d_norm
+        gave_up = b[0] > 0.5 or (held[0] and held[1])
+        done = b[24] > 0.5
+        for arm in range(2):
+            o = 3 * arm
+            g0, g1, g2 = out[o], out[o + 1], out[o + 2]
+            if done:
+                pass
+            elif arm == dominant or not gave_up:
+                g0, g1, g2 = (
+                    g0 + dt * reach_speed * u0,
+                    g1 + dt * reach_speed * u1,
+                    g2 + dt * reach_speed * u2,
+                )
+            elif held[dominant] and not held[arm]:
+                f = np.empty(3)
+                for j in range(3):
+                    value = haptic_force[6 * arm + 3 + j]
+                    f[j] = value if math.isfinite(value) else 0.0
+                g0, g1, g2 = (
+                    g0 + dt * yield_gain * f[0],
+                    g1 + dt * yield_gain * f[1],
+                    g2 + dt * yield_gain * f[2],
+                )
+                behind = (
+                    (g0 - start_goals[o]) * u0
+                    + (g1 - start_goals[o + 1]) * u1
+                    + (g2 - start_goals[o + 2]) * u2
+                )
+                behind += max_retreat
+                if behind < 0.0:
+                    g0, g1, g2 = g0 - behind * u0, g1 - behind * u1, g2 - behind * u2
+            e0, e1, e2 = g0 - handles[o], g1 - handles[o + 1], g2 - handles[o + 2]
+            norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if norm > max_lead:
+                e0, e1, e2 = e0 * (max_lead / norm), e1 * (max_lead / norm), e2 * (max_lead / norm)
+            out[o], out[o + 1], out[o + 2] = handles[o] + e0, handles[o + 1] + e1, handles[o + 2] + e2
+        b[0] = 1.0 if gave_up else 0.0
+    return out, b, True
