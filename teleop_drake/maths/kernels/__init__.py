@@ -56,6 +56,7 @@ from teleop_drake.maths.kernels.linear_algebra import lu_solve_kernel  # noqa: E
 from teleop_drake.maths.kernels.rotations import (  # noqa: E402
     pose_matrices_kernel,
     pose_vectors_kernel,
+    quaternion_error_kernel,
     quaternion_matrix_kernel,
     rotation_error_kernel,
     turn_quaternion_kernel,
@@ -94,6 +95,7 @@ __all__ = [
     "master_update_kernel",
     "pose_matrices_kernel",
     "pose_vectors_kernel",
+    "quaternion_error_kernel",
     "quaternion_matrix_kernel",
     "rotation_error_kernel",
     "scripted_operator_kernel",
@@ -115,6 +117,7 @@ def warm_up() -> None:
     pose_matrices_kernel(np.array([[0.0, 0, 0, 1, 0, 0, 0]]))
     rotation_error_kernel(eye, eye)
     quaternion_matrix_kernel(np.array([1.0, 0, 0, 0]), np.eye(4))
+    quaternion_error_kernel(np.array([1.0, 0, 0, 0]), np.array([1.0, 0, 0, 0]))
     turn_quaternion_kernel(np.array([1.0, 0, 0, 0]), 0.0, 0.0, 0.0)
     lu_solve_kernel(np.eye(2), np.ones(2))
     A = np.hstack([np.eye(6), np.eye(6)])

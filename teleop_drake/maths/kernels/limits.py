@@ -66,6 +66,18 @@ def _project_into_polygon(x, y, V):
     return bx, by, True
 
 
+@njit(cache=True, inline="always")
+def _finish_pose(out, D, acted, px, py, pz):
+    """out (its rotation already written) completed with the position (px, py, pz) where a limit
+    acted, else D itself, bit for bit; returns whether a limit acted."""
+    if not acted:
+        out[:, :] = D
+        return False
+    out[0, 3], out[1, 3], out[2, 3] = px, py, pz
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
+    return True
+
+
 @njit(cache=True)
 def _limit_com(D, p_WCm, polygon_mode, inner, centroid, M_C0, bounds, out):
     """command_limits.limit_com_pose into out (4 x 4); returns whether a limit acted."""
@@ -83,12 +95,7 @@ def _limit_com(D, p_WCm, polygon_mode, inner, centroid, M_C0, bounds, out):
         pz = z
         limited = True
     turned = limit_rotation_kernel(D, M_C0, bounds[2], out)
-    if not limited and not turned:
-        out[:, :] = D
-        return False
-    out[0, 3], out[1, 3], out[2, 3] = px, py, pz
-    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
-    return True
+    return _finish_pose(out, D, limited or turned, px, py, pz)
 
 
 @njit(cache=True)
@@ -105,12 +112,7 @@ def _limit_hand(D, M_H, p_WCm, M_H0, bounds, out):
     far = np.empty((4, 4))
     turned_far = limit_rotation_kernel(D, M_H0, bounds[7], far)
     turned = limit_rotation_kernel(far, M_H, bounds[4], out)
-    if not (outside or beyond or leashed or turned_far or turned):
-        out[:, :] = D
-        return False
-    out[0, 3], out[1, 3], out[2, 3] = px, py, pz
-    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
-    return True
+    return _finish_pose(out, D, outside or beyond or leashed or turned_far or turned, px, py, pz)
 
 
 @njit(cache=True)

@@ -161,3 +161,25 @@ def pose_matrices_kernel(x):
         quaternion_matrix_kernel(x[i, 3:7], out[i])
         out[i, 0, 3], out[i, 1, 3], out[i, 2, 3], out[i, 3, 3] = x[i, 0], x[i, 1], x[i, 2], 1.0
     return out
+
+
+@njit(cache=True)
+def quaternion_error_kernel(q_goal, q):
+    """rotations.rotation_error_floats: the rotation vector (rad) that turns the orientation q into
+    q_goal (both w, x, y, z, any length but zero): the vector part of q_goal q^-1, taken with
+    w >= 0, scaled to its angle 2 atan2(|v|, w)."""
+    n1 = math.sqrt(q_goal[0] ** 2 + q_goal[1] ** 2 + q_goal[2] ** 2 + q_goal[3] ** 2)
+    n2 = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    a1, b1, c1, d1 = q_goal[0] / n1, q_goal[1] / n1, q_goal[2] / n1, q_goal[3] / n1
+    a2, b2, c2, d2 = q[0] / n2, -q[1] / n2, -q[2] / n2, -q[3] / n2  # the inverse of a unit quaternion
+    w = a1 * a2 - b1 * b2 - c1 * c2 - d1 * d2
+    x = a1 * b2 + b1 * a2 + c1 * d2 - d1 * c2
+    y = a1 * c2 - b1 * d2 + c1 * a2 + d1 * b2
+    z = a1 * d2 + b1 * c2 - c1 * b2 + d1 * a2
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    if n == 0.0:
+        return 0.0, 0.0, 0.0
+    scale = 2.0 * math.atan2(n, w) / n
+    return x * scale, y * scale, z * scale

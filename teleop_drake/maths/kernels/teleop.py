@@ -21,6 +21,7 @@ from teleop_drake.maths.kernels.rotations import (
     limit_rotation_kernel,
     pose_matrices_kernel,
     pose_vectors_kernel,
+    quaternion_error_kernel,
     quaternion_matrix_kernel,
     turn_quaternion_kernel,
 )
@@ -399,34 +400,9 @@ def human_arm_force_kernel(goal_positions, goal_quaternions, positions, quaterni
     K, D, K_r, D_r, f_max, tau_max = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
     F = np.empty(12)
     for k in range(2):
-        # rotations.rotation_error_floats: the vector part of q_goal q^-1 (w >= 0), scaled to its angle.
-        a1, b1, c1, d1 = (
-            goal_quaternions[4 * k],
-            goal_quaternions[4 * k + 1],
-            goal_quaternions[4 * k + 2],
-            goal_quaternions[4 * k + 3],
+        e0, e1, e2 = quaternion_error_kernel(
+            goal_quaternions[4 * k : 4 * k + 4], quaternions[4 * k : 4 * k + 4]
         )
-        a2, b2, c2, d2 = (
-            quaternions[4 * k],
-            quaternions[4 * k + 1],
-            quaternions[4 * k + 2],
-            quaternions[4 * k + 3],
-        )
-        n1 = math.sqrt(a1 * a1 + b1 * b1 + c1 * c1 + d1 * d1)
-        n2 = math.sqrt(a2 * a2 + b2 * b2 + c2 * c2 + d2 * d2)
-        a1, b1, c1, d1 = a1 / n1, b1 / n1, c1 / n1, d1 / n1
-        a2, b2, c2, d2 = a2 / n2, -b2 / n2, -c2 / n2, -d2 / n2
-        w = a1 * a2 - b1 * b2 - c1 * c2 - d1 * d2
-        x = a1 * b2 + b1 * a2 + c1 * d2 - d1 * c2
-        y = a1 * c2 - b1 * d2 + c1 * a2 + d1 * b2
-        z = a1 * d2 + b1 * c2 - c1 * b2 + d1 * a2
-        if w < 0.0:
-            w, x, y, z = -w, -x, -y, -z
-        n = math.sqrt(x * x + y * y + z * z)
-        e0 = e1 = e2 = 0.0
-        if n != 0.0:
-            scale = 2.0 * math.atan2(n, w) / n
-            e0, e1, e2 = x * scale, y * scale, z * scale
         o = 6 * k
         F[o] = K_r * e0 - D_r * twists[o]
         F[o + 1] = K_r * e1 - D_r * twists[o + 1]
