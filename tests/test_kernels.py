@@ -512,3 +512,25 @@ def test_hand_share_equals_the_reference():
     assert min(shares) == 0.0 and max(shares) == 1.0 and any(0 < s < 1 for s in shares)
     V = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     assert not kernels.hand_share_kernel(0.1, 0.1, V, 0.02)[1]
+
+
+def test_kernels_give_nan_not_exceptions_on_degenerate_input():
+    """A zero quaternion, a NaN state or a polygon with a repeated vertex gives NaN or a finite
+    answer, never a ZeroDivisionError (an exception inside a Drake callback would end a run without
+    its log): the kernels divide as numpy does."""
+    q = kernels.turn_quaternion_kernel(np.zeros(4), 0.1, 0.0, 0.0)
+    assert np.all(np.isnan(q))
+    state = np.full(26, np.nan)
+    next_state, code, _ = kernels.master_update_kernel(
+        state, np.zeros(12), np.zeros(12), np.ones(4), 0.001, 1.0, 1.0, 0, 0.0, np.ones(5), True
+    )
+    assert np.all(np.isnan(next_state)) and code == 2  # the pose check fails on NaN: a pose jump
+    eye = np.eye(4)
+    D = np.stack([eye] * 3)
+    D[0, :3, 3] = (1.0, 1.0, 0.0)  # far outside the polygon
+    inner = np.array([[0.0, 0.0], [0.0, 0.0], [0.1, 0.0], [0.0, 0.1]])
+    out, flags = kernels.limit_desired_poses_kernel(
+        D, eye, np.zeros(3), np.stack([eye] * 2), kernels.POLYGON_PROJECT, inner, np.zeros(2), eye,
+        np.stack([eye] * 2), np.full(len(kernels.LIMIT_FIELDS), 10.0),
+    )  # fmt: skip
+    assert flags[0] == 1.0 and np.all(np.isfinite(out[0]))

@@ -6,6 +6,11 @@ arrays, so that a block's step is one call instead of dozens of numpy and pydrak
 definition: every kernel is tested against its reference at 1e-9 on random inputs
 (``tests/test_kernels.py``), and the docstrings name the reference.
 
+Errors: every kernel is compiled with numba's ``error_model="numpy"``: a division by zero gives
+inf or NaN as numpy does, never an exception (an exception raised inside one of Drake's callbacks
+would end a run past its ``RuntimeError`` handling, without its log); a non-finite result then
+meets the blocks' and the run's finiteness checks.
+
 Conventions: a pose is a 4 x 4 homogeneous matrix (``RigidTransform.GetAsMatrix4()``), a stack of
 poses an (n, 4, 4) array; a quaternion is (w, x, y, z).
 

@@ -20,7 +20,7 @@ from teleop_drake.maths.kernels.rotations import rotation_error_kernel
 # --- the foot-wrench QP's cost ------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wrench_qp_cost_kernel(
     A, b, h, F_def, q_diagonal, roll_weight, pitch_weight, hand_yield_weight, eps, H, g
 ):
@@ -70,7 +70,7 @@ def wrench_qp_cost_kernel(
 # --- the compliance balancer's law ---------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def balancer_demand_kernel(D, E, p_WCm, V, mass_kg, gravity, stiffness, damping):
     """The balancer law's wrenches before the QP (compliance.BalancerLaw.command's first part):
     (W (18): the spring-dampers' wrenches [tau; f] of the CoM frame and the hands, A (6 x 12): the
@@ -124,7 +124,7 @@ def balancer_demand_kernel(D, E, p_WCm, V, mass_kg, gravity, stiffness, damping)
     return W, A, b, h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def balancer_torques_kernel(
     F_S, scale, W, E, J_nu, kp, kd, q_posture, q_joints, v_joints, joint_index, joint_damping, limits
 ):

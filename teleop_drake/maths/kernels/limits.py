@@ -30,7 +30,7 @@ POLYGON_NONE, POLYGON_PROJECT, POLYGON_CENTROID = 0, 1, 2
 # --- command limits --------------------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def clamp_norm3(x0, x1, x2, limit):
     """command_limits.clamp_norm on a 3-vector: (x0, x1, x2, whether it was scaled)."""
     norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
@@ -40,7 +40,7 @@ def clamp_norm3(x0, x1, x2, limit):
     return x0 * s, x1 * s, x2 * s, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _project_into_polygon(x, y, V):
     """command_limits.project_into_polygon: (x', y', whether (x, y) was outside V (k, 2), CCW)."""
     k = V.shape[0]
@@ -57,6 +57,8 @@ def _project_into_polygon(x, y, V):
     for i in range(k):
         j = (i + 1) % k
         dx, dy = V[j, 0] - V[i, 0], V[j, 1] - V[i, 1]
+        if dx == 0.0 and dy == 0.0:
+            continue  # a repeated vertex (the reference's candidate there is NaN)
         t = ((x - V[i, 0]) * dx + (y - V[i, 1]) * dy) / (dx * dx + dy * dy)
         t = min(max(t, 0.0), 1.0)
         cx, cy = V[i, 0] + t * dx, V[i, 1] + t * dy
@@ -66,7 +68,7 @@ def _project_into_polygon(x, y, V):
     return bx, by, True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _finish_pose(out, D, acted, px, py, pz):
     """out (its rotation already written) completed with the position (px, py, pz) where a limit
     acted, else D itself, bit for bit; returns whether a limit acted."""
@@ -78,7 +80,7 @@ def _finish_pose(out, D, acted, px, py, pz):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _limit_com(D, p_WCm, polygon_mode, inner, centroid, M_C0, bounds, out):
     """command_limits.limit_com_pose into out (4 x 4); returns whether a limit acted."""
     e0, e1, e2, limited = clamp_norm3(D[0, 3] - p_WCm[0], D[1, 3] - p_WCm[1], D[2, 3] - p_WCm[2], bounds[0])
@@ -98,7 +100,7 @@ def _limit_com(D, p_WCm, polygon_mode, inner, centroid, M_C0, bounds, out):
     return _finish_pose(out, D, limited or turned, px, py, pz)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _limit_hand(D, M_H, p_WCm, M_H0, bounds, out):
     """command_limits.limit_hand_pose into out (4 x 4); returns whether a limit acted."""
     o0, o1, o2, outside = clamp_norm3(
@@ -115,7 +117,7 @@ def _limit_hand(D, M_H, p_WCm, M_H0, bounds, out):
     return _finish_pose(out, D, outside or beyond or leashed or turned_far or turned, px, py, pz)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def limit_desired_poses_kernel(D, M_WC, p_WCm, M_WH, polygon_mode, inner, centroid, M_C0, M_C0H, bounds):
     """command_limits.limit_desired_poses on matrices: (the limited poses (3, 4, 4), the flags (3)).
 
@@ -134,7 +136,7 @@ def limit_desired_poses_kernel(D, M_WC, p_WCm, M_WH, polygon_mode, inner, centro
     return out, flags
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hand_share_kernel(x, y, V, com_margin_m):
     """compliance.hand_share_limit for the CoM (x, y) and the convex CCW polygon V (N, 2): (the
     hands' share in [0, 1], whether every edge had a length; else the reference raises)."""

@@ -7,7 +7,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mat_mul(A, B):
     """A B."""
     n, k = A.shape
@@ -22,7 +22,7 @@ def mat_mul(A, B):
     return C
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mat_t_mul(A, B):
     """A^T B."""
     k, n = A.shape
@@ -37,7 +37,7 @@ def mat_t_mul(A, B):
     return C
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mat_vec(A, x):
     """A x."""
     n, k = A.shape
@@ -50,7 +50,7 @@ def mat_vec(A, x):
     return y
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mat_t_vec(A, x):
     """A^T x."""
     k, n = A.shape
@@ -62,7 +62,7 @@ def mat_t_vec(A, x):
     return y
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def dot(x, y):
     s = 0.0
     for i in range(x.shape[0]):
@@ -70,7 +70,7 @@ def dot(x, y):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lu_solve_kernel(A, B):
     """np.linalg.solve(A, B) for a square A (n x n) and B (n) or (n x m), by LU with partial pivoting
     (LAPACK's dgesv): (X, whether A was non-singular). A and B are not changed."""

@@ -13,7 +13,7 @@ ROUND_OFF = 1e-9  # command_limits.ROUND_OFF
 # --- rotations -----------------------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _quaternion_of_matrix(M):
     """Drake's RotationMatrix.ToQuaternion of the top-left 3 x 3 of M: (w, x, y, z), unit, w >= 0."""
     m00, m01, m02 = M[0, 0], M[0, 1], M[0, 2]
@@ -32,7 +32,7 @@ def _quaternion_of_matrix(M):
     return w * scale, x * scale, y * scale, z * scale
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _relative_matrix(D, B):
     """R_WD R_WB^T of the top-left 3 x 3 blocks, as a new 3 x 3."""
     R = np.empty((3, 3))
@@ -42,7 +42,7 @@ def _relative_matrix(D, B):
     return R
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _angle_axis_of_matrix(R):
     """Drake's RotationMatrix.ToAngleAxis: (angle in [0, pi], unit axis x, y, z); axis (1, 0, 0) at 0."""
     w, x, y, z = _quaternion_of_matrix(R)
@@ -52,7 +52,7 @@ def _angle_axis_of_matrix(R):
     return 2.0 * math.atan2(n, abs(w)), x / n, y / n, z / n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotation_error_kernel(D, B):
     """compliance.rotation_error_W(R_WD, R_WB), on the top-left 3 x 3 blocks of D and B: the
     rotation vector log(R_WD R_WB^T) (rad, world)."""
@@ -60,7 +60,7 @@ def rotation_error_kernel(D, B):
     return angle * x, angle * y, angle * z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _axis_angle_matrix(angle, x, y, z):
     """Eigen's AngleAxis.toRotationMatrix (a unit axis)."""
     R = np.empty((3, 3))
@@ -82,7 +82,7 @@ def _axis_angle_matrix(angle, x, y, z):
     return R
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def limit_rotation_kernel(D, B, max_angle_rad, out):
     """command_limits.limit_rotation: writes into out[:3, :3] R_WD turned back toward R_WB to
     at most max_angle_rad from it (or R_WD unchanged); returns whether it was turned."""
@@ -99,7 +99,7 @@ def limit_rotation_kernel(D, B, max_angle_rad, out):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quaternion_matrix_kernel(q, out):
     """Drake's RotationMatrix(Quaternion(q / |q|)) into out[:3, :3] (q: w, x, y, z, any length
     but zero)."""
@@ -120,7 +120,7 @@ def quaternion_matrix_kernel(q, out):
     out[2, 2] = 1.0 - sxx - syy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def turn_quaternion_kernel(q, r0, r1, r2):
     """rotations.turn_quaternion(q, r): exp([r]x) R(q) as a unit quaternion (w, x, y, z), q
     normalised first; not canonicalised (as the reference)."""
@@ -140,7 +140,7 @@ def turn_quaternion_kernel(q, r0, r1, r2):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pose_vectors_kernel(M):
     """rotations.pose_to_vector of each pose of M (n, 4, 4): (n, 7), position and quaternion
     (w, x, y, z, w >= 0)."""
@@ -152,7 +152,7 @@ def pose_vectors_kernel(M):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pose_matrices_kernel(x):
     """rotations.vector_to_pose of each 7-vector of x (n, 7) as (n, 4, 4) (quaternions normalised)."""
     n = x.shape[0]
@@ -163,7 +163,7 @@ def pose_matrices_kernel(x):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quaternion_error_kernel(q_goal, q):
     """rotations.rotation_error_floats: the rotation vector (rad) that turns the orientation q into
     q_goal (both w, x, y, z, any length but zero): the vector part of q_goal q^-1, taken with

@@ -33,7 +33,7 @@ from teleop_drake.maths.kernels.rotations import (
 FIRST_TERM_PSEUDO_INVERSE, FIRST_TERM_ADJOINT = 0, 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def limit_hand_velocity_kernel(v_h, v_h_last, speeds, dt):
     """null_space.limit_hand_velocity: (v_h (12) within the speed and per-step acceleration limits,
     whether a limit acted). speeds: (max angular speed, max angular acceleration, max speed, max
@@ -52,7 +52,7 @@ def limit_hand_velocity_kernel(v_h, v_h_last, speeds, dt):
     return out, limited
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _twist_scale(t, max_speed, max_angular_speed):
     """null_space._twist_scale."""
     speed = math.sqrt(t[3] * t[3] + t[4] * t[4] + t[5] * t[5])
@@ -65,7 +65,7 @@ def _twist_scale(t, max_speed, max_angular_speed):
     return scale
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def com_velocity_command_kernel(J, y, nu_des, first_term, gain, speeds):
     """null_space.com_velocity_command on the stacked task Jacobian J (24 x 31) and its end
     effectors' twists y (24): (v_c (6), the null-space term's part of it (6), the first term,
@@ -106,7 +106,7 @@ def com_velocity_command_kernel(J, y, nu_des, first_term, gain, speeds):
     return v_c, share * null, first, null, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def integrate_desired_poses_kernel(
     x, v_c, v_null, v_h, hands_limited, integrate_com_orientation, dt,
     E, p_WCm, polygon_mode, inner, centroid, M_C0, M_C0H, bounds,
@@ -185,7 +185,7 @@ HAPTIC_SETTINGS = (
 )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _tan2_barrier(s, gain, clamp):
     """haptics._tan2_barrier_float: (the barrier, its slope)."""
     s_max = 1.0 - clamp
@@ -194,7 +194,7 @@ def _tan2_barrier(s, gain, clamp):
     return gain * t * t + slope * max(s - s_max, 0.0), slope
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _balance_terms(x, y, normals, offsets, d_l, mu, clamp, d):
     """haptics._balance_terms: (H_b, dH_b/dx, dH_b/dy); the edge distances into d."""
     H, gx, gy = 0.0, 0.0, 0.0
@@ -209,7 +209,7 @@ def _balance_terms(x, y, normals, offsets, d_l, mu, clamp, d):
     return H, gx, gy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _workspace_terms(c, P, d_s, d_th, rho, clamp, h, grad, d):
     """haptics._workspace_terms for the two hands P (2, 3) and the CoM c, into h (2), grad (2, 3), d (2)."""
     span = d_th - d_s
@@ -223,7 +223,7 @@ def _workspace_terms(c, P, d_s, d_th, rho, clamp, h, grad, d):
         d[k] = di
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def haptics_kernel(
     p_WCm, P_WH, J_nu, normals, offsets, d_l, desired_positions, use_desired,
     handle_twists, coupled_handle_twists, settings, guidance_enabled, damping,
@@ -336,7 +336,7 @@ def haptics_kernel(
 # --- the HUG master ---------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def master_update_kernel(state, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold):
     """HugMaster's update (master.master_update, the reference): (the next 26-vector of master_step,
     the fault code, the time of the last fault event).
@@ -393,7 +393,7 @@ def master_update_kernel(state, F_h, F_m, device, dt, t, sample_time, code, last
 # --- the operator's arm ------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def human_arm_force_kernel(goal_positions, goal_quaternions, positions, quaternions, twists, gains):
     """human_arm.human_arm_force: the compliant human arm's force (12,) on both handles, [tau; f]
     per arm (gains: K, D, K_r, D_r, f_max, tau_max)."""
@@ -417,7 +417,7 @@ def human_arm_force_kernel(goal_positions, goal_quaternions, positions, quaterni
     return F
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def scripted_operator_kernel(behaviour, goals, handles, hands, haptic_force, t, start_goals, settings, dt):
     """human_arm.scripted_operator_step: (goals (6), behaviour (25), whether the positions were
     finite; else the first two are the inputs' copies and mean nothing).
