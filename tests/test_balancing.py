@@ -65,6 +65,16 @@ def test_standing_feet_carry_the_weight(stand_20s):
     assert summary["normal_force_sum_error_rel"] < 0.01
 
 
+def test_standing_foot_forces_sum_to_the_ground_force(stand_20s):
+    """Only the feet touch the ground: at every logged instant the two feet's normal forces
+    (contact_force_on_bodies_W, per body) sum to the ground's whole normal force on the robot
+    (contact_force_on_robot_W), to round-off."""
+    _, _, log = stand_20s
+    per_foot = log["foot_normal_forces_N"].sum(axis=1)
+    total = log["contact_force_on_robot_W_N"][:, 2]
+    np.testing.assert_allclose(per_foot, total, rtol=1e-9, atol=1e-6)
+
+
 def test_standing_each_foot_carries_f_min(stand_20s):
     """Each foot carries at least f_min, both in the QP's solution and in the simulated contact."""
     scenario, _, log = stand_20s

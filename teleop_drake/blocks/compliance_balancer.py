@@ -1,6 +1,7 @@
 """ComplianceBalancer: the passivity-based compliance balancer block (the law in teleop_drake.maths.compliance)."""
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -146,89 +147,69 @@ class ComplianceBalancer(LeafSystem):
         initial = np.concatenate([pose_to_vector(initial_desired_poses[name]) for name in POSE_INPUTS])
         self._held_poses = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(time_step_s, 0.0, self._update_held_poses)
-        # The desired poses in use (validated once per step: the command and the held-pose
-        # update both read them), then the command from them and the kinematics.
-        pose_tickets = {
+        # One cached value a step: the desired poses in use (validated and limited), then the
+        # command from them and the kinematics; the held-pose update and every output read it.
+        tickets = {
             self.input_port_ticket(p.get_index())
             for p in (*self._pose_inputs, self.robot_kinematics_input, self.support_polygon_input)
         }
-        pose_tickets.add(self.discrete_state_ticket(self._held_poses))
-        self._poses_cache = self.DeclareCacheEntry(
-            description="desired poses in use",
+        tickets.add(self.discrete_state_ticket(self._held_poses))
+        tickets.add(self.numeric_parameter_ticket(NumericParameterIndex(self._q_posture)))
+        self._step_cache = self.DeclareCacheEntry(
+            description="balancer step (desired poses in use, command)",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make((None, None, None, None, None)).Clone, calc=self._calc_poses
-            ),
-            prerequisites_of_calc=pose_tickets,
-        )
-        tickets = {
-            self.input_port_ticket(self.robot_kinematics_input.get_index()),
-            self.input_port_ticket(self.support_polygon_input.get_index()),
-            self._poses_cache.ticket(),
-            self.numeric_parameter_ticket(NumericParameterIndex(self._q_posture)),
-        }
-        self._command_cache = self.DeclareCacheEntry(
-            description="balancer command",
-            value_producer=ValueProducer(
-                allocate=AbstractValue.Make(BalancerCommand.__new__(BalancerCommand)).Clone,
-                calc=self._calc_command,
+                allocate=AbstractValue.Make(_BalancerStep(None, None, None, None)).Clone, calc=self._calc_step
             ),
             prerequisites_of_calc=tickets,
         )
-        after = {self._command_cache.ticket()}
+        after = {self._step_cache.ticket()}
 
         def vector_output(name, size, getter):
             return self.DeclareVectorOutputPort(
                 name,
                 size,
-                lambda context, out: out.SetFromVector(getter(self._command_cache.Eval(context))),
+                lambda context, out: out.SetFromVector(getter(self._step_cache.Eval(context))),
                 prerequisites_of_calc=after,
             )
 
         self.joint_torques_output = vector_output(
-            "joint_torques", len(self._limits), lambda c: c.joint_torques
+            "joint_torques", len(self._limits), lambda step: step.command.joint_torques
         )
-        self.foot_wrenches_output = vector_output("foot_wrenches", 12, lambda c: c.F_feet_S)
-        self.wrench_residual_output = vector_output("wrench_residual", 6, lambda c: c.residual)
+        self.foot_wrenches_output = vector_output("foot_wrenches", 12, lambda step: step.command.F_feet_S)
+        self.wrench_residual_output = vector_output("wrench_residual", 6, lambda step: step.command.residual)
         self.qp_status_output = vector_output(
-            "qp_status", 3, lambda c: np.array([c.qp_status, c.qp_iterations, c.qp_solve_us], float)
+            "qp_status",
+            3,
+            lambda step: np.array(
+                [step.command.qp_status, step.command.qp_iterations, step.command.qp_solve_us], float
+            ),
         )
         self.torque_saturation_output = vector_output(
-            "torque_saturation", 1, lambda c: np.array([c.saturated], float)
+            "torque_saturation", 1, lambda step: np.array([step.command.saturated], float)
         )
-        # These two need the poses only, not the command.
-        self.desired_pose_invalid_output = self.DeclareVectorOutputPort(
-            "desired_pose_invalid",
-            3,
-            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[1]),
-            prerequisites_of_calc={self._poses_cache.ticket()},
+        self.desired_pose_invalid_output = vector_output("desired_pose_invalid", 3, lambda step: step.invalid)
+        self.com_compliance_wrench_output = vector_output(
+            "com_compliance_wrench", 6, lambda step: step.command.F_c
         )
-        self.com_compliance_wrench_output = vector_output("com_compliance_wrench", 6, lambda c: c.F_c)
-        self.desired_positions_output = self.DeclareVectorOutputPort(
-            "desired_positions_W",
-            9,
-            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[2][_POSITION_INDICES]),
-            prerequisites_of_calc={self._poses_cache.ticket()},
+        self.desired_positions_output = vector_output(
+            "desired_positions_W", 9, lambda step: step.held_next[_POSITION_INDICES]
         )
-        self.demand_limited_output = self.DeclareVectorOutputPort(
-            "demand_limited",
-            3,
-            lambda context, out: out.SetFromVector(self._poses_cache.Eval(context)[3]),
-            prerequisites_of_calc={self._poses_cache.ticket()},
-        )
+        self.demand_limited_output = vector_output("demand_limited", 3, lambda step: step.limited)
         self.hand_wrench_scale_output = vector_output(
-            "hand_wrench_scale", 1, lambda c: np.array([c.hand_wrench_scale])
+            "hand_wrench_scale", 1, lambda step: np.array([step.command.hand_wrench_scale])
         )
 
     def _update_held_poses(self, context, discrete_state):
-        discrete_state.get_mutable_vector(self._held_poses).SetFromVector(self._poses_cache.Eval(context)[2])
+        discrete_state.get_mutable_vector(self._held_poses).SetFromVector(
+            self._step_cache.Eval(context).held_next
+        )
 
-    def _calc_poses(self, context, value):
+    def _calc_step(self, context, value):
         """The desired poses in use: each input pose (or the held one where it is not finite),
-        then limited (teleop_drake.maths.command_limits).
+        then limited (teleop_drake.maths.command_limits); then the command from them.
 
-        Value: (the poses as matrices (3, 4, 4), the invalid flags (3), the held-pose vector (21)
-        for the next state, the limited flags (3)); the command and the held-pose update both
-        read it.
+        Value: a _BalancerStep (the command, the invalid flags (3), the held-pose vector (21) for
+        the next state, the limited flags (3)).
         """
         D = np.empty((3, 4, 4))
         for i, port in enumerate(self._pose_inputs):
@@ -248,28 +229,30 @@ class ComplianceBalancer(LeafSystem):
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
         limited_D, limited = self._pose_limits.apply(D, kin.pose_stack, kin.p_WCm, polygon)
-        value.set_value((limited_D, invalid, pose_vectors_kernel(limited_D).ravel(), limited))
-
-    def _calc_command(self, context, value):
-        desired_M = self._poses_cache.Eval(context)[0]
-        kin = self.robot_kinematics_input.Eval(context)
         share = 1.0
-        if self.support_polygon_input.HasValue(context):
-            polygon = self.support_polygon_input.Eval(context)
-            if len(polygon) >= 3 and self._config.limits.keep_com_in_polygon:
-                margin = self._config.limits.com_margin_m
-                share, ok = hand_share_kernel(kin.p_WCm[0], kin.p_WCm[1], polygon, margin)
-                if not ok:
-                    share = hand_share_limit(kin.p_WCm[:2], polygon, margin)
-        value.set_value(
-            self._law.command(
-                kin,
-                desired_M,
-                self.wrench_qp_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow(),
-                context.get_numeric_parameter(self._q_posture).value(),
-                share,
-            )
+        limits = self._config.limits
+        if polygon is not None and len(polygon) >= 3 and limits.keep_com_in_polygon:
+            share, ok = hand_share_kernel(kin.p_WCm[0], kin.p_WCm[1], polygon, limits.com_margin_m)
+            if not ok:
+                share = hand_share_limit(kin.p_WCm[:2], polygon, limits.com_margin_m)
+        command = self._law.command(
+            kin,
+            limited_D,
+            self.wrench_qp_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow(),
+            context.get_numeric_parameter(self._q_posture).value(),
+            share,
         )
+        value.set_value(_BalancerStep(command, invalid, pose_vectors_kernel(limited_D).ravel(), limited))
+
+
+class _BalancerStep(NamedTuple):
+    """One step's cached value: the command, the desired poses' invalid flags (3), the held-pose
+    vector (21: the limited desired poses as (p, quaternion wxyz)), the limited flags (3)."""
+
+    command: BalancerCommand | None
+    invalid: np.ndarray | None
+    held_next: np.ndarray | None
+    limited: np.ndarray | None
 
 
 #: The desired positions' entries of the held-pose vector (3 x (p, R)).

@@ -11,17 +11,24 @@ def contact_force_on_bodies_W(
     plant: MultibodyPlant, contact_results: ContactResults, body_indices
 ) -> np.ndarray:
     """The ground's contact force (world, N) on each of the given bodies, (len(body_indices), 3)."""
-    world = plant.world_body().index()
-    rows = {index: k for k, index in enumerate(body_indices)}
-    out = np.zeros((len(rows), 3))
+    world = int(plant.world_body().index())
+    rows = {int(index): k for k, index in enumerate(body_indices)}
+    out = [[0.0, 0.0, 0.0] for _ in rows]
+    # Floats, not numpy rows: a run calls this every step (about 40 against 23 us for 8 contacts).
     for i in range(contact_results.num_point_pair_contacts()):
         info = contact_results.point_pair_contact_info(i)
-        a, b = info.bodyA_index(), info.bodyB_index()
+        a, b = int(info.bodyA_index()), int(info.bodyB_index())
         if b == world and a in rows:
-            out[rows[a]] -= info.contact_force()
+            row, sign = out[rows[a]], -1.0
         elif a == world and b in rows:
-            out[rows[b]] += info.contact_force()
-    return out
+            row, sign = out[rows[b]], 1.0
+        else:
+            continue
+        fx, fy, fz = info.contact_force().tolist()
+        row[0] += sign * fx
+        row[1] += sign * fy
+        row[2] += sign * fz
+    return np.array(out).reshape(len(rows), 3)
 
 
 def contact_force_on_robot_W(plant: MultibodyPlant, contact_results: ContactResults) -> np.ndarray:

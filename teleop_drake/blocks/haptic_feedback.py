@@ -16,10 +16,12 @@ from teleop_drake.maths.haptics_law import HapticsLaw
 from teleop_drake.robot.kinematics import KinematicsResults
 
 
-@dataclass(frozen=True)
+@dataclass
 class _GeometryMemo:
-    """The polygon's vertices and their polygon_geometry (None before the first)."""
+    """The polygon input's array object (source), a copy of its vertices and their
+    polygon_geometry (None before the first)."""
 
+    source: object
     vertices: np.ndarray
     geometry: tuple | None
 
@@ -91,23 +93,22 @@ class HapticFeedback(LeafSystem):
             self.coupled_handle_twists_input,
             self.desired_positions_input,
         )
-        # The polygon's half-planes and edge distances, memoised in the cache entry's own value
-        # (in the Context): the polygon changes only when the feet move.
-        self._geometry_cache = self.DeclareCacheEntry(
-            description="support polygon geometry",
+        # The polygon's half-planes and edge distances, memoised in a scratch cache entry (in the
+        # Context) that the result's calc updates: the polygon changes only when the feet move.
+        self._geometry_scratch = self.DeclareCacheEntry(
+            description="support polygon geometry (scratch)",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make(_GeometryMemo(np.zeros((0, 2)), None)).Clone,
-                calc=self._calc_geometry,
+                allocate=AbstractValue.Make(_GeometryMemo(None, np.zeros((0, 2)), None)).Clone,
+                calc=lambda context, value: None,
             ),
-            prerequisites_of_calc={self.input_port_ticket(self.support_polygon_input.get_index())},
+            prerequisites_of_calc={self.nothing_ticket()},
         )
         self._result_cache = self.DeclareCacheEntry(
             description="haptic feedback",
             value_producer=ValueProducer(
                 allocate=AbstractValue.Make(_placeholder_result()).Clone, calc=self._calc_result
             ),
-            prerequisites_of_calc={self.input_port_ticket(p.get_index()) for p in inputs}
-            | {self._geometry_cache.ticket()},
+            prerequisites_of_calc={self.input_port_ticket(p.get_index()) for p in inputs},
         )
         after = {self._result_cache.ticket()}
 
@@ -133,28 +134,34 @@ class HapticFeedback(LeafSystem):
     def config(self) -> HapticConfig:
         return self._config
 
-    def _calc_geometry(self, context, value):
-        """polygon_geometry of the input polygon, recomputed only when its vertices change (the
-        value is the same function of the vertices either way)."""
-        vertices = np.asarray(self.support_polygon_input.Eval(context), float)
-        memo = value.get_value()
-        if memo.geometry is None or not np.array_equal(vertices, memo.vertices):
-            # Writable copies: the compiled law takes them as they are.
-            geometry = tuple(np.array(part, float) for part in polygon_geometry(vertices))
-            value.set_value(_GeometryMemo(vertices.copy(), geometry))
+    def _geometry(self, context, vertices) -> tuple:
+        """polygon_geometry of the input polygon, recomputed only when its vertices change (kept
+        in a scratch cache entry: the same function of the vertices either way)."""
+        memo = self._geometry_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
+        # The same read-only array (the support polygon block's output) is the same polygon; any
+        # other array is compared by value.
+        same_array = vertices is memo.source and not vertices.flags.writeable
+        if memo.geometry is not None and (same_array or np.array_equal(vertices, memo.vertices)):
+            memo.source = vertices
+            return memo.geometry
+        memo.vertices = np.array(vertices, float)
+        # Writable copies: the compiled law takes them as they are.
+        memo.geometry = tuple(np.array(part, float) for part in polygon_geometry(memo.vertices))
+        memo.source = vertices
+        return memo.geometry
 
     def _calc_result(self, context, value):
-        geometry = self._geometry_cache.Eval(context).geometry
+        vertices = self.support_polygon_input.Eval(context)
         value.set_value(
             self._law.compute(
                 self.robot_kinematics_input.Eval(context),
-                self.support_polygon_input.Eval(context),
+                vertices,
                 self.handle_twists_input.Eval(context),
                 self.coupled_handle_twists_input.Eval(context),
                 self.desired_positions_input.Eval(context)
                 if self.desired_positions_input.HasValue(context)
                 else None,
-                geometry,
+                self._geometry(context, vertices),
             )
         )
 

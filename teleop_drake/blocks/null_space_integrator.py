@@ -1,5 +1,7 @@
 """NullSpaceIntegrator: integrates the hand commands and the CoM law of eq. (19) into the balancer's desired poses (the maths in teleop_drake.maths.null_space)."""
 
+from typing import NamedTuple
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -125,22 +127,18 @@ class NullSpaceIntegrator(LeafSystem):
             )
         }
         state = {self.discrete_state_ticket(self._poses)}
-        # The hands' command after the speed and acceleration limits (from the last step's, in the
-        # state): the CoM law's first term and the hands' integration both use this one.
-        self._hand_command_cache = self.DeclareCacheEntry(
-            description="limited hand velocity command",
+        # One cached value a step: the hands' command after the speed and acceleration limits
+        # (from the last step's, in the state), which the CoM law's first term and the hands'
+        # integration both use, and the CoM law's v_c from it.
+        self._step_cache = self.DeclareCacheEntry(
+            description="limited hand velocity command and com velocity command",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make((np.zeros(12), False, True)).Clone, calc=self._calc_hand_command
+                allocate=AbstractValue.Make(
+                    _IntegratorStep(np.zeros(12), False, np.zeros(6), np.zeros(6))
+                ).Clone,
+                calc=self._calc_step,
             ),
-            prerequisites_of_calc={self.input_port_ticket(self.hand_velocity_command_input.get_index())}
-            | state,
-        )
-        self._command_cache = self.DeclareCacheEntry(
-            description="com velocity command",
-            value_producer=ValueProducer(
-                allocate=AbstractValue.Make((np.zeros(6), np.zeros(6))).Clone, calc=self._calc_command
-            ),
-            prerequisites_of_calc=inputs | {self._hand_command_cache.ticket()},
+            prerequisites_of_calc=inputs | state,
         )
         self.pose_outputs = {}
         for i, name in enumerate(POSES):
@@ -155,8 +153,8 @@ class NullSpaceIntegrator(LeafSystem):
         self.com_velocity_command_output = self.DeclareVectorOutputPort(
             "com_velocity_command",
             6,
-            lambda context, out: out.SetFromVector(self._command_cache.Eval(context)[0]),
-            prerequisites_of_calc={self._command_cache.ticket()},
+            lambda context, out: out.SetFromVector(self._step_cache.Eval(context).v_c),
+            prerequisites_of_calc={self._step_cache.ticket()},
         )
         self.desired_positions_output = self.DeclareVectorOutputPort(
             "desired_positions_W",
@@ -175,28 +173,21 @@ class NullSpaceIntegrator(LeafSystem):
             prerequisites_of_calc=state,
         )
 
-    def _calc_hand_command(self, context, value):
-        """(the limited hand command (12), whether a limit acted, whether the input was finite:
-        one that is not counts as 0)."""
+    def _calc_step(self, context, value):
+        """An _IntegratorStep: the limited hand command (an input that is not finite counts as 0,
+        and then v_c is 0 too), and v_c with the null-space term's part of it: com_velocity_command's
+        (its compiled twin unless first_term is mass_weighted or a solve is singular)."""
         v_h = self.hand_velocity_command_input.Eval(context)
         finite = all_finite(v_h)
         if not finite:
             v_h = np.zeros(12)
         last = context.get_discrete_state(self._poses).get_value()[21:33]
-        value.set_value((*limit_hand_velocity_kernel(v_h, last, self._hand_speeds, self.time_step_s), finite))
-
-    def _calc_command(self, context, value):
-        """(v_c (6), the null-space term's part of it (6)): com_velocity_command's (its compiled twin
-        unless first_term is mass_weighted or a solve is singular)."""
-        kin = self.robot_kinematics_input.Eval(context)
-        v_h, _, finite = self._hand_command_cache.Eval(context)
-        if not finite:
-            value.set_value(_NO_COMMAND)
-            return
+        v_h, hands_limited = limit_hand_velocity_kernel(v_h, last, self._hand_speeds, self.time_step_s)
         nu_des = self.desired_state_velocity_input.Eval(context)
-        if not all_finite(nu_des):
-            value.set_value(_NO_COMMAND)
+        if not (finite and all_finite(nu_des)):
+            value.set_value(_IntegratorStep(v_h, hands_limited, *_NO_COMMAND))
             return
+        kin = self.robot_kinematics_input.Eval(context)
         config = self._config
         if self._first_term is not None:
             J, y = task_jacobian_and_velocities(kin, v_h)
@@ -205,18 +196,17 @@ class NullSpaceIntegrator(LeafSystem):
                 J, y, nu_des, self._first_term, gain, self._com_speeds
             )
             if ok:
-                value.set_value((v_c, v_null))
+                value.set_value(_IntegratorStep(v_h, hands_limited, v_c, v_null))
                 return
         v_c, first, null = com_velocity_command(kin, v_h, nu_des, config)
         # The null-space term's part of v_c (after the saturation of the sum, which scales both).
         total = first + null
         scale = float(v_c @ total) / float(total @ total) if float(total @ total) > 0.0 else 0.0
-        value.set_value((v_c, scale * null))
+        value.set_value(_IntegratorStep(v_h, hands_limited, v_c, scale * null))
 
     def _integrate(self, context, discrete_state):
         """integrate_desired_poses_kernel: the poses integrated, then limited (see its docstring)."""
-        v_c, v_null = self._command_cache.Eval(context)
-        v_h, hands_limited, _ = self._hand_command_cache.Eval(context)
+        v_h, hands_limited, v_c, v_null = self._step_cache.Eval(context)
         kin = self.robot_kinematics_input.Eval(context)
         polygon = (
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
@@ -241,6 +231,16 @@ class NullSpaceIntegrator(LeafSystem):
             limits.bounds,
         )
         discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
+
+
+class _IntegratorStep(NamedTuple):
+    """One step's cached value: the limited hand command (12), whether a limit acted, v_c (6) and
+    the null-space term's part of it (6)."""
+
+    v_h: np.ndarray
+    hands_limited: bool
+    v_c: np.ndarray
+    v_null: np.ndarray
 
 
 _NO_COMMAND = (np.zeros(6), np.zeros(6))
