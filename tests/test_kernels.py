@@ -182,7 +182,8 @@ def test_desired_pose_limits_equal_limit_desired_poses(polygon):
 
 
 def test_warm_up_compiles_every_kernel():
-    """warm_up() leaves every kernel of the module compiled (a first step pays no compile)."""
+    """warm_up() leaves every public kernel of the package compiled at least once (the kinds of
+    arrays a run passes: test_a_run_compiles_nothing_after_its_warm_up_step)."""
     kernels.warm_up()
     compiled = [f for f in vars(kernels).values() if hasattr(f, "signatures")]
     assert len(compiled) > 10
@@ -494,7 +495,8 @@ def test_scripted_operator_step_equals_the_reference():
 
 def test_hand_share_equals_the_reference():
     """hand_share_kernel is hand_share_limit on random convex polygons and CoM positions inside, near
-    and past the edges (share 1, between, and 0), and reports a polygon with a repeated vertex."""
+    and past the edges (share 1, between, and 0) and for a NaN CoM, and reports a polygon with a
+    repeated vertex."""
     from teleop_drake.maths.compliance import hand_share_limit
 
     rng = np.random.default_rng(18)
@@ -512,6 +514,10 @@ def test_hand_share_equals_the_reference():
     assert min(shares) == 0.0 and max(shares) == 1.0 and any(0 < s < 1 for s in shares)
     V = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     assert not kernels.hand_share_kernel(0.1, 0.1, V, 0.02)[1]
+    # A NaN CoM gives a NaN share, as the reference's np.min propagates it.
+    V = np.array([[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]])
+    assert np.isnan(hand_share_limit(np.array([np.nan, 0.0]), V, 0.02))
+    assert np.isnan(kernels.hand_share_kernel(np.nan, 0.0, V, 0.02)[0])
 
 
 def test_kernels_give_nan_not_exceptions_on_degenerate_input():
@@ -534,3 +540,23 @@ def test_kernels_give_nan_not_exceptions_on_degenerate_input():
         np.stack([eye] * 2), np.full(len(kernels.LIMIT_FIELDS), 10.0),
     )  # fmt: skip
     assert flags[0] == 1.0 and np.all(np.isfinite(out[0]))
+
+
+def test_a_run_compiles_nothing_after_its_warm_up_step():
+    """After the run's warm-up step (one discrete update on a copy of the context), 0.6 s of
+    experiment III (past the operator's start) adds no signature to any kernel: the blocks pass the
+    kinds of arrays (read-only, strided, ...) it compiled, so no compile stalls a run at real time."""
+    from pydrake.systems.analysis import Simulator
+
+    from teleop_drake.builders.scenario import load_scenario
+    from teleop_drake.builders.teleop import build_teleop_diagram
+    from teleop_drake.simulation.run import _warm_up_step
+
+    diagram, _ = build_teleop_diagram(load_scenario("experiment3"))
+    simulator = Simulator(diagram)
+    _warm_up_step(diagram, simulator.get_mutable_context())
+    dispatchers = [f for f in vars(kernels).values() if hasattr(f, "signatures")]
+    before = {f.__name__: len(f.signatures) for f in dispatchers}
+    simulator.AdvanceTo(0.6)
+    after = {f.__name__: len(f.signatures) for f in dispatchers}
+    assert after == before

@@ -144,11 +144,12 @@ class HapticFeedback(LeafSystem):
         if memo.geometry is not None and (same_array or np.array_equal(vertices, memo.vertices)):
             memo.source = vertices
             return memo.geometry
-        memo.vertices = np.array(vertices, float)
-        # Writable copies: the compiled law takes them as they are.
-        memo.geometry = tuple(np.array(part, float) for part in polygon_geometry(memo.vertices))
-        memo.source = vertices
-        return memo.geometry
+        V = np.array(vertices, float)
+        # Writable copies: the compiled law takes them as they are. The memo changes only once
+        # the geometry is known (a polygon that raises leaves it as it was).
+        geometry = tuple(np.array(part, float) for part in polygon_geometry(V))
+        memo.source, memo.vertices, memo.geometry = vertices, V, geometry
+        return geometry
 
     def _calc_result(self, context, value):
         vertices = self.support_polygon_input.Eval(context)

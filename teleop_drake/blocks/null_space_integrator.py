@@ -185,7 +185,8 @@ class NullSpaceIntegrator(LeafSystem):
         v_h, hands_limited = limit_hand_velocity_kernel(v_h, last, self._hand_speeds, self.time_step_s)
         nu_des = self.desired_state_velocity_input.Eval(context)
         if not (finite and all_finite(nu_des)):
-            value.set_value(_IntegratorStep(v_h, hands_limited, *_NO_COMMAND))
+            # Writable zeros: the update's kernel then takes the arrays it always takes.
+            value.set_value(_IntegratorStep(v_h, hands_limited, np.zeros(6), np.zeros(6)))
             return
         kin = self.robot_kinematics_input.Eval(context)
         config = self._config
@@ -241,8 +242,3 @@ class _IntegratorStep(NamedTuple):
     hands_limited: bool
     v_c: np.ndarray
     v_null: np.ndarray
-
-
-_NO_COMMAND = (np.zeros(6), np.zeros(6))
-for _array in _NO_COMMAND:
-    _array.flags.writeable = False

@@ -291,13 +291,16 @@ class HumanOperator(_CompliantHumanArm):
         return bool(context.get_discrete_state(self.behaviour_index).get_value()[24] > 0.5)
 
     def _update(self, context, discrete_state):
+        t = context.get_time()
+        # The cue is felt (and its input evaluated) only once the task has started, as before.
+        started = t >= self._config.start_s - TIME_EPSILON_S
         step = self._law.step(
             context.get_discrete_state(self.behaviour_index).get_value(),
             self.goal_positions(context),
             self.handle_positions_input.Eval(context),
             self.end_effector_positions_input.Eval(context)[6:12],
-            self.haptic_force_input.Eval(context),
-            context.get_time(),
+            self.haptic_force_input.Eval(context) if started else np.zeros(12),
+            t,
             self._initial_goal_positions,
             self._dt,
         )

@@ -328,7 +328,7 @@ class DesiredPoseLimits:
     def __init__(self, X_C0: dict[str, RigidTransform], config: CommandLimitsConfig):
         self.config = config
         self.bounds = np.array([float(getattr(config, name)) for name in LIMIT_FIELDS])
-        self.M_C0 = X_C0["com"].GetAsMatrix4()
+        self.M_C0 = np.ascontiguousarray(X_C0["com"].GetAsMatrix4())  # Eigen's is column-major
         self.M_C0H = np.stack([X_C0[name].GetAsMatrix4() for name in ("right_hand", "left_hand")])
 
     def apply(

@@ -556,6 +556,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             return base(context)
 
         simulator.set_monitor(teleop_monitor)
+    _warm_up_step(diagram, root)
     wall_start = time.perf_counter()
     try:
         simulator.Initialize()
@@ -624,3 +625,14 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     written = sorted(p.name for p in output_dir.iterdir() if p.name in _OUTPUT_FILES)
     print(f"wrote {output_dir}/ ({', '.join(written)})", flush=True)
     return RunResult(output_dir, summary, meshcat)
+
+
+def _warm_up_step(diagram, context) -> None:
+    """One discrete update of the built diagram, evaluated on a copy of its context (nothing is
+    changed): numba compiles a kernel once per kind of array it is given (read-only, strided, ...),
+    so this compiles, or loads from the cache, exactly the kinds the blocks pass, before the clock
+    of a run paced at real time starts. A diagram without one common update period is skipped."""
+    try:
+        diagram.EvalUniquePeriodicDiscreteUpdate(context.Clone())
+    except RuntimeError:
+        pass

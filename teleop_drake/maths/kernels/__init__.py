@@ -36,9 +36,20 @@ import numpy as np
 
 
 def _cache_dir() -> str:
+    """$NUMBA_CACHE_DIR, else this package's __pycache__ where it can be written (a checkout, a
+    virtualenv), else the user's cache folder ($TELEOP_DRAKE_CACHE or ~/.cache/teleop-drake): in
+    each, a folder named by the digest of the package's sources. (Left to itself, numba would fall
+    back to a user-wide folder without the digest, and could load stale code there.)"""
     here = Path(__file__).parent
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(here.glob("*.py")))).hexdigest()[:16]
-    base = os.environ.get("NUMBA_CACHE_DIR") or str(here / "__pycache__")
+    base = os.environ.get("NUMBA_CACHE_DIR")
+    if not base:
+        local = here / "__pycache__"
+        writable = os.access(local if local.exists() else here, os.W_OK)
+        user = os.environ.get("TELEOP_DRAKE_CACHE") or os.path.join(
+            os.path.expanduser("~"), ".cache", "teleop-drake"
+        )
+        base = str(local) if writable else user
     return os.path.join(base, f"numba-{digest}")
 
 
@@ -111,8 +122,10 @@ __all__ = [
 
 
 def warm_up() -> None:
-    """Compiles (or loads from the cache) every public kernel with the argument types the blocks
-    use, so that a run's first step pays no compile."""
+    """Compiles (or loads from the cache) every public kernel for writable C-ordered arrays. numba
+    compiles a kernel once per kind of array: the blocks also pass read-only and strided ones,
+    which a first step compiles (teleop_drake.simulation.run takes a warm-up step on a copy of the
+    context for them, before its clock starts)."""
     eye = np.eye(4)
     stack3, stack2, stack5 = np.stack([eye] * 3), np.stack([eye] * 2), np.stack([eye] * 5)
     bounds = np.ones(len(LIMIT_FIELDS))

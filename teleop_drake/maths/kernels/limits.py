@@ -151,5 +151,9 @@ def hand_share_kernel(x, y, V, com_margin_m):
         if not length > 0.0:
             return 1.0, False
         nx, ny = dy / length, -dx / length
-        distance = min(distance, (nx * V[i, 0] + ny * V[i, 1]) - (nx * x + ny * y))
+        d = (nx * V[i, 0] + ny * V[i, 1]) - (nx * x + ny * y)
+        if d != d or d < distance:  # a NaN stays: np.min propagates it, and so does the share
+            distance = d
+    if distance != distance:
+        return distance, True
     return min(max(distance / com_margin_m, 0.0), 1.0), True
