@@ -16,6 +16,7 @@ import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
+from random_states import set_random_posture
 
 from teleop_drake.blocks.compliance_balancer import ComplianceBalancer
 from teleop_drake.common.errors import UserError
@@ -390,16 +391,7 @@ def _random_robot(rng: np.random.Generator) -> dict:
     robot = _robot_at(0.0)
     plant = robot["plant"]
     context = plant.CreateDefaultContext()
-    set_keyframe(plant, context, load_keyframe())
-    q = plant.GetPositions(context)
-    lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
-    q[7:] = np.clip(q[7:] + rng.uniform(-0.3, 0.3, len(q) - 7), lower[7:], upper[7:])
-    plant.SetPositions(context, q)
-    pelvis = plant.GetBodyByName("pelvis")
-    turn = RotationMatrix(RollPitchYaw(*rng.uniform(-0.2, 0.2, 3)))
-    X_WP = plant.EvalBodyPoseInWorld(context, pelvis)
-    plant.SetFreeBodyPose(context, pelvis, RigidTransform(turn @ X_WP.rotation(), X_WP.translation()))
-    plant.SetVelocities(context, rng.normal(scale=0.3, size=plant.num_velocities()))
+    set_random_posture(plant, context, rng)
     return {**robot, "kin": compute_robot_kinematics(plant, context)}
 
 

@@ -198,9 +198,10 @@ def random_kinematics():
     """Kinematics of TORO at 12 random postures near the keyframe (joints within 0.3 rad of it,
     the pelvis turned a little) with random velocities."""
     from pydrake.multibody.plant import MultibodyPlant
+    from random_states import set_random_posture
 
     from teleop_drake.robot.kinematics import compute_robot_kinematics
-    from teleop_drake.robot.model import add_toro, load_keyframe, set_keyframe
+    from teleop_drake.robot.model import add_toro
 
     plant = MultibodyPlant(0.001)
     add_toro(plant)
@@ -209,17 +210,7 @@ def random_kinematics():
     rng = np.random.default_rng(10)
     out = []
     for _ in range(12):
-        set_keyframe(plant, context, load_keyframe())
-        q = plant.GetPositions(context)
-        lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
-        q[7:] = np.clip(q[7:] + rng.uniform(-0.3, 0.3, len(q) - 7), lower[7:], upper[7:])
-        plant.SetPositions(context, q)
-        pelvis = plant.GetBodyByName("pelvis")
-        X_WP = plant.EvalBodyPoseInWorld(context, pelvis)
-        plant.SetFreeBodyPose(
-            context, pelvis, RigidTransform(_random_rotation(rng, 0.2) @ X_WP.rotation(), X_WP.translation())
-        )
-        plant.SetVelocities(context, rng.normal(scale=0.3, size=plant.num_velocities()))
+        set_random_posture(plant, context, rng)
         out.append(compute_robot_kinematics(plant, context))
     return out
 
