@@ -36,7 +36,11 @@ def main() -> None:
     from teleop_drake.maths.haptics import compute_haptics, polygon_geometry
     from teleop_drake.maths.haptics_law import HapticsLaw
     from teleop_drake.maths.master import MasterLaw, master_update
-    from teleop_drake.maths.null_space import com_velocity_command, task_jacobian_and_velocities
+    from teleop_drake.maths.null_space import (
+        com_velocity_command,
+        null_space_kernel_settings,
+        task_jacobian_and_velocities,
+    )
 
     start = time.perf_counter()
     kernels.warm_up()
@@ -71,14 +75,7 @@ def main() -> None:
     state[3] = state[16] = 1.0
     nullspace = scenario.teleop.nullspace
     J, y = task_jacobian_and_velocities(kin, twists)
-    speeds = np.array(
-        [
-            nullspace.max_com_speed_m_s,
-            nullspace.max_com_angular_speed_rad_s,
-            nullspace.max_com_command_speed_m_s,
-            nullspace.max_com_command_angular_speed_rad_s,
-        ]
-    )
+    settings = null_space_kernel_settings(nullspace)
     nu_des = np.linspace(-0.01, 0.01, 31)
     X_C0 = initial_pose_references({"com": poses[0], **hands})
     limits = DesiredPoseLimits(X_C0, config.limits)
@@ -114,7 +111,7 @@ def main() -> None:
             "null-space CoM command",
             lambda: com_velocity_command(kin, twists, nu_des, nullspace),
             lambda: kernels.com_velocity_command_kernel(
-                J, y, nu_des, kernels.FIRST_TERM_ADJOINT, 1.0, speeds
+                J, y, nu_des, settings.first_term, settings.gain, settings.com_speeds
             ),
         ),
         (

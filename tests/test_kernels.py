@@ -218,17 +218,10 @@ def random_kinematics():
 def test_limit_hand_velocity_equals_the_reference():
     """limit_hand_velocity_kernel is limit_hand_velocity (values and flag) on 300 random commands
     around the speed and acceleration limits."""
-    from teleop_drake.maths.null_space import NullSpaceConfig, limit_hand_velocity
+    from teleop_drake.maths.null_space import NullSpaceConfig, limit_hand_velocity, null_space_kernel_settings
 
     config = NullSpaceConfig()
-    speeds = np.array(
-        [
-            config.max_hand_angular_speed_rad_s,
-            config.max_hand_angular_acceleration_rad_s2,
-            config.max_hand_speed_m_s,
-            config.max_hand_acceleration_m_s2,
-        ]
-    )
+    speeds = null_space_kernel_settings(config).hand_speeds
     rng = np.random.default_rng(11)
     flags = []
     for _ in range(300):
@@ -250,21 +243,12 @@ def test_com_velocity_command_equals_the_reference(random_kinematics, first_term
     from teleop_drake.maths.null_space import (
         NullSpaceConfig,
         com_velocity_command,
+        null_space_kernel_settings,
         task_jacobian_and_velocities,
     )
 
     config = NullSpaceConfig(first_term=first_term, enabled=enabled)
-    speeds = np.array(
-        [
-            config.max_com_speed_m_s,
-            config.max_com_angular_speed_rad_s,
-            config.max_com_command_speed_m_s,
-            config.max_com_command_angular_speed_rad_s,
-        ]
-    )
-    mode = {"pseudo_inverse": kernels.FIRST_TERM_PSEUDO_INVERSE, "adjoint": kernels.FIRST_TERM_ADJOINT}[
-        first_term
-    ]
+    settings = null_space_kernel_settings(config)
     rng = np.random.default_rng(12)
     for kin in random_kinematics:
         for scale in (0.001, 0.1, 10.0):
@@ -272,7 +256,7 @@ def test_com_velocity_command_equals_the_reference(random_kinematics, first_term
             v_c, first, null = com_velocity_command(kin, v_h, nu_des, config)
             J, y = task_jacobian_and_velocities(kin, v_h)
             got_v_c, got_share, got_first, got_null, ok = kernels.com_velocity_command_kernel(
-                J, y, nu_des, mode, config.gain if enabled else 0.0, speeds
+                J, y, nu_des, settings.first_term, settings.gain, settings.com_speeds
             )
             assert ok
             for a, b in ((got_v_c, v_c), (got_first, first), (got_null, null)):

@@ -10,8 +10,6 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 from teleop_drake.common.validation import all_finite, require_positive
 from teleop_drake.maths.command_limits import CommandLimitsConfig, DesiredPoseLimits, initial_pose_references
 from teleop_drake.maths.kernels import (
-    FIRST_TERM_ADJOINT,
-    FIRST_TERM_PSEUDO_INVERSE,
     com_velocity_command_kernel,
     integrate_desired_poses_kernel,
     limit_hand_velocity_kernel,
@@ -19,6 +17,7 @@ from teleop_drake.maths.kernels import (
 from teleop_drake.maths.null_space import (
     NullSpaceConfig,
     com_velocity_command,
+    null_space_kernel_settings,
     task_jacobian_and_velocities,
     validate_nullspace_config,
 )
@@ -84,27 +83,7 @@ class NullSpaceIntegrator(LeafSystem):
         self._config = config
         self._limits = limits if limits is not None else CommandLimitsConfig()
         self._pose_limits = DesiredPoseLimits(initial_pose_references(initial_poses), self._limits)
-        self._hand_speeds = np.array(
-            [
-                config.max_hand_angular_speed_rad_s,
-                config.max_hand_angular_acceleration_rad_s2,
-                config.max_hand_speed_m_s,
-                config.max_hand_acceleration_m_s2,
-            ],
-            float,
-        )
-        self._com_speeds = np.array(
-            [
-                config.max_com_speed_m_s,
-                config.max_com_angular_speed_rad_s,
-                config.max_com_command_speed_m_s,
-                config.max_com_command_angular_speed_rad_s,
-            ],
-            float,
-        )
-        self._first_term = {"pseudo_inverse": FIRST_TERM_PSEUDO_INVERSE, "adjoint": FIRST_TERM_ADJOINT}.get(
-            config.first_term
-        )
+        self._kernel_settings = null_space_kernel_settings(config)
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(KinematicsResults.__new__(KinematicsResults))
         )
@@ -182,24 +161,23 @@ class NullSpaceIntegrator(LeafSystem):
         if not finite:
             v_h = np.zeros(12)
         last = context.get_discrete_state(self._poses).get_value()[21:33]
-        v_h, hands_limited = limit_hand_velocity_kernel(v_h, last, self._hand_speeds, self.time_step_s)
+        settings = self._kernel_settings
+        v_h, hands_limited = limit_hand_velocity_kernel(v_h, last, settings.hand_speeds, self.time_step_s)
         nu_des = self.desired_state_velocity_input.Eval(context)
         if not (finite and all_finite(nu_des)):
             # Writable zeros: the update's kernel then takes the arrays it always takes.
             value.set_value(_IntegratorStep(v_h, hands_limited, np.zeros(6), np.zeros(6)))
             return
         kin = self.robot_kinematics_input.Eval(context)
-        config = self._config
-        if self._first_term is not None:
+        if settings.first_term is not None:
             J, y = task_jacobian_and_velocities(kin, v_h)
-            gain = float(config.gain) if config.enabled else 0.0
             v_c, v_null, _, _, ok = com_velocity_command_kernel(
-                J, y, nu_des, self._first_term, gain, self._com_speeds
+                J, y, nu_des, settings.first_term, settings.gain, settings.com_speeds
             )
             if ok:
                 value.set_value(_IntegratorStep(v_h, hands_limited, v_c, v_null))
                 return
-        v_c, first, null = com_velocity_command(kin, v_h, nu_des, config)
+        v_c, first, null = com_velocity_command(kin, v_h, nu_des, self._config)
         # The null-space term's part of v_c (after the saturation of the sum, which scales both).
         total = first + null
         scale = float(v_c @ total) / float(total @ total) if float(total @ total) > 0.0 else 0.0

@@ -17,6 +17,7 @@ balancer tracks them.
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -28,6 +29,7 @@ from teleop_drake.maths.command_limits import (
     limit_desired_poses,
     limit_rotation,
 )
+from teleop_drake.maths.kernels import FIRST_TERM_ADJOINT, FIRST_TERM_PSEUDO_INVERSE
 from teleop_drake.maths.rotations import integrate_pose, pose_to_vector, vector_to_pose
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
@@ -110,6 +112,49 @@ def validate_nullspace_config(config: NullSpaceConfig, prefix: str = "nullspace"
         value = getattr(config, name)
         if not (math.isfinite(value) and value >= 0):
             raise UserError(f"{prefix}.{name} must be a non-negative finite number, got {value!r}")
+
+
+class NullSpaceKernelSettings(NamedTuple):
+    """A NullSpaceConfig packed for the compiled kernels (teleop_drake.maths.kernels):
+    hand_speeds (max_hand_angular_speed_rad_s, max_hand_angular_acceleration_rad_s2,
+    max_hand_speed_m_s, max_hand_acceleration_m_s2) for limit_hand_velocity_kernel; com_speeds
+    (max_com_speed_m_s, max_com_angular_speed_rad_s, max_com_command_speed_m_s,
+    max_com_command_angular_speed_rad_s), first_term (FIRST_TERM_PSEUDO_INVERSE or
+    FIRST_TERM_ADJOINT; None for "mass_weighted", which has no kernel) and gain (k; 0 with the
+    null-space term off) for com_velocity_command_kernel."""
+
+    hand_speeds: np.ndarray
+    com_speeds: np.ndarray
+    first_term: int | None
+    gain: float
+
+
+def null_space_kernel_settings(config: NullSpaceConfig) -> NullSpaceKernelSettings:
+    """The kernels' arguments for ``config`` (NullSpaceKernelSettings)."""
+    return NullSpaceKernelSettings(
+        hand_speeds=np.array(
+            [
+                config.max_hand_angular_speed_rad_s,
+                config.max_hand_angular_acceleration_rad_s2,
+                config.max_hand_speed_m_s,
+                config.max_hand_acceleration_m_s2,
+            ],
+            float,
+        ),
+        com_speeds=np.array(
+            [
+                config.max_com_speed_m_s,
+                config.max_com_angular_speed_rad_s,
+                config.max_com_command_speed_m_s,
+                config.max_com_command_angular_speed_rad_s,
+            ],
+            float,
+        ),
+        first_term={"pseudo_inverse": FIRST_TERM_PSEUDO_INVERSE, "adjoint": FIRST_TERM_ADJOINT}.get(
+            config.first_term
+        ),
+        gain=float(config.gain) if config.enabled else 0.0,
+    )
 
 
 def stacked_task_jacobian(kin: KinematicsResults) -> np.ndarray:
