@@ -495,6 +495,109 @@ def test_hand_share_equals_the_reference():
     assert np.isnan(kernels.hand_share_kernel(np.nan, 0.0, V, 0.02)[0])
 
 
+# ----------------------------------------------------------------------------- the support polygon
+
+
+def _random_feet(rng, k: int, step: int):
+    """k random sole poses (a little roll and pitch; every third set at a yaw of 0, 1e-5 rad or 90
+    degrees, where points line up) and CoP rectangles, as matrices, arrays and FootContacts."""
+    from teleop_drake.maths.polygon import FootContact
+
+    M, cops, feet = [], [], []
+    for _ in range(k):
+        yaw = rng.uniform(-np.pi, np.pi) if step % 3 else float(rng.choice([0.0, 1e-5, np.pi / 2]))
+        X = RigidTransform(
+            RollPitchYaw(rng.normal(0, 0.02), rng.normal(0, 0.02), yaw), rng.uniform(-0.3, 0.3, 3)
+        )
+        x = np.sort(rng.uniform(-0.1, 0.1, 2)) + (-0.01, 0.0)
+        y = np.sort(rng.uniform(-0.06, 0.06, 2)) + (-0.01, 0.0)
+        m = X.GetAsMatrix4()
+        M.append(m)
+        cops.append((x[0], x[1], y[0], y[1]))
+        feet.append(FootContact(m[0, 3], m[1, 3], np.arctan2(m[1, 0], m[0, 0]), x[0], x[1], y[0], y[1]))
+    return np.array(M), np.array(cops), feet
+
+
+def test_support_polygon_equals_the_reference():
+    """support_polygon_kernel gives support_polygon's vertices, in its order, for 1 to 3 random feet
+    and minimum forces from 0 to a third of the weight (polygons of 4 to 14 vertices, the
+    degenerate yaws included), and reports a foot pose that is not finite."""
+    from teleop_drake.maths.polygon import support_polygon
+
+    rng = np.random.default_rng(19)
+    sizes = set()
+    for step in range(600):
+        k = int(rng.integers(1, 4))
+        M, cops, feet = _random_feet(rng, k, step)
+        weight = 750.0
+        f_min = float(rng.choice([0.0, 10.0, 100.0, 250.0]))
+        expected = support_polygon(feet, f_min, weight)
+        got, ok = kernels.support_polygon_kernel(M, cops, f_min / weight)
+        assert ok and got.shape == expected.shape
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+        sizes.add(len(expected))
+    assert min(sizes) == 4 and max(sizes) >= 10
+    M[0, 0, 3] = np.nan
+    assert not kernels.support_polygon_kernel(M, cops, 0.0)[1]
+
+
+def test_polygon_geometry_shrink_and_centroid_equal_the_references():
+    """polygon_geometry_kernel is polygon_geometry (normals, offsets, edge distances),
+    shrink_polygon_kernel is shrink_polygon (vertices, and nothing left for a large margin), and
+    polygon_centroid_kernel is polygon_centroid, on random support polygons; the geometry kernel
+    reports a clockwise polygon, and the centroid kernel a polygon of no area."""
+    from teleop_drake.maths.command_limits import shrink_polygon
+    from teleop_drake.maths.haptics import polygon_geometry
+    from teleop_drake.maths.polygon import polygon_centroid, support_polygon
+
+    rng = np.random.default_rng(20)
+    shrunk_to_nothing = shrunk = 0
+    for step in range(300):
+        _, _, feet = _random_feet(rng, int(rng.integers(1, 3)), step)
+        V = support_polygon(feet, 0.0, 750.0)
+        *got, ok = kernels.polygon_geometry_kernel(V)
+        assert ok
+        for part, expected in zip(got, polygon_geometry(V), strict=True):
+            np.testing.assert_allclose(part, expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(kernels.polygon_centroid_kernel(V)[0], polygon_centroid(V), atol=1e-12)
+        for margin in (0.0, 0.02, 0.08, 0.3):
+            expected = shrink_polygon(V, margin)
+            got, ok = kernels.shrink_polygon_kernel(V, margin)
+            assert ok == (expected is not None)
+            if ok:
+                np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+                shrunk += 1
+            else:
+                shrunk_to_nothing += 1
+    assert shrunk and shrunk_to_nothing
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert not kernels.polygon_geometry_kernel(square[::-1].copy())[3]
+    assert not kernels.polygon_centroid_kernel(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]))[1]
+
+
+def test_edge_margin_equals_the_reference():
+    """edge_margin_kernel is signed_distance_to_edges(V, p).min() (what the run's monitor reads) on
+    random convex polygons and points inside and outside, NaN for a NaN point, and reports a polygon
+    with a repeated vertex."""
+    from teleop_drake.maths.polygon import signed_distance_to_edges
+
+    rng = np.random.default_rng(21)
+    signs = set()
+    for _ in range(300):
+        angles = np.sort(rng.uniform(0, 2 * np.pi, int(rng.integers(3, 9))))
+        V = np.column_stack([np.cos(angles), np.sin(angles)]) * rng.uniform(0.05, 0.2)
+        p = rng.normal(scale=0.1, size=2)
+        expected = float(signed_distance_to_edges(V, p).min())
+        margin, ok = kernels.edge_margin_kernel(p[0], p[1], V)
+        assert ok and margin == pytest.approx(expected, abs=1e-12)
+        signs.add(np.sign(expected))
+    assert signs == {-1.0, 1.0}
+    assert np.isnan(kernels.edge_margin_kernel(np.nan, 0.0, V)[0])
+    assert not kernels.edge_margin_kernel(
+        0.0, 0.0, np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    )[1]
+
+
 def test_kernels_give_nan_not_exceptions_on_degenerate_input():
     """A zero quaternion, a NaN state or a polygon with a repeated vertex gives NaN or a finite
     answer, never a ZeroDivisionError (an exception inside a Drake callback would end a run without

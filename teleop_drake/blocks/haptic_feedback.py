@@ -1,7 +1,5 @@
 """HapticFeedback: the task-relevant haptic feedback block (the maths in teleop_drake.maths.haptics)."""
 
-from dataclasses import dataclass
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
@@ -13,17 +11,8 @@ from teleop_drake.maths.haptics import (
     validate_haptic_config,
 )
 from teleop_drake.maths.haptics_law import HapticsLaw
+from teleop_drake.maths.kernels.polygon import polygon_geometry_kernel
 from teleop_drake.robot.kinematics import KinematicsResults
-
-
-@dataclass
-class _GeometryMemo:
-    """The polygon input's array object (source), a copy of its vertices and their
-    polygon_geometry (None before the first)."""
-
-    source: object
-    vertices: np.ndarray
-    geometry: tuple | None
 
 
 class HapticFeedback(LeafSystem):
@@ -93,16 +82,6 @@ class HapticFeedback(LeafSystem):
             self.coupled_handle_twists_input,
             self.desired_positions_input,
         )
-        # The polygon's half-planes and edge distances, memoised in a scratch cache entry (in the
-        # Context) that the result's calc updates: the polygon changes only when the feet move.
-        self._geometry_scratch = self.DeclareCacheEntry(
-            description="support polygon geometry (scratch)",
-            value_producer=ValueProducer(
-                allocate=AbstractValue.Make(_GeometryMemo(None, np.zeros((0, 2)), None)).Clone,
-                calc=lambda context, value: None,
-            ),
-            prerequisites_of_calc={self.nothing_ticket()},
-        )
         self._result_cache = self.DeclareCacheEntry(
             description="haptic feedback",
             value_producer=ValueProducer(
@@ -134,22 +113,17 @@ class HapticFeedback(LeafSystem):
     def config(self) -> HapticConfig:
         return self._config
 
-    def _geometry(self, context, vertices) -> tuple:
-        """polygon_geometry of the input polygon, recomputed only when its vertices change (kept
-        in a scratch cache entry: the same function of the vertices either way)."""
-        memo = self._geometry_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
-        # The same read-only array (the support polygon block's output) is the same polygon; any
-        # other array is compared by value.
-        same_array = vertices is memo.source and not vertices.flags.writeable
-        if memo.geometry is not None and (same_array or np.array_equal(vertices, memo.vertices)):
-            memo.source = vertices
-            return memo.geometry
-        V = np.array(vertices, float)
-        # Writable copies: the compiled law takes them as they are. The memo changes only once
-        # the geometry is known (a polygon that raises leaves it as it was).
-        geometry = tuple(np.array(part, float) for part in polygon_geometry(V))
-        memo.source, memo.vertices, memo.geometry = vertices, V, geometry
-        return geometry
+    @staticmethod
+    def _geometry(vertices) -> tuple:
+        """polygon_geometry of the input polygon: its compiled twin (polygon_geometry_kernel,
+        equal to it: tests/test_kernels.py), or the reference where the polygon is not one (which
+        raises, naming what is wrong)."""
+        V = np.asarray(vertices, float)
+        if V.ndim == 2 and V.shape[0] >= 3 and V.shape[1] == 2 and np.isfinite(V).all():
+            normals, offsets, distances, ok = polygon_geometry_kernel(V)
+            if ok:
+                return normals, offsets, distances
+        return tuple(np.array(part, float) for part in polygon_geometry(V))
 
     def _calc_result(self, context, value):
         vertices = self.support_polygon_input.Eval(context)
@@ -162,7 +136,7 @@ class HapticFeedback(LeafSystem):
                 self.desired_positions_input.Eval(context)
                 if self.desired_positions_input.HasValue(context)
                 else None,
-                self._geometry(context, vertices),
+                self._geometry(vertices),
             )
         )
 

@@ -187,7 +187,9 @@ class HugMaster(LeafSystem):
             *self.fault_state(context),
         )
         discrete_state.get_mutable_vector(self.device_state_index).SetFromVector(state_next)
-        discrete_state.get_mutable_vector(self.fault_state_index).SetFromVector([float(code), last_event_s])
+        fault = discrete_state.get_mutable_vector(self.fault_state_index)
+        fault.SetAtIndex(0, float(code))
+        fault.SetAtIndex(1, float(last_event_s))
 
     def _calc_coupled_twists(self, context, out):
         twists = handle_twists(self.device_state(context))

@@ -116,10 +116,10 @@ class PassivityObserver(LeafSystem):
         if not all_finite(force):
             force = np.zeros(self._size)  # what the master applies for a non-finite operator force
         discrete_state.get_mutable_vector(self.previous_force_state_index).SetFromVector(force)
-        discrete_state.get_mutable_vector(self.energy_state_index).SetFromVector([E])
-        discrete_state.get_mutable_vector(self.min_energy_state_index).SetFromVector(
-            [min(E, self.min_observed_energy(context))]
+        discrete_state.get_mutable_vector(self.energy_state_index).SetAtIndex(0, E)
+        discrete_state.get_mutable_vector(self.min_energy_state_index).SetAtIndex(
+            0, min(E, self.min_observed_energy(context))
         )
 
     def _calc_port_active(self, context, out):
-        out.SetFromVector([1.0 if self.observed_energy(context) < -self._tolerance_J else 0.0])
+        out.SetAtIndex(0, 1.0 if self.observed_energy(context) < -self._tolerance_J else 0.0)

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from teleop_drake.maths.kernels.polygon import support_polygon_kernel
 from teleop_drake.maths.polygon import FootContact, support_polygon
 from teleop_drake.maths.rotations import yaw_of
 from teleop_drake.maths.wrench_distribution import CopRectangle
@@ -16,9 +14,6 @@ from teleop_drake.robot.kinematics import FEET, KinematicsResults
 
 #: Size of the padded vertex vector output (at most this many vertices).
 MAX_POLYGON_VERTICES = 16
-#: How far (m, rad) the feet's planar poses may be from those of the last computed polygon for it
-#: to be reused.
-_MEMO_TOLERANCE = 1e-9
 
 
 def foot_contacts_from_kinematics(kin: KinematicsResults, cops: list[CopRectangle]) -> list[FootContact]:
@@ -39,14 +34,6 @@ def foot_contacts_from_kinematics(kin: KinematicsResults, cops: list[CopRectangl
             )
         )
     return feet
-
-
-@dataclass(frozen=True)
-class _PolygonMemo:
-    """The support polygon (N, 2) and the feet's planar poses (x, y, yaw per foot) it is for."""
-
-    key: tuple
-    polygon: np.ndarray
 
 
 class SupportPolygon(LeafSystem):
@@ -76,6 +63,12 @@ class SupportPolygon(LeafSystem):
         self._cops = list(cops)
         self._f_min_N = f_min_N
         self._weight_N = weight_N
+        # The reference checks the rectangles and the forces (UserError naming the field): once
+        # here, on the feet at the origin; the kernel then takes them as arrays.
+        corners = [(c.x_min_m, c.x_max_m, c.y_min_m, c.y_max_m) for c in self._cops]
+        support_polygon([FootContact(0.0, 0.0, 0.0, *c) for c in corners], f_min_N, weight_N)
+        self._cop_array = np.array(corners, float)
+        self._eps = float(f_min_N) / float(weight_N)
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(KinematicsResults.__new__(KinematicsResults))
         )
@@ -83,7 +76,7 @@ class SupportPolygon(LeafSystem):
         self._polygon_cache = self.DeclareCacheEntry(
             description="support polygon",
             value_producer=ValueProducer(
-                allocate=AbstractValue.Make(_PolygonMemo((), np.zeros((0, 2)))).Clone, calc=self._calc_polygon
+                allocate=AbstractValue.Make(np.zeros((0, 2))).Clone, calc=self._calc_polygon
             ),
             prerequisites_of_calc=ticket,
         )
@@ -91,7 +84,7 @@ class SupportPolygon(LeafSystem):
         self.support_polygon_output = self.DeclareAbstractOutputPort(
             "support_polygon_W",
             alloc=lambda: AbstractValue.Make(np.zeros((0, 2))),
-            calc=lambda context, output: output.set_value(self._polygon_cache.Eval(context).polygon),
+            calc=lambda context, output: output.set_value(self._polygon_cache.Eval(context)),
             prerequisites_of_calc=after,
         )
         self.support_polygon_vertices_output = self.DeclareVectorOutputPort(
@@ -102,27 +95,20 @@ class SupportPolygon(LeafSystem):
         )
 
     def _calc_polygon(self, context, value):
-        """The polygon, memoised in the cache entry's own value (in the Context, so every
-        context has its own): the feet rarely move, and the polygon is reused while their
-        planar poses are within _MEMO_TOLERANCE (m, rad) of those it was computed for. So the
-        value is a function of the feet's poses to within 1e-9 m and rad (not exactly, as
-        Drake's cache contract asks; far below the polygon's own 0.1 mm vertex tolerance)."""
+        """The polygon of the feet's sole poses now: support_polygon_kernel, the compiled
+        support_polygon (equal to it: tests/test_kernels.py), every step. A foot pose that is not
+        finite goes to the reference, which raises a UserError naming the field."""
         kin = self.robot_kinematics_input.Eval(context)
-        key = []
-        for name in FEET:
-            M = kin.end_effectors[name].X_WE.GetAsMatrix4().tolist()
-            key += (M[0][3], M[1][3], math.atan2(M[1][0], M[0][0]))
-        memo = value.get_value()
-        if len(memo.key) != len(key) or any(
-            not abs(a - b) <= _MEMO_TOLERANCE for a, b in zip(key, memo.key, strict=True)
-        ):
-            feet = foot_contacts_from_kinematics(kin, self._cops)
-            polygon = support_polygon(feet, self._f_min_N, self._weight_N)
-            polygon.flags.writeable = False  # shared by the outputs: read-only
-            value.set_value(_PolygonMemo(tuple(key), polygon))
+        polygon, ok = support_polygon_kernel(kin.pose_stack[1:3], self._cop_array, self._eps)
+        if not ok:
+            polygon = support_polygon(
+                foot_contacts_from_kinematics(kin, self._cops), self._f_min_N, self._weight_N
+            )
+        polygon.flags.writeable = False  # shared by the outputs: read-only
+        value.set_value(polygon)
 
     def _calc_padded(self, context, output):
-        vertices = self._polygon_cache.Eval(context).polygon[:MAX_POLYGON_VERTICES]
+        vertices = self._polygon_cache.Eval(context)[:MAX_POLYGON_VERTICES]
         padded = np.full(2 * MAX_POLYGON_VERTICES, np.nan)
         padded[: 2 * len(vertices)] = vertices.ravel()
         output.SetFromVector(padded)

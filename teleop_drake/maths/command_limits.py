@@ -57,6 +57,7 @@ from teleop_drake.maths.kernels import (
     POLYGON_PROJECT,
     limit_desired_poses_kernel,
 )
+from teleop_drake.maths.kernels.polygon import polygon_centroid_kernel, shrink_polygon_kernel
 from teleop_drake.maths.polygon import polygon_centroid
 
 
@@ -318,11 +319,13 @@ _NO_CENTROID = np.zeros(2)
 
 class DesiredPoseLimits:
     """limit_desired_poses on pose matrices, with its references and bounds as arrays: the
-    per-step path of the balancer and the null-space integrator. The limits are
-    limit_desired_poses_kernel, its compiled twin (teleop_drake.maths.kernels); the polygon shrunk
-    by the margin, and its centroid, are the memoised shrink_polygon and polygon_centroid.
+        per-step path of the balancer and the null-space integrator. The limits are
+        limit_desired_poses_kernel, its compiled twin (teleop_drake.maths.kernels); the polygon shrunk
+        by the margin, and its centroid, are shrink_polygon_kernel and polygon_centroid_kernel (the
+    compiled shrink_polygon and polygon_centroid; the references where those report a polygon they
+    cannot take).
 
-    X_C0: as for limit_desired_poses (initial_pose_references); config: the limits.
+        X_C0: as for limit_desired_poses (initial_pose_references); config: the limits.
     """
 
     def __init__(self, X_C0: dict[str, RigidTransform], config: CommandLimitsConfig):
@@ -348,6 +351,14 @@ class DesiredPoseLimits:
         """The kernel's (polygon_mode, inner, centroid) for this support polygon (N, 2) or None."""
         config = self.config
         if config.keep_com_in_polygon and polygon_W is not None and len(polygon_W) >= 3:
+            V = np.asarray(polygon_W, float)
+            if V.ndim == 2 and V.shape[1] == 2:
+                shrunk, ok = shrink_polygon_kernel(V, config.com_margin_m)
+                if ok:
+                    return POLYGON_PROJECT, shrunk, _NO_CENTROID
+                centroid, ok = polygon_centroid_kernel(V)
+                if ok:
+                    return POLYGON_CENTROID, _NO_POLYGON, centroid
             shrunk = shrink_polygon(polygon_W, config.com_margin_m)
             if shrunk is None:
                 return POLYGON_CENTROID, _NO_POLYGON, np.array(polygon_centroid(polygon_W), float)

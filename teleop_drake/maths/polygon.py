@@ -88,9 +88,15 @@ class FootContact:
         """Corners (4, 2) of the CoP rectangle in the world, m, counter-clockwise.
 
         p_WC = p_WS + R_WS p_SC for each corner C; a rotation keeps the order
-        counter-clockwise.
+        counter-clockwise. In floats, each product written out (the compiled twin,
+        teleop_drake.maths.kernels.support_polygon_kernel, does the same operations, so that both
+        find the same lexicographically first vertex where two corners tie but for round-off).
         """
-        return self.p_WS()[np.newaxis, :] + self.cop_corners_S() @ self.R_WS().T
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        x, y = float(self.x_m), float(self.y_m)
+        return np.array(
+            [[x + (cx * c + cy * -s), y + (cx * s + cy * c)] for cx, cy in self.cop_corners_S().tolist()]
+        )
 
 
 def validate_foot_contact(foot: FootContact, field_prefix: str) -> None:

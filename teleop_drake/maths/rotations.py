@@ -76,7 +76,9 @@ def pose_to_vector(X: RigidTransform) -> np.ndarray:
 
 def vector_to_pose(x: np.ndarray) -> RigidTransform:
     """The pose of a 7-vector (p, quaternion wxyz; the quaternion is normalised)."""
-    return RigidTransform(RotationMatrix(_unit(x[3:7])), np.asarray(x[:3], float))
+    x = np.asarray(x, float)
+    q = x[3:7]
+    return RigidTransform(Quaternion(q / math.sqrt(float(q @ q))), x[:3])
 
 
 def yaw_of(R: RotationMatrix) -> float:

@@ -30,6 +30,7 @@ from teleop_drake.builders.balancing import add_balancing_systems
 from teleop_drake.builders.scenario import Scenario, scenario_to_dict, validate_scenario
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.files import prepare_output_dir
+from teleop_drake.maths.kernels import edge_margin_kernel
 from teleop_drake.maths.kernels import warm_up as warm_up_kernels
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.maths.wrench_distribution import constraint_violation
@@ -102,7 +103,11 @@ class BalanceEvents:
                     )
                     break
         if first["lost_balance"] is None and len(polygon_W) >= 3:
-            margin = float(signed_distance_to_edges(polygon_W, com_xy_m).min())
+            margin, ok = edge_margin_kernel(
+                float(com_xy_m[0]), float(com_xy_m[1]), np.asarray(polygon_W, float)
+            )
+            if not ok:
+                margin = float(signed_distance_to_edges(polygon_W, com_xy_m).min())
             if margin < 0.0:
                 new.append(
                     (

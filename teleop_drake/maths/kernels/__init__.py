@@ -65,10 +65,17 @@ from teleop_drake.maths.kernels.limits import (  # noqa: E402
     POLYGON_CENTROID,
     POLYGON_NONE,
     POLYGON_PROJECT,
+    edge_margin_kernel,
     hand_share_kernel,
     limit_desired_poses_kernel,
 )
 from teleop_drake.maths.kernels.linear_algebra import lu_solve_kernel  # noqa: E402
+from teleop_drake.maths.kernels.polygon import (  # noqa: E402
+    polygon_centroid_kernel,
+    polygon_geometry_kernel,
+    shrink_polygon_kernel,
+    support_polygon_kernel,
+)
 from teleop_drake.maths.kernels.rotations import (  # noqa: E402
     pose_matrices_kernel,
     pose_vectors_kernel,
@@ -101,6 +108,7 @@ __all__ = [
     "balancer_demand_kernel",
     "balancer_torques_kernel",
     "com_velocity_command_kernel",
+    "edge_margin_kernel",
     "hand_share_kernel",
     "haptics_kernel",
     "human_arm_force_kernel",
@@ -109,12 +117,16 @@ __all__ = [
     "limit_hand_velocity_kernel",
     "lu_solve_kernel",
     "master_update_kernel",
+    "polygon_centroid_kernel",
+    "polygon_geometry_kernel",
     "pose_matrices_kernel",
     "pose_vectors_kernel",
     "quaternion_error_kernel",
     "quaternion_matrix_kernel",
     "rotation_error_kernel",
     "scripted_operator_kernel",
+    "shrink_polygon_kernel",
+    "support_polygon_kernel",
     "turn_quaternion_kernel",
     "warm_up",
     "wrench_qp_cost_kernel",
@@ -172,3 +184,9 @@ def warm_up() -> None:
         zeros(25), zeros(6), zeros(6), zeros(6), zeros(12), 1.0, zeros(6), settings, 0.001
     )
     hand_share_kernel(0.0, 0.0, geometry[0] + 0.0, 0.02)
+    edge_margin_kernel(0.0, 0.0, geometry[0] + 0.0)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    support_polygon_kernel(stack2, np.array([[-0.1, 0.1, -0.05, 0.05]] * 2), 0.01)
+    polygon_geometry_kernel(square)
+    shrink_polygon_kernel(square, 0.1)
+    polygon_centroid_kernel(square)

@@ -137,11 +137,10 @@ def limit_desired_poses_kernel(D, M_WC, p_WCm, M_WH, polygon_mode, inner, centro
 
 
 @njit(cache=True, error_model="numpy")
-def hand_share_kernel(x, y, V, com_margin_m):
-    """compliance.hand_share_limit for the CoM (x, y) and the convex CCW polygon V (N, 2): (the
-    hands' share in [0, 1], whether every edge had a length; else the reference raises)."""
-    if com_margin_m <= 0.0:
-        return 1.0, True
+def edge_margin_kernel(x, y, V):
+    """polygon.signed_distance_to_edges(V, (x, y)).min() for the convex CCW polygon V (N, 2): (the
+    point's least distance to an edge's line, positive inside, NaN where the point or the polygon
+    is NaN; whether every edge had a length, else the reference raises)."""
     n = V.shape[0]
     distance = np.inf
     for i in range(n):
@@ -149,11 +148,23 @@ def hand_share_kernel(x, y, V, com_margin_m):
         dx, dy = V[j, 0] - V[i, 0], V[j, 1] - V[i, 1]
         length = math.sqrt(dx * dx + dy * dy)
         if not length > 0.0:
-            return 1.0, False
+            return np.nan, False
         nx, ny = dy / length, -dx / length
         d = (nx * V[i, 0] + ny * V[i, 1]) - (nx * x + ny * y)
-        if d != d or d < distance:  # a NaN stays: np.min propagates it, and so does the share
+        if d != d or d < distance:  # a NaN stays, as np.min propagates it
             distance = d
+    return distance, True
+
+
+@njit(cache=True, error_model="numpy")
+def hand_share_kernel(x, y, V, com_margin_m):
+    """compliance.hand_share_limit for the CoM (x, y) and the convex CCW polygon V (N, 2): (the
+    hands' share in [0, 1], whether every edge had a length; else the reference raises)."""
+    if com_margin_m <= 0.0:
+        return 1.0, True
+    distance, ok = edge_margin_kernel(x, y, V)
+    if not ok:
+        return 1.0, False
     if distance != distance:
         return distance, True
     return min(max(distance / com_margin_m, 0.0), 1.0), True
