@@ -598,6 +598,25 @@ def test_edge_margin_equals_the_reference():
     )[1]
 
 
+def test_kinematics_stack_equals_the_reference():
+    """kinematics_stack_kernel gives stack_jacobians' J_all, V_all, nu and J_nu (the kinematics' per-step
+    products) to 1e-12 on random Jacobians and velocities of TORO's size."""
+    from teleop_drake.robot.kinematics import stack_jacobians
+
+    rng = np.random.default_rng(22)
+    for _ in range(50):
+        J_Cm_v = rng.normal(size=(3, 31))
+        J_Cm_v[:, 3:6] = np.eye(3)
+        jacobians = [rng.normal(size=(6, 31)) for _ in range(4)]
+        v = rng.normal(size=31)
+        for got, expected in zip(
+            kernels.kinematics_stack_kernel(J_Cm_v, *jacobians, v),
+            stack_jacobians(J_Cm_v, jacobians, v),
+            strict=True,
+        ):
+            np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+
+
 def test_kernels_give_nan_not_exceptions_on_degenerate_input():
     """A zero quaternion, a NaN state or a polygon with a repeated vertex gives NaN or a finite
     answer, never a ZeroDivisionError (an exception inside a Drake callback would end a run without

@@ -131,8 +131,8 @@ class HapticFeedback(LeafSystem):
             self._law.compute(
                 self.robot_kinematics_input.Eval(context),
                 vertices,
-                self.handle_twists_input.Eval(context),
-                self.coupled_handle_twists_input.Eval(context),
+                self.handle_twists_input.EvalBasicVector(context).value(),
+                self.coupled_handle_twists_input.EvalBasicVector(context).value(),
                 self.desired_positions_input.Eval(context)
                 if self.desired_positions_input.HasValue(context)
                 else None,

@@ -179,11 +179,11 @@ class HugMaster(LeafSystem):
     def _update(self, context, discrete_state):
         state_next, code, last_event_s = self._model_config_cache.Eval(context)[1].update(
             self.device_state(context),
-            self.operator_force_input.Eval(context),
-            self.haptic_force_input.Eval(context),
+            self.operator_force_input.EvalBasicVector(context).value(),
+            self.haptic_force_input.EvalBasicVector(context).value(),
             self.time_step_s,
             context.get_time(),
-            float(self.operator_sample_time_input.Eval(context)[0]),
+            float(self.operator_sample_time_input.EvalBasicVector(context).value()[0]),
             *self.fault_state(context),
         )
         discrete_state.get_mutable_vector(self.device_state_index).SetFromVector(state_next)

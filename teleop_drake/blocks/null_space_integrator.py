@@ -156,14 +156,14 @@ class NullSpaceIntegrator(LeafSystem):
         """An _IntegratorStep: the limited hand command (an input that is not finite counts as 0,
         and then v_c is 0 too), and v_c with the null-space term's part of it: com_velocity_command's
         (its compiled twin unless first_term is mass_weighted or a solve is singular)."""
-        v_h = self.hand_velocity_command_input.Eval(context)
+        v_h = self.hand_velocity_command_input.EvalBasicVector(context).value()
         finite = all_finite(v_h)
         if not finite:
             v_h = np.zeros(12)
         last = context.get_discrete_state(self._poses).get_value()[21:33]
         settings = self._kernel_settings
         v_h, hands_limited = limit_hand_velocity_kernel(v_h, last, settings.hand_speeds, self.time_step_s)
-        nu_des = self.desired_state_velocity_input.Eval(context)
+        nu_des = self.desired_state_velocity_input.EvalBasicVector(context).value()
         if not (finite and all_finite(nu_des)):
             # Writable zeros: the update's kernel then takes the arrays it always takes.
             value.set_value(_IntegratorStep(v_h, hands_limited, np.zeros(6), np.zeros(6)))

@@ -103,7 +103,7 @@ class _CompliantHumanArm(LeafSystem):
         self.operator_sample_time_output = self.DeclareVectorOutputPort(
             "operator_sample_time",
             1,
-            lambda context, out: out.SetFromVector([context.get_time()]),
+            lambda context, out: out.SetAtIndex(0, context.get_time()),
             prerequisites_of_calc={self.time_ticket()},
         )
         self.goal_positions_output = self.DeclareVectorOutputPort(
@@ -122,9 +122,9 @@ class _CompliantHumanArm(LeafSystem):
             human_arm_force_kernel(
                 self.goal_positions(context),
                 context.get_numeric_parameter(self.goal_quaternions_index).get_value(),
-                self.handle_positions_input.Eval(context),
-                self.handle_quaternions_input.Eval(context),
-                self.handle_twists_input.Eval(context),
+                self.handle_positions_input.EvalBasicVector(context).value(),
+                self.handle_quaternions_input.EvalBasicVector(context).value(),
+                self.handle_twists_input.EvalBasicVector(context).value(),
                 context.get_numeric_parameter(self.arm_gains_index).get_value(),
             )
         )
@@ -297,9 +297,9 @@ class HumanOperator(_CompliantHumanArm):
         step = self._law.step(
             context.get_discrete_state(self.behaviour_index).get_value(),
             self.goal_positions(context),
-            self.handle_positions_input.Eval(context),
-            self.end_effector_positions_input.Eval(context)[6:12],
-            self.haptic_force_input.Eval(context) if started else np.zeros(12),
+            self.handle_positions_input.EvalBasicVector(context).value(),
+            self.end_effector_positions_input.EvalBasicVector(context).value()[6:12],
+            self.haptic_force_input.EvalBasicVector(context).value() if started else np.zeros(12),
             t,
             self._initial_goal_positions,
             self._dt,

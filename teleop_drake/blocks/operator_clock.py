@@ -13,6 +13,6 @@ class OperatorClock(LeafSystem):
         self.time_output = self.DeclareVectorOutputPort(
             "time_s",
             1,
-            lambda context, out: out.SetFromVector([context.get_time()]),
+            lambda context, out: out.SetAtIndex(0, context.get_time()),
             prerequisites_of_calc={self.time_ticket()},
         )

@@ -109,10 +109,10 @@ class PassivityObserver(LeafSystem):
         E = passivity_observer_step(
             self.observed_energy(context),
             context.get_discrete_state(self.previous_force_state_index).get_value(),
-            self.port_velocity_input.Eval(context),
+            self.port_velocity_input.EvalBasicVector(context).value(),
             self._time_step_s,
         )
-        force = np.asarray(self.port_force_input.Eval(context), float)
+        force = np.asarray(self.port_force_input.EvalBasicVector(context).value(), float)
         if not all_finite(force):
             force = np.zeros(self._size)  # what the master applies for a non-finite operator force
         discrete_state.get_mutable_vector(self.previous_force_state_index).SetFromVector(force)

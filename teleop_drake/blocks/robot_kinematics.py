@@ -77,13 +77,9 @@ class RobotKinematics(LeafSystem):
         self.end_effector_positions_output = self.DeclareVectorOutputPort(
             "end_effector_positions_W",
             12,
+            # The pose stack's translations: X_WC's, then the end effectors' in END_EFFECTOR_FRAMES order.
             lambda context, output: output.SetFromVector(
-                np.concatenate(
-                    [
-                        self.robot_kinematics_output.Eval(context).end_effectors[n].X_WE.translation()
-                        for n in END_EFFECTOR_FRAMES
-                    ]
-                )
+                self.robot_kinematics_output.Eval(context).pose_stack[1:, :3, 3].ravel()
             ),
             prerequisites_of_calc=after,
         )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import LeafSystem
 
 from teleop_drake.maths.kernels.polygon import support_polygon_kernel
 from teleop_drake.maths.polygon import FootContact, support_polygon
@@ -73,25 +73,19 @@ class SupportPolygon(LeafSystem):
             "robot_kinematics", AbstractValue.Make(KinematicsResults.__new__(KinematicsResults))
         )
         ticket = {self.input_port_ticket(self.robot_kinematics_input.get_index())}
-        self._polygon_cache = self.DeclareCacheEntry(
-            description="support polygon",
-            value_producer=ValueProducer(
-                allocate=AbstractValue.Make(np.zeros((0, 2))).Clone, calc=self._calc_polygon
-            ),
-            prerequisites_of_calc=ticket,
-        )
-        after = {self._polygon_cache.ticket()}
+        # The output port's own cache holds the polygon (no separate cache entry: one Python call
+        # per step fewer); the padded output evaluates this port.
         self.support_polygon_output = self.DeclareAbstractOutputPort(
             "support_polygon_W",
             alloc=lambda: AbstractValue.Make(np.zeros((0, 2))),
-            calc=lambda context, output: output.set_value(self._polygon_cache.Eval(context)),
-            prerequisites_of_calc=after,
+            calc=self._calc_polygon,
+            prerequisites_of_calc=ticket,
         )
         self.support_polygon_vertices_output = self.DeclareVectorOutputPort(
             "support_polygon_vertices_W",
             2 * MAX_POLYGON_VERTICES,
             self._calc_padded,
-            prerequisites_of_calc=after,
+            prerequisites_of_calc={self.support_polygon_output.cache_entry().ticket()},
         )
 
     def _calc_polygon(self, context, value):
@@ -108,7 +102,7 @@ class SupportPolygon(LeafSystem):
         value.set_value(polygon)
 
     def _calc_padded(self, context, output):
-        vertices = self._polygon_cache.Eval(context)[:MAX_POLYGON_VERTICES]
+        vertices = self.support_polygon_output.Eval(context)[:MAX_POLYGON_VERTICES]
         padded = np.full(2 * MAX_POLYGON_VERTICES, np.nan)
         padded[: 2 * len(vertices)] = vertices.ravel()
         output.SetFromVector(padded)

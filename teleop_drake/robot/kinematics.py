@@ -29,6 +29,8 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
+from teleop_drake.maths.kernels.kinematics import kinematics_stack_kernel
+
 END_EFFECTOR_FRAMES = {
     "right_foot": "r_sole",
     "left_foot": "l_sole",
@@ -38,6 +40,8 @@ END_EFFECTOR_FRAMES = {
 FEET = ("right_foot", "left_foot")
 _I3 = np.eye(3)
 HANDS = ("right_hand", "left_hand")
+# KinematicsResults.pose_stack's order after X_WC (the end effector positions output relies on it).
+assert tuple(END_EFFECTOR_FRAMES) == FEET + HANDS
 
 
 @dataclass
@@ -174,6 +178,26 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
 
+def stack_jacobians(
+    J_Cm_v: np.ndarray, jacobians: list[np.ndarray], v: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(J_all, V_all, nu, J_nu): one stack J_all = [J_Cm; J_v of each end effector] (3 + 6 n, nv),
+    so that one product V_all = J_all v gives v_WCm and every V_WE; nu, v with its translational
+    base velocity replaced by v_WCm; and J_nu (6 n, nv), jacobian_in_paper_coordinates of the end
+    effectors in one product: J_nu = J_v - J_lin J_Cm, then the translational base columns
+    (where J_Cm is I) set back to J_v's (J_lin). (kernels.kinematics_stack_kernel is its compiled
+    twin for four end effectors.)"""
+    J_all = np.concatenate([J_Cm_v, *jacobians])
+    J_v = J_all[3:]
+    V_all = J_all @ v
+    nu = v.copy()
+    nu[3:6] = V_all[:3]
+    J_lin = J_v[:, 3:6]
+    J_nu = J_v - J_lin @ J_Cm_v
+    J_nu[:, 3:6] = J_lin
+    return J_all, V_all, nu, J_nu
+
+
 def compute_robot_kinematics(
     plant: MultibodyPlant, plant_context, frames: dict | None = None, mass_kg: float | None = None
 ) -> KinematicsResults:
@@ -228,24 +252,15 @@ def compute_robot_kinematics_prepared(
     if check and np.abs(J_Cm_v[:, 3:6] - _I3).max() > 1e-9:
         raise ValueError("the CoM Jacobian's translational base block is not the identity")
     X_WC = RigidTransform(plant.EvalBodyPoseInWorld(plant_context, pelvis).rotation(), p_WCm)
-    # One stack [J_Cm; J_v of each end effector], so that one product gives v_WCm and every V_WE.
-    J_all = np.concatenate(
-        [J_Cm_v]
-        + [
-            plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, _ZERO3, world, world)
-            for frame in frames
-        ]
-    )
+    jacobians = [
+        plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, _ZERO3, world, world) for frame in frames
+    ]
+    if len(jacobians) == 4:
+        J_all, V_all, nu, J_nu = kinematics_stack_kernel(J_Cm_v, *jacobians, v)
+    else:
+        J_all, V_all, nu, J_nu = stack_jacobians(J_Cm_v, jacobians, v)
     J_v = J_all[3:]
-    V_all = J_all @ v
     V = V_all[3:]
-    nu = v.copy()
-    nu[3:6] = V_all[:3]
-    # jacobian_in_paper_coordinates in one product: J_nu = J_v - J_lin J_Cm, then the
-    # translational base columns (where J_Cm is I) set back to J_v's.
-    J_lin = J_v[:, 3:6]
-    J_nu = J_v - J_lin @ J_Cm_v
-    J_nu[:, 3:6] = J_lin
     end_effectors = {}
     for k, name in enumerate(names):
         rows = slice(6 * k, 6 * k + 6)

@@ -60,6 +60,7 @@ from teleop_drake.maths.kernels.balancer import (  # noqa: E402
     balancer_torques_kernel,
     wrench_qp_cost_kernel,
 )
+from teleop_drake.maths.kernels.kinematics import kinematics_stack_kernel  # noqa: E402
 from teleop_drake.maths.kernels.limits import (  # noqa: E402
     LIMIT_FIELDS,
     POLYGON_CENTROID,
@@ -113,6 +114,7 @@ __all__ = [
     "haptics_kernel",
     "human_arm_force_kernel",
     "integrate_desired_poses_kernel",
+    "kinematics_stack_kernel",
     "limit_desired_poses_kernel",
     "limit_hand_velocity_kernel",
     "lu_solve_kernel",
@@ -185,6 +187,8 @@ def warm_up() -> None:
     )
     hand_share_kernel(0.0, 0.0, geometry[0] + 0.0, 0.02)
     edge_margin_kernel(0.0, 0.0, geometry[0] + 0.0)
+    J = zeros((6, 31))
+    kinematics_stack_kernel(zeros((3, 31)), J, J, J, J, zeros(31))
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     support_polygon_kernel(stack2, np.array([[-0.1, 0.1, -0.05, 0.05]] * 2), 0.01)
     polygon_geometry_kernel(square)
