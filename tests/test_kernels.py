@@ -3,6 +3,7 @@ inputs: equal to 1e-9 of the values' size."""
 
 import numpy as np
 import pytest
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from teleop_drake.maths import kernels
@@ -52,17 +53,19 @@ def test_turn_quaternion_equals_the_reference():
 
 
 def test_pose_vectors_and_matrices_equal_drakes():
-    """pose_vectors_kernel is pose_to_vector (w >= 0), pose_matrices_kernel is vector_to_pose's matrix
-    (unnormalised quaternions normalised), on 100 random poses."""
+    """pose_vectors_kernel is pose_to_vector (w >= 0); pose_matrices_kernel, pose_matrix_kernel and
+    vector_to_pose (made with it) are Drake's RigidTransform(Quaternion(q / |q|), p) (unnormalised
+    quaternions normalised), on 100 random poses."""
     rng = np.random.default_rng(3)
     poses = [_random_pose(rng) for _ in range(100)]
     M = np.stack([X.GetAsMatrix4() for X in poses])
     np.testing.assert_allclose(kernels.pose_vectors_kernel(M), [pose_to_vector(X) for X in poses], atol=1e-12)
     x = np.array([pose_to_vector(X) for X in poses])
     x[:, 3:] *= rng.uniform(0.5, 2.0, (100, 1))
-    np.testing.assert_allclose(
-        kernels.pose_matrices_kernel(x), [vector_to_pose(v).GetAsMatrix4() for v in x], atol=1e-12
-    )
+    drakes = [RigidTransform(Quaternion(v[3:] / np.linalg.norm(v[3:])), v[:3]).GetAsMatrix4() for v in x]
+    np.testing.assert_allclose(kernels.pose_matrices_kernel(x), drakes, atol=1e-12)
+    np.testing.assert_allclose([kernels.pose_matrix_kernel(v) for v in x], drakes, atol=1e-12)
+    np.testing.assert_allclose([vector_to_pose(v).GetAsMatrix4() for v in x], drakes, atol=1e-12)
 
 
 def test_lu_solve_equals_numpy():

@@ -14,6 +14,8 @@ import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 
+from teleop_drake.maths.kernels.rotations import pose_matrix_kernel
+
 
 def _unit(q_wxyz: np.ndarray) -> Quaternion:
     """Drake's Quaternion of q normalised (q need not be unit: a linearisation perturbs it)."""
@@ -75,10 +77,10 @@ def pose_to_vector(X: RigidTransform) -> np.ndarray:
 
 
 def vector_to_pose(x: np.ndarray) -> RigidTransform:
-    """The pose of a 7-vector (p, quaternion wxyz; the quaternion is normalised)."""
-    x = np.asarray(x, float)
-    q = x[3:7]
-    return RigidTransform(Quaternion(q / math.sqrt(float(q @ q))), x[:3])
+    """The pose of a 7-vector (p, quaternion wxyz; the quaternion is normalised): Drake's
+    RigidTransform(Quaternion(q / |q|), p), its matrix made by the compiled pose_matrix_kernel
+    (equal to Drake's to 1e-12: tests/test_kernels.py; a third of the time)."""
+    return RigidTransform(pose_matrix_kernel(np.asarray(x, float)))
 
 
 def yaw_of(R: RotationMatrix) -> float:

@@ -174,8 +174,9 @@ def paper_coordinates(J_Cm_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 _KV = JacobianWrtVariable.kV
+# Writable (never written): Drake's bindings take a read-only array only after a second pass over
+# the overloads (a Jacobian call 5.8 against 4.9 us).
 _ZERO3 = np.zeros(3)
-_ZERO3.flags.writeable = False
 
 
 def stack_jacobians(

@@ -79,6 +79,7 @@ from teleop_drake.maths.kernels.polygon import (  # noqa: E402
 )
 from teleop_drake.maths.kernels.rotations import (  # noqa: E402
     pose_matrices_kernel,
+    pose_matrix_kernel,
     pose_vectors_kernel,
     quaternion_error_kernel,
     quaternion_matrix_kernel,
@@ -122,6 +123,7 @@ __all__ = [
     "polygon_centroid_kernel",
     "polygon_geometry_kernel",
     "pose_matrices_kernel",
+    "pose_matrix_kernel",
     "pose_vectors_kernel",
     "quaternion_error_kernel",
     "quaternion_matrix_kernel",
@@ -147,6 +149,7 @@ def warm_up() -> None:
     limit_desired_poses_kernel(stack3, eye, zeros(3), stack2, 0, no_polygon, zeros(2), eye, stack2, bounds)
     pose_vectors_kernel(stack3)
     pose_matrices_kernel(np.array([[0.0, 0, 0, 1, 0, 0, 0]]))
+    pose_matrix_kernel(np.array([0.0, 0, 0, 1, 0, 0, 0]))
     rotation_error_kernel(eye, eye)
     quaternion_matrix_kernel(np.array([1.0, 0, 0, 0]), np.eye(4))
     quaternion_error_kernel(np.array([1.0, 0, 0, 0]), np.array([1.0, 0, 0, 0]))

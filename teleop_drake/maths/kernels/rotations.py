@@ -153,6 +153,18 @@ def pose_vectors_kernel(M):
 
 
 @njit(cache=True, error_model="numpy")
+def pose_matrix_kernel(x):
+    """The 4 x 4 matrix of the pose of a 7-vector x (p, quaternion wxyz, normalised), in
+    column-major (Fortran) order: Drake's bindings take such a matrix as an Eigen matrix at once,
+    where a row-major one sends them through every overload twice (RigidTransform(M): 2 against
+    7-12 us)."""
+    out = np.zeros((4, 4))
+    quaternion_matrix_kernel(x[3:7], out)
+    out[0, 3], out[1, 3], out[2, 3], out[3, 3] = x[0], x[1], x[2], 1.0
+    return out.T.copy().T
+
+
+@njit(cache=True, error_model="numpy")
 def pose_matrices_kernel(x):
     """rotations.vector_to_pose of each 7-vector of x (n, 7) as (n, 4, 4) (quaternions normalised)."""
     n = x.shape[0]
