@@ -620,6 +620,17 @@ def test_kinematics_stack_equals_the_reference():
             np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
 
 
+def test_com_jacobian_from_the_mass_matrix_equals_numpys():
+    """com_jacobian_from_mass_matrix_kernel is M[3:6] / m, C-ordered, for a column-major M as Drake
+    gives it (and a row-major one)."""
+    rng = np.random.default_rng(23)
+    M = rng.normal(size=(31, 31))
+    for matrix in (np.asfortranarray(M), M):
+        got = kernels.com_jacobian_from_mass_matrix_kernel(matrix, 76.4)
+        np.testing.assert_allclose(got, M[3:6] / 76.4, rtol=1e-15, atol=0)
+        assert got.flags.c_contiguous
+
+
 def test_kernels_give_nan_not_exceptions_on_degenerate_input():
     """A zero quaternion, a NaN state or a polygon with a repeated vertex gives NaN or a finite
     answer, never a ZeroDivisionError (an exception inside a Drake callback would end a run without

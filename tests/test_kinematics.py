@@ -212,6 +212,20 @@ def test_system_outputs_match_plant(plant, random_states):
         np.testing.assert_allclose(system.end_effector_positions_output.Eval(context), expected, atol=1e-12)
 
 
+def test_pose_stack_is_the_poses_in_their_order(plant, random_states):
+    """KinematicsResults.pose_stack (5, 4, 4), made with the kinematics, is X_WC then the right and
+    left soles' and hands' poses, each Drake's own matrix of that frame (the order the balancer, the
+    integrator, the polygon and the positions output read it in)."""
+    world = plant.world_frame()
+    for plant_context, kin in random_states:
+        P = kin.pose_stack
+        assert P.shape == (5, 4, 4)
+        np.testing.assert_array_equal(P[0], kin.X_WC.GetAsMatrix4())
+        for k, frame in enumerate(PORT_FRAME_ORDER):
+            expected = plant.CalcRelativeTransform(plant_context, world, plant.GetFrameByName(frame))
+            np.testing.assert_allclose(P[k + 1], expected.GetAsMatrix4(), rtol=0, atol=1e-15)
+
+
 def test_system_caches_until_input_changes(plant, random_states):
     """Evaluating twice returns the same cached object; a new robot_state gives a new, recomputed one,
     and leaves the earlier object untouched (no aliasing of the scratch context)."""

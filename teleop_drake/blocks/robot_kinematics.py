@@ -9,6 +9,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from teleop_drake.maths.kernels import com_jacobian_from_mass_matrix_kernel
 from teleop_drake.robot.kinematics import (
     END_EFFECTOR_FRAMES,
     KinematicsResults,
@@ -101,7 +102,9 @@ class RobotKinematics(LeafSystem):
         # The CoM Jacobian from the mass matrix once that is known to give it
         # (see mass_matrix_gives_com_jacobian).
         M = plant.CalcMassMatrix(plant_context)
-        J_Cm_v = M[3:6] / self._mass_kg if self._com_from_mass_matrix else None
+        J_Cm_v = (
+            com_jacobian_from_mass_matrix_kernel(M, self._mass_kg) if self._com_from_mass_matrix else None
+        )
         nq = self._nq
         kin = compute_robot_kinematics_prepared(
             plant,

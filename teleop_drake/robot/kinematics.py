@@ -269,7 +269,7 @@ def compute_robot_kinematics_prepared(
             plant.CalcRelativeTransform(plant_context, world, frames[k]), V[rows], J_v[rows], J_nu[rows]
         )
     # v_WCm: the CoM velocity row of the product (the same numbers as nu[3:6], not a view of nu).
-    return KinematicsResults(
+    kin = KinematicsResults(
         time_s,
         q,
         v,
@@ -283,3 +283,11 @@ def compute_robot_kinematics_prepared(
         end_effectors,
         stack=EndEffectorStack(tuple(names), J_v, J_nu, V),
     )
+    if tuple(names) == FEET + HANDS:
+        # The pose stack now, from the transforms at hand (what pose_stack would stack later).
+        P = np.empty((5, 4, 4))
+        P[0] = X_WC.GetAsMatrix4()
+        for k in range(4):
+            P[k + 1] = end_effectors[names[k]].X_WE.GetAsMatrix4()
+        kin.__dict__["_pose_stack"] = P
+    return kin

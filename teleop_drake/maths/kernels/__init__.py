@@ -60,7 +60,10 @@ from teleop_drake.maths.kernels.balancer import (  # noqa: E402
     balancer_torques_kernel,
     wrench_qp_cost_kernel,
 )
-from teleop_drake.maths.kernels.kinematics import kinematics_stack_kernel  # noqa: E402
+from teleop_drake.maths.kernels.kinematics import (  # noqa: E402
+    com_jacobian_from_mass_matrix_kernel,
+    kinematics_stack_kernel,
+)
 from teleop_drake.maths.kernels.limits import (  # noqa: E402
     LIMIT_FIELDS,
     POLYGON_CENTROID,
@@ -109,6 +112,7 @@ __all__ = [
     "POLYGON_PROJECT",
     "balancer_demand_kernel",
     "balancer_torques_kernel",
+    "com_jacobian_from_mass_matrix_kernel",
     "com_velocity_command_kernel",
     "edge_margin_kernel",
     "hand_share_kernel",
@@ -192,6 +196,7 @@ def warm_up() -> None:
     edge_margin_kernel(0.0, 0.0, geometry[0] + 0.0)
     J = zeros((6, 31))
     kinematics_stack_kernel(zeros((3, 31)), J, J, J, J, zeros(31))
+    com_jacobian_from_mass_matrix_kernel(np.asfortranarray(np.eye(31)), 1.0)
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     support_polygon_kernel(stack2, np.array([[-0.1, 0.1, -0.05, 0.05]] * 2), 0.01)
     polygon_geometry_kernel(square)

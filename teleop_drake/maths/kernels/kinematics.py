@@ -7,6 +7,18 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy")
+def com_jacobian_from_mass_matrix_kernel(M, mass_kg):
+    """robot_kinematics's J_Cm_v = M[3:6] / m (3, nv), C-ordered, from Drake's mass matrix M (nv, nv;
+    column-major as Drake gives it: numpy divides such a row slice some ten times slower)."""
+    nv = M.shape[1]
+    J = np.empty((3, nv))
+    for i in range(3):
+        for j in range(nv):
+            J[i, j] = M[3 + i, j] / mass_kg
+    return J
+
+
+@njit(cache=True, error_model="numpy")
 def kinematics_stack_kernel(J_Cm_v, J_0, J_1, J_2, J_3, v):
     """robot.kinematics.stack_jacobians(J_Cm_v, (J_0, J_1, J_2, J_3), v): (J_all (3 + 24, nv), the
     CoM's translational Jacobian over the end effectors' spatial ones; V_all = J_all v; nu, v with
