@@ -18,8 +18,11 @@ from teleop_drake.maths.master import (
     FAULT_OPERATOR_TIMEOUT,
     FAULT_POSE_JUMP,
     MasterConfig,
+    handle_positions,
+    handle_quaternions,
     handle_twists,
     initial_master_state,
+    master_state,
     master_step,
     validate_master_config,
 )
@@ -313,3 +316,30 @@ def test_validate_names_the_field(field, value):
     """An out-of-range config value raises UserError naming the field."""
     with pytest.raises(UserError, match=field):
         validate_master_config(dataclasses.replace(MasterConfig(), **{field: value}))
+
+
+def test_master_state_is_the_inverse_of_its_parts():
+    """master_state(handle_positions(x), handle_quaternions(x), handle_twists(x)) is x for a random
+    26-vector, and the block's device_state and its three state outputs are that vector and its parts
+    after a step."""
+    x = np.random.default_rng(5).normal(size=26)
+    np.testing.assert_array_equal(
+        master_state(handle_positions(x), handle_quaternions(x), handle_twists(x)), x
+    )
+    poses = {arm: RigidTransform([0.4, 0.2 if arm == "right" else -0.2, 1.0]) for arm in ("right", "left")}
+    device = HugMaster(MasterConfig(), poses, time_step_s=DT)
+    simulator = Simulator(device)
+    context = simulator.get_mutable_context()
+    for port, value in (
+        (device.haptic_force_input, np.linspace(-1.0, 1.0, 12)),
+        (device.operator_force_input, np.zeros(12)),
+        (device.clutch_input, np.zeros(2)),
+        (device.operator_sample_time_input, [0.0]),
+    ):
+        port.FixValue(context, value)
+    simulator.AdvanceTo(5 * DT)
+    x = device.device_state(context)
+    np.testing.assert_array_equal(device.handle_positions_output.Eval(context), handle_positions(x))
+    np.testing.assert_array_equal(device.handle_quaternions_output.Eval(context), handle_quaternions(x))
+    np.testing.assert_array_equal(device.handle_twists_output.Eval(context), handle_twists(x))
+    assert np.abs(handle_twists(x)).max() > 0.0  # the step moved the handles

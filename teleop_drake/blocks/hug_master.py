@@ -18,16 +18,9 @@ from teleop_drake.maths.master import (
     handle_quaternions,
     handle_twists,
     initial_master_state,
+    master_state,
     validate_master_config,
 )
-
-# ----------------------------------------------------------------------------------------------
-# Quaternions (wxyz, Hamilton product), shared with teleop_drake.blocks.operator.
-
-
-# ----------------------------------------------------------------------------------------------
-# The device model.
-
 
 DEVICE_PARAMETERS = (
     "translational_mass_kg",
@@ -75,9 +68,10 @@ class HugMaster(LeafSystem):
     t + dt on. The device model always follows master_step (a fault changes only the
     coupling).
 
-    State (discrete, period time_step_s): the 26-vector of master_step (per arm p,
-    quaternion wxyz, w, v), and the fault state [active code, time of the last fault
-    event (s)]. Parameters: device_parameters (4): translational_mass_kg,
+    State (discrete, period time_step_s): the device, master_step's 26-vector (per arm p,
+    quaternion wxyz, w, v), held as three groups, the handle positions (6), quaternions (8)
+    and twists (12) (the three outputs of the same names are those groups; device_state()
+    gives the 26-vector); and the fault state [active code, time of the last fault event (s)]. Parameters: device_parameters (4): translational_mass_kg,
     rotational_inertia_kg_m2, translational_friction_N_s_per_m,
     rotational_friction_N_m_s_per_rad (see MasterConfig for the model and where the
     defaults come from).
@@ -106,7 +100,17 @@ class HugMaster(LeafSystem):
         self.device_parameters_index = self.DeclareNumericParameter(
             BasicVector(np.array([getattr(config, name) for name in DEVICE_PARAMETERS], float))
         )
-        self.device_state_index = self.DeclareDiscreteState(initial_master_state(initial_handle_poses))
+        # The device state in three groups, one per output, so that those are state output ports
+        # (no Python call a step); device_state() puts them together in master_step's layout.
+        x0 = initial_master_state(initial_handle_poses)
+        self.handle_positions_state_index = self.DeclareDiscreteState(handle_positions(x0))
+        self.handle_quaternions_state_index = self.DeclareDiscreteState(handle_quaternions(x0))
+        self.handle_twists_state_index = self.DeclareDiscreteState(handle_twists(x0))
+        self._device_groups = (
+            self.handle_positions_state_index,
+            self.handle_quaternions_state_index,
+            self.handle_twists_state_index,
+        )
         self.fault_state_index = self.DeclareDiscreteState(np.zeros(2))
         self.DeclarePeriodicDiscreteUpdateEvent(self.time_step_s, 0.0, self._update)
         # The MasterConfig with the context's device parameters, rebuilt only when they change.
@@ -121,25 +125,21 @@ class HugMaster(LeafSystem):
             },
         )
 
-        state_only = {self.discrete_state_ticket(self.device_state_index)}
-
-        def state_output(name, size, getter):
-            return self.DeclareVectorOutputPort(
-                name,
-                size,
-                lambda context, out: out.SetFromVector(getter(self.device_state(context))),
-                prerequisites_of_calc=state_only,
-            )
-
-        self.handle_positions_output = state_output("handle_positions", 6, handle_positions)
-        self.handle_quaternions_output = state_output("handle_quaternions", 8, handle_quaternions)
-        self.handle_twists_output = state_output("handle_twists", 12, handle_twists)
+        self.handle_positions_output = self.DeclareStateOutputPort(
+            "handle_positions", self.handle_positions_state_index
+        )
+        self.handle_quaternions_output = self.DeclareStateOutputPort(
+            "handle_quaternions", self.handle_quaternions_state_index
+        )
+        self.handle_twists_output = self.DeclareStateOutputPort(
+            "handle_twists", self.handle_twists_state_index
+        )
         self.coupled_handle_twists_output = self.DeclareVectorOutputPort(
             "coupled_handle_twists",
             12,
             self._calc_coupled_twists,
             prerequisites_of_calc={
-                self.discrete_state_ticket(self.device_state_index),
+                self.discrete_state_ticket(self.handle_twists_state_index),
                 self.discrete_state_ticket(self.fault_state_index),
                 self.input_port_ticket(self.clutch_input.get_index()),
             },
@@ -152,8 +152,8 @@ class HugMaster(LeafSystem):
         )
 
     def device_state(self, context) -> np.ndarray:
-        """The 26-vector state in ``context``."""
-        return context.get_discrete_state(self.device_state_index).get_value()
+        """The 26-vector state of master_step (per arm p, quaternion wxyz, w, v) in ``context``."""
+        return master_state(*(context.get_discrete_state(index).get_value() for index in self._device_groups))
 
     def fault_state(self, context) -> np.ndarray:
         """[active fault code, time of the last fault event (s)] in ``context``."""
@@ -161,7 +161,11 @@ class HugMaster(LeafSystem):
 
     def set_handle_poses(self, context, poses: dict[str, RigidTransform]) -> None:
         """Puts both handles at rest at ``poses`` in ``context``."""
-        context.SetDiscreteState(int(self.device_state_index), initial_master_state(poses))
+        x = initial_master_state(poses)
+        for index, part in zip(
+            self._device_groups, (handle_positions(x), handle_quaternions(x), handle_twists(x)), strict=True
+        ):
+            context.SetDiscreteState(int(index), part)
 
     def model_config(self, context) -> MasterConfig:
         """The MasterConfig with the device parameters in ``context`` (cached while they do not
@@ -186,12 +190,20 @@ class HugMaster(LeafSystem):
             float(self.operator_sample_time_input.EvalBasicVector(context).value()[0]),
             *self.fault_state(context),
         )
-        discrete_state.get_mutable_vector(self.device_state_index).SetFromVector(state_next)
+        discrete_state.get_mutable_vector(self.handle_positions_state_index).SetFromVector(
+            handle_positions(state_next)
+        )
+        discrete_state.get_mutable_vector(self.handle_quaternions_state_index).SetFromVector(
+            handle_quaternions(state_next)
+        )
+        discrete_state.get_mutable_vector(self.handle_twists_state_index).SetFromVector(
+            handle_twists(state_next)
+        )
         fault = discrete_state.get_mutable_vector(self.fault_state_index)
         fault.SetAtIndex(0, float(code))
         fault.SetAtIndex(1, float(last_event_s))
 
     def _calc_coupled_twists(self, context, out):
-        twists = handle_twists(self.device_state(context))
+        twists = context.get_discrete_state(self.handle_twists_state_index).get_value()
         clutch = np.asarray(self.clutch_input.Eval(context), float)
         out.SetFromVector(coupled_twists(twists, clutch, int(self.fault_state(context)[0])))

@@ -173,6 +173,18 @@ def handle_twists(state: np.ndarray) -> np.ndarray:
     return np.concatenate([state[7:13], state[20:26]])
 
 
+def master_state(positions: np.ndarray, quaternions: np.ndarray, twists: np.ndarray) -> np.ndarray:
+    """The 26-vector from its parts (the inverse of handle_positions, handle_quaternions and
+    handle_twists): per arm p (3), quaternion wxyz (4), twist [w; v] (6)."""
+    state = np.empty(STATE_SIZE)
+    for k in range(2):
+        i = ARM_STATE_SIZE * k
+        state[i : i + 3] = positions[3 * k : 3 * k + 3]
+        state[i + 3 : i + 7] = quaternions[4 * k : 4 * k + 4]
+        state[i + 7 : i + 13] = twists[6 * k : 6 * k + 6]
+    return state
+
+
 def is_pose_jump(state: np.ndarray, state_next: np.ndarray, config: MasterConfig, time_step_s: float) -> bool:
     """Whether a handle moved further in one step (time_step_s, s) than max_speed_m_s * time_step_s
     (or to a position that is not finite)."""
