@@ -94,6 +94,22 @@ def _random_wrench_map(rng):
     )
 
 
+def test_cholesky_solve_equals_numpy():
+    """cholesky_solve_kernel is np.linalg.solve on random symmetric positive definite systems (J J^T
+    of random 24 x 31 J, as the null-space term solves, to 1e-9 of the solution's size), and reports
+    a matrix that is not positive definite (a zero, a negative and a NaN pivot)."""
+    rng = np.random.default_rng(24)
+    for _ in range(100):
+        J = rng.normal(size=(24, 31))
+        A, b = J @ J.T, rng.normal(size=24)
+        x, ok = kernels.cholesky_solve_kernel(A, b)
+        expected = np.linalg.solve(A, b)
+        assert ok
+        np.testing.assert_allclose(x, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+    for A in (np.zeros((3, 3)), -np.eye(3), np.full((3, 3), np.nan)):
+        assert not kernels.cholesky_solve_kernel(A, np.ones(3))[1]
+
+
 def test_wrench_qp_cost_equals_the_reference():
     """wrench_qp_cost_kernel writes the H and g of wrench_qp_cost (two feet), on 50 random feet
     poses, demands, hand wrenches and weights."""

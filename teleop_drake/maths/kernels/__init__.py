@@ -73,7 +73,7 @@ from teleop_drake.maths.kernels.limits import (  # noqa: E402
     hand_share_kernel,
     limit_desired_poses_kernel,
 )
-from teleop_drake.maths.kernels.linear_algebra import lu_solve_kernel  # noqa: E402
+from teleop_drake.maths.kernels.linear_algebra import cholesky_solve_kernel, lu_solve_kernel  # noqa: E402
 from teleop_drake.maths.kernels.polygon import (  # noqa: E402
     polygon_centroid_kernel,
     polygon_geometry_kernel,
@@ -112,6 +112,7 @@ __all__ = [
     "POLYGON_PROJECT",
     "balancer_demand_kernel",
     "balancer_torques_kernel",
+    "cholesky_solve_kernel",
     "com_jacobian_from_mass_matrix_kernel",
     "com_velocity_command_kernel",
     "edge_margin_kernel",
@@ -159,6 +160,7 @@ def warm_up() -> None:
     quaternion_error_kernel(np.array([1.0, 0, 0, 0]), np.array([1.0, 0, 0, 0]))
     turn_quaternion_kernel(np.array([1.0, 0, 0, 0]), 0.0, 0.0, 0.0)
     lu_solve_kernel(np.eye(2), np.ones(2))
+    cholesky_solve_kernel(np.eye(2), np.ones(2))
     A = np.hstack([np.eye(6), np.eye(6)])
     H, g = zeros((13, 13)), zeros(13)
     wrench_qp_cost_kernel(A, zeros(6), zeros(6), zeros(12), np.ones(12), 1.0, 1.0, 0.01, 1.0, H, g)

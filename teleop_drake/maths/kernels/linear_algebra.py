@@ -106,3 +106,37 @@ def lu_solve_kernel(A, B):
                 s -= LU[k, i] * X[i, j]
             X[k, j] = s / LU[k, k]
     return X, True
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky_solve_kernel(A, b):
+    """np.linalg.solve(A, b) for a symmetric positive definite A (n x n; its lower triangle is
+    read) and b (n), by Cholesky (A = L L^T): (x (n), whether every pivot was positive and finite;
+    else the caller takes lu_solve_kernel). Half the work of LU with pivoting."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    x = np.empty(n)
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not (d > 0.0 and d < np.inf):
+            return x, False
+        L[j, j] = np.sqrt(d)
+        inv = 1.0 / L[j, j]
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s * inv
+    for i in range(n):  # L y = b
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    return x, True

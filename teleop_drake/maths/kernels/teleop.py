@@ -10,6 +10,7 @@ from numba import njit
 
 from teleop_drake.maths.kernels.limits import clamp_norm3, limit_desired_poses_kernel
 from teleop_drake.maths.kernels.linear_algebra import (
+    cholesky_solve_kernel,
     dot,
     lu_solve_kernel,
     mat_mul,
@@ -93,10 +94,15 @@ def com_velocity_command_kernel(J, y, nu_des, first_term, gain, speeds):
         first[:] = mat_t_vec(J, x[:, 0])[:6]
     if gain > 0.0:
         scaled = gain * nu_des
-        x, ok = lu_solve_kernel(JJt, mat_vec(J, scaled))
+        rhs = mat_vec(J, scaled)
+        # J J^T is symmetric positive definite where J has full row rank: Cholesky, else LU.
+        z, ok = cholesky_solve_kernel(JJt, rhs)
         if not ok:
-            return zero, zero, zero, zero, False
-        nu_null = scaled - mat_t_vec(J, x[:, 0])
+            x, ok = lu_solve_kernel(JJt, rhs)
+            if not ok:
+                return zero, zero, zero, zero, False
+            z = x[:, 0].copy()
+        nu_null = scaled - mat_t_vec(J, z)
         null[:] = nu_null[:6] * _twist_scale(nu_null[:6], speeds[0], speeds[1])
     v_c = first + null
     v_c *= _twist_scale(v_c, speeds[2], speeds[3])
