@@ -69,8 +69,8 @@ def test_pose_vectors_and_matrices_equal_drakes():
 
 
 def test_lu_solve_equals_numpy():
-    """lu_solve_kernel is np.linalg.solve (vector and matrix right-hand sides, up to 24 x 24), and
-    reports an exactly singular matrix."""
+    """lu_solve_kernel is np.linalg.solve (vector and matrix right-hand sides, up to 24 x 24), and so
+    is lu_solve_vector_kernel (its one right-hand side twin); both report an exactly singular matrix."""
     rng = np.random.default_rng(4)
     for n in (1, 3, 6, 24):
         A = rng.normal(size=(n, n))
@@ -80,9 +80,13 @@ def test_lu_solve_equals_numpy():
         np.testing.assert_allclose(x[:, 0], np.linalg.solve(A, b), rtol=1e-9, atol=1e-9)
         X, ok = kernels.lu_solve_kernel(A, B)
         np.testing.assert_allclose(X, np.linalg.solve(A, B), rtol=1e-9, atol=1e-9)
+        x, ok = kernels.lu_solve_vector_kernel(A, b)
+        assert ok
+        np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-9, atol=1e-9)
     A = rng.normal(size=(4, 4))
     A[2] = A[0]
     assert not kernels.lu_solve_kernel(A, np.ones(4))[1]
+    assert not kernels.lu_solve_vector_kernel(A, np.ones(4))[1]
 
 
 def _random_wrench_map(rng):

@@ -73,7 +73,11 @@ from teleop_drake.maths.kernels.limits import (  # noqa: E402
     hand_share_kernel,
     limit_desired_poses_kernel,
 )
-from teleop_drake.maths.kernels.linear_algebra import cholesky_solve_kernel, lu_solve_kernel  # noqa: E402
+from teleop_drake.maths.kernels.linear_algebra import (  # noqa: E402
+    cholesky_solve_kernel,
+    lu_solve_kernel,
+    lu_solve_vector_kernel,
+)
 from teleop_drake.maths.kernels.polygon import (  # noqa: E402
     polygon_centroid_kernel,
     polygon_geometry_kernel,
@@ -124,6 +128,7 @@ __all__ = [
     "limit_desired_poses_kernel",
     "limit_hand_velocity_kernel",
     "lu_solve_kernel",
+    "lu_solve_vector_kernel",
     "master_update_kernel",
     "polygon_centroid_kernel",
     "polygon_geometry_kernel",
@@ -161,6 +166,7 @@ def warm_up() -> None:
     turn_quaternion_kernel(np.array([1.0, 0, 0, 0]), 0.0, 0.0, 0.0)
     lu_solve_kernel(np.eye(2), np.ones(2))
     cholesky_solve_kernel(np.eye(2), np.ones(2))
+    lu_solve_vector_kernel(np.eye(2), np.ones(2))
     A = np.hstack([np.eye(6), np.eye(6)])
     H, g = zeros((13, 13)), zeros(13)
     wrench_qp_cost_kernel(A, zeros(6), zeros(6), zeros(12), np.ones(12), 1.0, 1.0, 0.01, 1.0, H, g)

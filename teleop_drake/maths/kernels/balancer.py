@@ -10,6 +10,7 @@ from numba import njit
 from teleop_drake.maths.kernels.linear_algebra import (
     dot,
     lu_solve_kernel,
+    lu_solve_vector_kernel,
     mat_mul,
     mat_t_mul,
     mat_t_vec,
@@ -149,19 +150,19 @@ def balancer_torques_kernel(
     u = np.zeros(len(joint_index))
     if cols - 6 != rows + 1:
         return u, u, 0, F_W, False
-    x, ok = lu_solve_kernel(np.ascontiguousarray(J_nu[:, 7:]), np.ascontiguousarray(J_nu[:, 6]))
+    x, ok = lu_solve_vector_kernel(np.ascontiguousarray(J_nu[:, 7:]), np.ascontiguousarray(J_nu[:, 6]))
     if not ok:
         return u, u, 0, F_W, False
     x_norm_sq = 0.0
     for i in range(rows):
-        x_norm_sq += x[i, 0] * x[i, 0]
+        x_norm_sq += x[i] * x[i]
     if not math.sqrt(x_norm_sq) < 1e6:
         return u, u, 0, F_W, False
     # w = [-F_W; s W_hands; sigma] against [J_nu[:, 6:]; m], m = (-1, x).
     m_q, m_v = -(q_posture[0] - q_joints[0]), -v_joints[0]
     for i in range(rows):
-        m_q += (q_posture[i + 1] - q_joints[i + 1]) * x[i, 0]
-        m_v += v_joints[i + 1] * x[i, 0]
+        m_q += (q_posture[i + 1] - q_joints[i + 1]) * x[i]
+        m_v += v_joints[i + 1] * x[i]
     sigma = (kp * m_q - kd * m_v) / (1.0 + x_norm_sq)
     for i in range(rows):
         wi = -F_W[i] if i < 12 else scale * W[i - 6]
@@ -169,7 +170,7 @@ def balancer_torques_kernel(
             tau[j] += wi * J_nu[i, 6 + j]
     tau[0] -= sigma
     for j in range(1, cols - 6):
-        tau[j] += sigma * x[j - 1, 0]
+        tau[j] += sigma * x[j - 1]
     clipped = np.empty(len(joint_index))
     saturated = 0
     for k in range(len(joint_index)):

@@ -140,3 +140,38 @@ def cholesky_solve_kernel(A, b):
             s -= L[k, i] * x[k]
         x[i] = s / L[i, i]
     return x, True
+
+
+@njit(cache=True, error_model="numpy")
+def lu_solve_vector_kernel(A, b):
+    """lu_solve_kernel for one right-hand side b (n): (x (n), whether A was non-singular), the same
+    pivots and operations without the loops over columns of B."""
+    n = A.shape[0]
+    LU = A.copy()
+    x = b.copy()
+    for k in range(n):
+        p = k
+        big = abs(LU[k, k])
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > big:
+                big, p = abs(LU[i, k]), i
+        if big == 0.0:
+            return x, False
+        if p != k:
+            for j in range(n):
+                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+            x[k], x[p] = x[p], x[k]
+        inv = 1.0 / LU[k, k]
+        for i in range(k + 1, n):
+            f = LU[i, k] * inv
+            if f != 0.0:
+                LU[i, k] = f
+                for j in range(k + 1, n):
+                    LU[i, j] -= f * LU[k, j]
+                x[i] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        s = x[k]
+        for i in range(k + 1, n):
+            s -= LU[k, i] * x[i]
+        x[k] = s / LU[k, k]
+    return x, True

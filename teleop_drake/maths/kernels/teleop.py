@@ -12,7 +12,7 @@ from teleop_drake.maths.kernels.limits import clamp_norm3, limit_desired_poses_k
 from teleop_drake.maths.kernels.linear_algebra import (
     cholesky_solve_kernel,
     dot,
-    lu_solve_kernel,
+    lu_solve_vector_kernel,
     mat_mul,
     mat_t_mul,
     mat_t_vec,
@@ -83,25 +83,24 @@ def com_velocity_command_kernel(J, y, nu_des, first_term, gain, speeds):
     zero = np.zeros(6)
     if first_term == FIRST_TERM_ADJOINT:
         Ad = np.ascontiguousarray(J[:, :6])
-        x, ok = lu_solve_kernel(mat_t_mul(Ad, Ad), mat_t_vec(Ad, y))
+        x, ok = lu_solve_vector_kernel(mat_t_mul(Ad, Ad), mat_t_vec(Ad, y))
         if not ok:
             return zero, zero, zero, zero, False
-        first[:] = x[:, 0]
+        first[:] = x
     else:
-        x, ok = lu_solve_kernel(JJt, y)
+        x, ok = lu_solve_vector_kernel(JJt, y)
         if not ok:
             return zero, zero, zero, zero, False
-        first[:] = mat_t_vec(J, x[:, 0])[:6]
+        first[:] = mat_t_vec(J, x)[:6]
     if gain > 0.0:
         scaled = gain * nu_des
         rhs = mat_vec(J, scaled)
         # J J^T is symmetric positive definite where J has full row rank: Cholesky, else LU.
         z, ok = cholesky_solve_kernel(JJt, rhs)
         if not ok:
-            x, ok = lu_solve_kernel(JJt, rhs)
+            z, ok = lu_solve_vector_kernel(JJt, rhs)
             if not ok:
                 return zero, zero, zero, zero, False
-            z = x[:, 0].copy()
         nu_null = scaled - mat_t_vec(J, z)
         null[:] = nu_null[:6] * _twist_scale(nu_null[:6], speeds[0], speeds[1])
     v_c = first + null
@@ -283,8 +282,8 @@ def haptics_kernel(
         nu_des[3 + j] += dHd[0, j] + dHd[1, j]
     # v_tilde (eq. 21): the hands' twists in nu_des's part that moves neither foot.
     J_bal = np.ascontiguousarray(J_nu[:12])
-    lam, ok = lu_solve_kernel(mat_mul(J_bal, J_bal.T.copy()), mat_vec(J_bal, nu_des))
-    n = nu_des - mat_t_vec(J_bal, lam[:, 0])
+    lam, ok = lu_solve_vector_kernel(mat_mul(J_bal, J_bal.T.copy()), mat_vec(J_bal, nu_des))
+    n = nu_des - mat_t_vec(J_bal, lam)
     v_tilde = mat_vec(np.ascontiguousarray(J_nu[12:24]), n)
     # The command (eq. 22), robot frame: R_k v_m, scaled where it opposes v_tilde.
     c, s = math.cos(yaw), math.sin(yaw)
