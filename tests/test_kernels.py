@@ -391,9 +391,17 @@ def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled)
 
 def test_master_update_equals_the_reference():
     """MasterLaw.update (master_update_kernel) gives master_update's next state, fault code and
-    event time, on random states and forces with every fault (non-finite forces, a pose jump, a
+    event time (and update_parts, on the state's three parts, the same bit for bit), on random states and forces with every fault (non-finite forces, a pose jump, a
     timeout), a fault held, cleared at rest, kept while a handle moves, and latched with "stop"."""
-    from teleop_drake.maths.master import MasterConfig, MasterLaw, master_update
+    from teleop_drake.maths.master import (
+        MasterConfig,
+        MasterLaw,
+        handle_positions,
+        handle_quaternions,
+        handle_twists,
+        master_state,
+        master_update,
+    )
 
     rng = np.random.default_rng(15)
     codes = set()
@@ -417,6 +425,12 @@ def test_master_update_equals_the_reference():
         got = MasterLaw(config).update(state, F_h, F_m, 0.001, t, sample_time, code, last_event)
         np.testing.assert_allclose(got[0], expected[0], rtol=1e-12, atol=1e-12)
         assert (got[1], got[2]) == (expected[1], expected[2])
+        parts = (handle_positions(state), handle_quaternions(state), handle_twists(state))
+        p, q, w, *fault = MasterLaw(config).update_parts(
+            *parts, F_h, F_m, 0.001, t, sample_time, code, last_event
+        )
+        np.testing.assert_array_equal(master_state(p, q, w), got[0])
+        assert tuple(fault) == (got[1], got[2])
         codes.add((code, expected[1]))
     # Each fault detected, and a held fault both cleared and kept.
     assert {1, 2, 3} <= {new for _, new in codes}

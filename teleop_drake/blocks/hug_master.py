@@ -181,8 +181,10 @@ class HugMaster(LeafSystem):
         return config, MasterLaw(config)
 
     def _update(self, context, discrete_state):
-        state_next, code, last_event_s = self._model_config_cache.Eval(context)[1].update(
-            self.device_state(context),
+        positions, quaternions, twists, code, last_event_s = self._model_config_cache.Eval(context)[
+            1
+        ].update_parts(
+            *(context.get_discrete_state(index).get_value() for index in self._device_groups),
             self.operator_force_input.EvalBasicVector(context).value(),
             self.haptic_force_input.EvalBasicVector(context).value(),
             self.time_step_s,
@@ -190,15 +192,8 @@ class HugMaster(LeafSystem):
             float(self.operator_sample_time_input.EvalBasicVector(context).value()[0]),
             *self.fault_state(context),
         )
-        discrete_state.get_mutable_vector(self.handle_positions_state_index).SetFromVector(
-            handle_positions(state_next)
-        )
-        discrete_state.get_mutable_vector(self.handle_quaternions_state_index).SetFromVector(
-            handle_quaternions(state_next)
-        )
-        discrete_state.get_mutable_vector(self.handle_twists_state_index).SetFromVector(
-            handle_twists(state_next)
-        )
+        for index, part in zip(self._device_groups, (positions, quaternions, twists), strict=True):
+            discrete_state.get_mutable_vector(index).SetFromVector(part)
         fault = discrete_state.get_mutable_vector(self.fault_state_index)
         fault.SetAtIndex(0, float(code))
         fault.SetAtIndex(1, float(last_event_s))

@@ -35,7 +35,7 @@ from pydrake.math import RigidTransform
 
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import all_finite, require_non_negative, require_positive
-from teleop_drake.maths.kernels import master_update_kernel
+from teleop_drake.maths.kernels import master_update_kernel, master_update_parts_kernel
 from teleop_drake.maths.rotations import turn_quaternion
 
 ARMS = ("right", "left")
@@ -330,6 +330,27 @@ class MasterLaw:
         """master_update(state, F_h, F_m, config, time_step_s, t, sample_time, code, last_event_s)."""
         return master_update_kernel(
             state,
+            F_h,
+            F_m,
+            self.device,
+            time_step_s,
+            t,
+            sample_time,
+            int(code),
+            float(last_event_s),
+            self.safety,
+            self.hold,
+        )
+
+    def update_parts(
+        self, positions, quaternions, twists, F_h, F_m, time_step_s, t, sample_time, code, last_event_s
+    ):
+        """update on the state's parts (handle_positions, handle_quaternions and handle_twists of
+        it): (the next state's three parts, the fault code, the time of the last fault event)."""
+        return master_update_parts_kernel(
+            positions,
+            quaternions,
+            twists,
             F_h,
             F_m,
             self.device,

@@ -103,6 +103,7 @@ from teleop_drake.maths.kernels.teleop import (  # noqa: E402
     integrate_desired_poses_kernel,
     limit_hand_velocity_kernel,
     master_update_kernel,
+    master_update_parts_kernel,
     scripted_operator_kernel,
 )
 
@@ -130,6 +131,7 @@ __all__ = [
     "lu_solve_kernel",
     "lu_solve_vector_kernel",
     "master_update_kernel",
+    "master_update_parts_kernel",
     "polygon_centroid_kernel",
     "polygon_geometry_kernel",
     "pose_matrices_kernel",
@@ -194,6 +196,10 @@ def warm_up() -> None:
     state = zeros(26)
     state[3] = state[16] = 1.0
     master_update_kernel(state, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True)
+    parts = (zeros(6), np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0]), zeros(12))
+    master_update_parts_kernel(
+        *parts, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True
+    )
     quaternions = np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0])
     human_arm_force_kernel(zeros(6), quaternions, zeros(6), quaternions, zeros(12), np.ones(6))
     settings = np.array([0.5, 1.0, 0.02, 0.01, 5.0, 0.03, 0.005, 0.4, 0.07, 0.0, 1e-9, 1.0, 0.0, 0.0])

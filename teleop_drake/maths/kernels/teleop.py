@@ -518,3 +518,28 @@ def scripted_operator_kernel(behaviour, goals, handles, hands, haptic_force, t, 
             out[o], out[o + 1], out[o + 2] = handles[o] + e0, handles[o + 1] + e1, handles[o + 2] + e2
         b[0] = 1.0 if gave_up else 0.0
     return out, b, True
+
+
+@njit(cache=True, error_model="numpy")
+def master_update_parts_kernel(
+    positions, quaternions, twists, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold
+):  # fmt: skip
+    """master_update_kernel on the state's parts as HugMaster holds them (the handle positions (6),
+    quaternions (8) and twists (12), right then left): (the next positions, quaternions, twists, the
+    fault code, the time of the last fault event)."""
+    state = np.empty(26)
+    for k in range(2):
+        i = 13 * k
+        state[i : i + 3] = positions[3 * k : 3 * k + 3]
+        state[i + 3 : i + 7] = quaternions[4 * k : 4 * k + 4]
+        state[i + 7 : i + 13] = twists[6 * k : 6 * k + 6]
+    out, code, last_event_s = master_update_kernel(
+        state, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold
+    )
+    p, q, w = np.empty(6), np.empty(8), np.empty(12)
+    for k in range(2):
+        i = 13 * k
+        p[3 * k : 3 * k + 3] = out[i : i + 3]
+        q[4 * k : 4 * k + 4] = out[i + 3 : i + 7]
+        w[6 * k : 6 * k + 6] = out[i + 7 : i + 13]
+    return p, q, w, code, last_event_s
