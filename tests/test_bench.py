@@ -11,6 +11,7 @@ from teleop_drake.apps.bench import (
     WINDOW_S,
     StepProfiler,
     build_plant_alone,
+    interleaved_real_time_factors,
     windowed_real_time_factors,
 )
 from teleop_drake.blocks.passivity_observer import PassivityObserver
@@ -64,3 +65,15 @@ def test_windows_cover_the_run_after_the_warm_up():
     assert all(f > 0.0 for f in factors)
     assert context.get_time() == pytest.approx(WARM_UP_S + 2 * WINDOW_S)
     assert pelvis_z > 0.9
+
+
+def test_interleaved_windows_time_every_loop_alike():
+    """Interleaved windows: two loops timed together each get the same number of positive windows
+    and end at warm-up + their windows, as when timed alone."""
+    loops = [build_plant_alone(), build_plant_alone()]
+    measured = interleaved_real_time_factors(loops, 0.5)
+    assert len(measured) == 2
+    for factors, pelvis_z, context in measured:
+        assert len(factors) == 2 and all(f > 0.0 for f in factors)
+        assert context.get_time() == pytest.approx(WARM_UP_S + 2 * WINDOW_S)
+        assert pelvis_z > 0.9

@@ -3,7 +3,9 @@
 Each figure is simulated time divided by wall time (higher is faster; 1.0 is
 real time), for the robot standing over the same simulated duration, without
 Meshcat: the fastest of several windows of the run (these machines are noisy, and
-another process only ever slows a window down), with the median beside it. The baseline, "plant alone", is the plant with a stateless joint PD made of
+another process only ever slows a window down), with the median beside it. The loops' windows
+are taken in turn (interleaved_real_time_factors), so that a slow spell of the machine falls on
+every loop alike and the ratios between loops compare like with like. The baseline, "plant alone", is the plant with a stateless joint PD made of
 Drake's C++ systems (no Python in the loop, no continuous state); later loops are
 compared with it.
 The foot-wrench QP's solve times are measured inside the balancer's loop and,
@@ -245,19 +247,35 @@ def windowed_real_time_factors(diagram, plant, duration_s: float) -> tuple[list[
     simulation after WARM_UP_S timed in windows of WINDOW_S (at least one). The fastest window
     is the figure least disturbed by the rest of the machine (these machines are noisy: what
     another process takes only ever slows a window down)."""
-    simulator = Simulator(diagram)
-    simulator.Initialize()
-    simulator.AdvanceTo(WARM_UP_S)
-    context = simulator.get_context()
-    factors = []
-    windows = max(1, round(duration_s / WINDOW_S))
-    for _ in range(windows):
-        t0 = context.get_time()
-        start = time.perf_counter()
-        simulator.AdvanceTo(t0 + WINDOW_S)
-        factors.append(WINDOW_S / (time.perf_counter() - start))
-    plant_context = plant.GetMyContextFromRoot(context)
-    return factors, float(plant.GetPositions(plant_context)[6]), context
+    ((factors, pelvis_z, context),) = interleaved_real_time_factors([(diagram, plant)], duration_s)
+    return factors, pelvis_z, context
+
+
+def interleaved_real_time_factors(
+    loops: list[tuple[object, object]], duration_s: float
+) -> list[tuple[list[float], float, object]]:
+    """windowed_real_time_factors of several (diagram, plant) loops at once, their windows taken in
+    turn (the first loop's first window, the second's, ..., then every loop's second window, ...):
+    a slow spell of the machine then falls on every loop alike, not on whichever ran during it, so
+    that ratios between loops compare like with like."""
+    simulators = []
+    for diagram, _ in loops:
+        simulator = Simulator(diagram)
+        simulator.Initialize()
+        simulator.AdvanceTo(WARM_UP_S)
+        simulators.append(simulator)
+    factors: list[list[float]] = [[] for _ in loops]
+    for _ in range(max(1, round(duration_s / WINDOW_S))):
+        for k, simulator in enumerate(simulators):
+            t0 = simulator.get_context().get_time()
+            start = time.perf_counter()
+            simulator.AdvanceTo(t0 + WINDOW_S)
+            factors[k].append(WINDOW_S / (time.perf_counter() - start))
+    out = []
+    for (_, plant), simulator, own in zip(loops, simulators, factors, strict=True):
+        context = simulator.get_context()
+        out.append((own, float(plant.GetPositions(plant.GetMyContextFromRoot(context))[6]), context))
+    return out
 
 
 def analysis_costs(full_loop_rtf: float | None = None) -> dict[str, float]:
@@ -309,12 +327,13 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     warm_up_kernels()  # compiled (or loaded from the cache) before any timing
     print(
         f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster): "
-        f"the fastest of {max(1, round(duration_s / WINDOW_S))} windows of {WINDOW_S:g} s, the median beside it"
+        f"the fastest of {max(1, round(duration_s / WINDOW_S))} windows of {WINDOW_S:g} s, the median beside it; "
+        "the loops' windows taken in turn"
     )
     in_loop_qp = None
-    for name, build in loops.items():
-        built = build()
-        factors, pelvis_z, context = windowed_real_time_factors(built[0], built[1], duration_s)
+    built_loops = [build() for build in loops.values()]
+    measured = interleaved_real_time_factors([built[:2] for built in built_loops], duration_s)
+    for name, built, (factors, pelvis_z, context) in zip(loops, built_loops, measured, strict=True):
         if len(built) > 2:
             in_loop_qp = built[2].FindLog(context).data()[2]
         results[name] = max(factors)
