@@ -705,3 +705,28 @@ def test_a_run_compiles_nothing_after_its_warm_up_step():
     simulator.AdvanceTo(0.6)
     after = {f.__name__: len(f.signatures) for f in dispatchers}
     assert after == before
+
+
+def test_stale_kernel_caches_are_removed(tmp_path):
+    """_remove_stale_caches removes the cache folders of other digests unused for longer than
+    STALE_CACHE_AGE_S, and keeps the current one, a recent one and folders of other names."""
+    import os
+
+    from teleop_drake.maths.kernels import STALE_CACHE_AGE_S, _remove_stale_caches
+
+    folders = {
+        name: tmp_path / name
+        for name in ("numba-0123456789abcdef", "numba-00000000000000aa", "numba-00000000000000bb", "numba-x")
+    }
+    for folder in folders.values():
+        (folder / "sub").mkdir(parents=True)
+        (folder / "sub" / "kernel.nbi").write_bytes(b"")
+    old = os.path.getmtime(tmp_path) - 2 * STALE_CACHE_AGE_S
+    for name in ("numba-00000000000000aa", "numba-x", "numba-0123456789abcdef"):
+        for path in (folders[name], folders[name] / "sub", folders[name] / "sub" / "kernel.nbi"):
+            os.utime(path, (old, old))
+    _remove_stale_caches(str(folders["numba-0123456789abcdef"]))
+    assert not folders["numba-00000000000000aa"].exists()  # another digest, old: removed
+    assert folders["numba-00000000000000bb"].exists()  # another digest, recent: kept
+    assert folders["numba-0123456789abcdef"].exists()  # the current one, however old: kept
+    assert folders["numba-x"].exists()  # not a digest folder: kept

@@ -18,8 +18,9 @@ The cache. numba checks a cached kernel against the file that defines it, not ag
 of the functions it calls, so after an edit of a helper module a kernel elsewhere could load
 stale machine code. The cache therefore lives in a folder named by a digest of every source file
 of this package (``__pycache__/numba-<digest>`` here, or under ``$NUMBA_CACHE_DIR`` when that is
-set): a change anywhere in the package starts a fresh cache. This package sets numba's
-``config.CACHE_DIR`` for the process, before its kernels are defined.
+set): a change anywhere in the package starts a fresh cache, and the folders of other digests unused for ten minutes are
+removed. This package sets numba's ``config.CACHE_DIR`` for the process, before its kernels are
+defined.
 
 First use compiles (about a second per kernel, some 20 s in all; later processes load them from
 the cache in well under a second); ``warm_up()`` compiles or loads them all at once.
@@ -53,7 +54,33 @@ def _cache_dir() -> str:
     return os.path.join(base, f"numba-{digest}")
 
 
+#: A cache folder of another digest unused for this long (s) is removed (see _remove_stale_caches).
+STALE_CACHE_AGE_S = 600.0
+
+
+def _remove_stale_caches(current: str) -> None:
+    """Removes the other ``numba-<digest>`` folders beside ``current`` that no process has written
+    for STALE_CACHE_AGE_S: each is the cache of sources that are no longer these (some 8 MB each,
+    and an edit makes a new one). A process still running older sources has its kernels loaded
+    already; one that starts later compiles them again, so removing is never wrong, only slower."""
+    import shutil
+    import time
+
+    base = Path(current).parent
+    now = time.time()
+    for folder in base.glob("numba-*"):
+        if str(folder) == current or len(folder.name) != len("numba-") + 16:
+            continue
+        try:
+            newest = max((p.stat().st_mtime for p in folder.rglob("*")), default=folder.stat().st_mtime)
+        except OSError:
+            continue
+        if now - newest > STALE_CACHE_AGE_S:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
 numba.config.CACHE_DIR = _cache_dir()
+_remove_stale_caches(numba.config.CACHE_DIR)
 
 from teleop_drake.maths.kernels.balancer import (  # noqa: E402
     balancer_demand_kernel,
