@@ -59,9 +59,7 @@ class BalanceEvents:
       LOST_CONTACT_FORCE_N for more than LOST_CONTACT_DURATION_S;
     - fell: the pelvis dropped more than FALL_PELVIS_DROP_M below its initial height.
 
-    :meth:`observe` returns the events that happen for the first time. A run calls it at the log's
-    rate (every ``log_period_s``) and at every step where the pelvis is below the fall height; so a
-    run times a lost balance or a lost contact to its log sample, and a fall to its step.
+    :meth:`observe` is called every step and returns the events that happen for the first time.
     """
 
     NAMES = ("lost_balance", "contact_lost", "fell")
@@ -514,22 +512,15 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     pelvis_height0 = float(plant.GetPositions(plant_context)[6])
     balance = BalanceEvents(pelvis_height0)
 
-    # Every step: the state's finiteness and the pelvis height (one read of the state). At the
-    # log's rate (every log_period_s, from t = 0): the balance events that need the contact forces,
-    # the CoM and the polygon (and, below, the operator's faults), each then timed to that sample.
-    step_s = float(scenario.plant.time_step)
-    check = {"next_s": 0.0}
-
+    # Every step (checks at the log's instants were tried and reverted: under a sideways push a
+    # foot's force chatters in bursts of 1 to 5 ms, and 10 ms apart the recoveries were missed).
     def monitor(context):
         t = context.get_time()
+        progress(t)
         x = plant.GetPositionsAndVelocities(plant_context)
         if not math.isfinite(float(x.sum())):
             ending.update(reason="non_finite_state", time_s=t)
             return EventStatus.ReachedTermination(diagram, "the robot's state is not finite")
-        if t < check["next_s"] - 0.5 * step_s and float(x[6]) >= balance.fall_height_m:
-            return EventStatus.Succeeded()
-        check["next_s"] = t + period
-        progress(t)
         for name, message in balance.observe(
             t,
             pelvis_height_m=float(x[6]),
@@ -556,8 +547,6 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
         fault_names = {1: "non-finite operator force", 2: "pose jump", 3: "operator timeout"}
 
         def teleop_monitor(context, base=monitor):
-            if context.get_time() < check["next_s"] - 0.5 * step_s:
-                return base(context)  # the operator's faults at the log's rate, as the balance
             code = int(fault_port.Eval(master_context)[0])
             if code != fault_state["code"]:
                 if code:
