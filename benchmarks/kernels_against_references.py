@@ -24,6 +24,7 @@ def _best_us(function, number: int = 200, repeat: int = 7) -> float:
 
 
 def main() -> None:
+    from teleop_drake.blocks.support_polygon import foot_contacts_from_kinematics
     from teleop_drake.builders.scenario import load_scenario
     from teleop_drake.builders.teleop import build_teleop_diagram
     from teleop_drake.maths import kernels
@@ -41,6 +42,8 @@ def main() -> None:
         null_space_kernel_settings,
         task_jacobian_and_velocities,
     )
+    from teleop_drake.maths.polygon import support_polygon
+    from teleop_drake.robot.kinematics import stack_jacobians
 
     start = time.perf_counter()
     kernels.warm_up()
@@ -77,6 +80,11 @@ def main() -> None:
     J, y = task_jacobian_and_velocities(kin, twists)
     settings = null_space_kernel_settings(nullspace)
     nu_des = np.linspace(-0.01, 0.01, 31)
+    polygon_block = systems.balancing.support_polygon
+    f_min, weight = polygon_block._f_min_N, polygon_block._weight_N
+    jacobians = [
+        kin.end_effectors[name].J_v for name in ("right_foot", "left_foot", "right_hand", "left_hand")
+    ]
     X_C0 = initial_pose_references({"com": poses[0], **hands})
     limits = DesiredPoseLimits(X_C0, config.limits)
     rows = [
@@ -113,6 +121,18 @@ def main() -> None:
             lambda: kernels.com_velocity_command_kernel(
                 J, y, nu_des, settings.first_term, settings.gain, settings.com_speeds
             ),
+        ),
+        (
+            "support polygon",
+            lambda: support_polygon(foot_contacts_from_kinematics(kin, polygon_block._cops), f_min, weight),
+            lambda: kernels.support_polygon_kernel(
+                kin.pose_stack[1:3], polygon_block._cop_array, f_min / weight
+            ),
+        ),
+        (
+            "kinematics' Jacobian stack",
+            lambda: stack_jacobians(kin.J_Cm_v, jacobians, kin.v),
+            lambda: kernels.kinematics_stack_kernel(kin.J_Cm_v, *jacobians, kin.v),
         ),
         (
             "HUG master step and faults",

@@ -83,7 +83,8 @@ def test_linear_model_reproduces_one_step_for_a_master_state_perturbation(loop):
     blocks = dict(model.state_blocks)
     master = blocks["hug_master"]
     dx = np.zeros_like(model.x0)
-    twist_entries = [master.start + 7 + i for i in range(6)] + [master.start + 13 + 7 + i for i in range(6)]
+    # The master's state: the handle positions (6), quaternions (8), twists (12), then its faults.
+    twist_entries = [master.start + 6 + 8 + i for i in range(12)]
     dx[twist_entries] = np.random.default_rng(1).normal(size=12) * 1e-3
     nonlinear = _nonlinear_step(diagram, context, model.x0 + dx, model.u0)
     linear = model.x0_next + model.A @ dx

@@ -9,11 +9,12 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from teleop_drake.maths.kernels import com_jacobian_from_mass_matrix_kernel
+from teleop_drake.maths.kernels import com_jacobian_from_mass_matrix_kernel, kinematics_stack_kernel
 from teleop_drake.robot.kinematics import (
     END_EFFECTOR_FRAMES,
     KinematicsResults,
     compute_robot_kinematics_prepared,
+    stack_jacobians,
 )
 
 
@@ -119,9 +120,18 @@ class RobotKinematics(LeafSystem):
             False,
             self._world,
             J_Cm_v,
+            _stack_jacobians_compiled,
         )
         kin.mass_matrix_v = M
         value.set_value(kin)
+
+
+def _stack_jacobians_compiled(J_Cm_v, jacobians, v):
+    """robot.kinematics.stack_jacobians by its compiled twin (kinematics_stack_kernel, tested equal
+    to it) for the four end effectors."""
+    if len(jacobians) != 4:
+        return stack_jacobians(J_Cm_v, jacobians, v)
+    return kinematics_stack_kernel(J_Cm_v, *jacobians, v)
 
 
 def mass_matrix_gives_com_jacobian(plant: MultibodyPlant) -> bool:

@@ -29,8 +29,6 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from teleop_drake.maths.kernels.kinematics import kinematics_stack_kernel
-
 END_EFFECTOR_FRAMES = {
     "right_foot": "r_sole",
     "left_foot": "l_sole",
@@ -186,8 +184,8 @@ def stack_jacobians(
     so that one product V_all = J_all v gives v_WCm and every V_WE; nu, v with its translational
     base velocity replaced by v_WCm; and J_nu (6 n, nv), jacobian_in_paper_coordinates of the end
     effectors in one product: J_nu = J_v - J_lin J_Cm, then the translational base columns
-    (where J_Cm is I) set back to J_v's (J_lin). (kernels.kinematics_stack_kernel is its compiled
-    twin for four end effectors.)"""
+    (where J_Cm is I) set back to J_v's (J_lin). (maths.kernels.kinematics_stack_kernel is its
+    compiled twin for four end effectors, which RobotKinematics passes in.)"""
     J_all = np.concatenate([J_Cm_v, *jacobians])
     J_v = J_all[3:]
     V_all = J_all @ v
@@ -237,10 +235,12 @@ def compute_robot_kinematics_prepared(
     check,
     world=None,
     J_Cm_v=None,
+    stack=stack_jacobians,
 ) -> KinematicsResults:
     """compute_robot_kinematics with everything looked up beforehand (the per-step path).
 
-    J_Cm_v: the CoM Jacobian when the caller has it (see RobotKinematics), else Drake's.
+    J_Cm_v: the CoM Jacobian when the caller has it (see RobotKinematics), else Drake's. stack:
+    stack_jacobians or a function like it (RobotKinematics passes its compiled twin).
     The end effectors' Jacobians and velocities are computed as one stack
     (6 rows per end effector, in ``names`` order); each EndEffectorState holds
     views of it, and the stack is the result's ``stack`` (for the balancer).
@@ -256,10 +256,7 @@ def compute_robot_kinematics_prepared(
     jacobians = [
         plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, _ZERO3, world, world) for frame in frames
     ]
-    if len(jacobians) == 4:
-        J_all, V_all, nu, J_nu = kinematics_stack_kernel(J_Cm_v, *jacobians, v)
-    else:
-        J_all, V_all, nu, J_nu = stack_jacobians(J_Cm_v, jacobians, v)
+    J_all, V_all, nu, J_nu = stack(J_Cm_v, jacobians, v)
     J_v = J_all[3:]
     V = V_all[3:]
     end_effectors = {}
