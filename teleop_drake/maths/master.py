@@ -326,10 +326,9 @@ class MasterLaw:
         )
         self.hold = config.on_operator_fault == "hold"
 
-    def update(self, state, F_h, F_m, time_step_s, t, sample_time, code, last_event_s):
-        """master_update(state, F_h, F_m, config, time_step_s, t, sample_time, code, last_event_s)."""
-        return master_update_kernel(
-            state,
+    def _step_arguments(self, F_h, F_m, time_step_s, t, sample_time, code, last_event_s) -> tuple:
+        """The kernels' arguments after the state: the forces, the device, the clocks, the fault."""
+        return (
             F_h,
             F_m,
             self.device,
@@ -342,23 +341,16 @@ class MasterLaw:
             self.hold,
         )
 
+    def update(self, state, F_h, F_m, time_step_s, t, sample_time, code, last_event_s):
+        """master_update(state, F_h, F_m, config, time_step_s, t, sample_time, code, last_event_s)."""
+        return master_update_kernel(
+            state, *self._step_arguments(F_h, F_m, time_step_s, t, sample_time, code, last_event_s)
+        )
+
     def update_parts(
         self, positions, quaternions, twists, F_h, F_m, time_step_s, t, sample_time, code, last_event_s
     ):
         """update on the state's parts (handle_positions, handle_quaternions and handle_twists of
         it): (the next state's three parts, the fault code, the time of the last fault event)."""
-        return master_update_parts_kernel(
-            positions,
-            quaternions,
-            twists,
-            F_h,
-            F_m,
-            self.device,
-            time_step_s,
-            t,
-            sample_time,
-            int(code),
-            float(last_event_s),
-            self.safety,
-            self.hold,
-        )
+        arguments = self._step_arguments(F_h, F_m, time_step_s, t, sample_time, code, last_event_s)
+        return master_update_parts_kernel(positions, quaternions, twists, *arguments)
