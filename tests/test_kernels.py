@@ -708,8 +708,9 @@ def test_a_run_compiles_nothing_after_its_warm_up_step():
 
 
 def test_stale_kernel_caches_are_removed(tmp_path):
-    """_remove_stale_caches removes the cache folders of other digests unused for longer than
-    STALE_CACHE_AGE_S, and keeps the current one, a recent one and folders of other names."""
+    """_remove_stale_caches removes, in the package's own cache folder only, the cache folders of
+    other digests unused for longer than STALE_CACHE_AGE_S, and keeps the current one (however its
+    path is written), a recent one and folders of other names."""
     import os
 
     from teleop_drake.maths.kernels import STALE_CACHE_AGE_S, _remove_stale_caches
@@ -725,7 +726,12 @@ def test_stale_kernel_caches_are_removed(tmp_path):
     for name in ("numba-00000000000000aa", "numba-x", "numba-0123456789abcdef"):
         for path in (folders[name], folders[name] / "sub", folders[name] / "sub" / "kernel.nbi"):
             os.utime(path, (old, old))
+    # A folder that is not the package's own cache (a shared $NUMBA_CACHE_DIR) is left alone.
     _remove_stale_caches(str(folders["numba-0123456789abcdef"]))
+    assert folders["numba-00000000000000aa"].exists()
+    # The current folder named another way (a relative path with a doubled slash) is still it.
+    current = os.path.relpath(tmp_path) + "//numba-0123456789abcdef"
+    _remove_stale_caches(current, own=tmp_path)
     assert not folders["numba-00000000000000aa"].exists()  # another digest, old: removed
     assert folders["numba-00000000000000bb"].exists()  # another digest, recent: kept
     assert folders["numba-0123456789abcdef"].exists()  # the current one, however old: kept

@@ -6,6 +6,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from teleop_drake.common.errors import UserError
 from teleop_drake.maths.kernels.polygon import support_polygon_kernel
 from teleop_drake.maths.polygon import FootContact, support_polygon
 from teleop_drake.maths.rotations import yaw_of
@@ -61,6 +62,8 @@ class SupportPolygon(LeafSystem):
     def __init__(self, cops: list[CopRectangle], f_min_N: float, weight_N: float):
         super().__init__()
         self._cops = list(cops)
+        if len(self._cops) != len(FEET):
+            raise UserError(f"cops: one CoP rectangle per foot {FEET} is needed, got {len(self._cops)}")
         self._f_min_N = f_min_N
         self._weight_N = weight_N
         # The reference checks the rectangles and the forces (UserError naming the field): once

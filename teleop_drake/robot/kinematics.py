@@ -172,9 +172,6 @@ def paper_coordinates(J_Cm_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 _KV = JacobianWrtVariable.kV
-# Writable (never written): Drake's bindings take a read-only array only after a second pass over
-# the overloads (a Jacobian call 5.8 against 4.9 us).
-_ZERO3 = np.zeros(3)
 
 
 def stack_jacobians(
@@ -253,8 +250,12 @@ def compute_robot_kinematics_prepared(
     if check and np.abs(J_Cm_v[:, 3:6] - _I3).max() > 1e-9:
         raise ValueError("the CoM Jacobian's translational base block is not the identity")
     X_WC = RigidTransform(plant.EvalBodyPoseInWorld(plant_context, pelvis).rotation(), p_WCm)
+    # A fresh writable offset: Drake's bindings take a read-only array only after a second pass
+    # over the overloads (a Jacobian call 5.8 against 4.9 us), and a shared writable one could be
+    # changed by anyone.
+    origin = np.zeros(3)
     jacobians = [
-        plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, _ZERO3, world, world) for frame in frames
+        plant.CalcJacobianSpatialVelocity(plant_context, _KV, frame, origin, world, world) for frame in frames
     ]
     J_all, V_all, nu, J_nu = stack(J_Cm_v, jacobians, v)
     J_v = J_all[3:]

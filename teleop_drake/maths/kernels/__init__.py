@@ -58,18 +58,23 @@ def _cache_dir() -> str:
 STALE_CACHE_AGE_S = 600.0
 
 
-def _remove_stale_caches(current: str) -> None:
-    """Removes the other ``numba-<digest>`` folders beside ``current`` that no process has written
-    for STALE_CACHE_AGE_S: each is the cache of sources that are no longer these (some 8 MB each,
+def _remove_stale_caches(current: str, own: Path | None = None) -> None:
+    """Removes the other ``numba-<digest>`` folders beside ``current`` (when that is in this
+    package's own __pycache__, or ``own``) that no process has written for STALE_CACHE_AGE_S: each is the cache of sources that are no longer these (some 8 MB each,
     and an edit makes a new one). A process still running older sources has its kernels loaded
     already; one that starts later compiles them again, so removing is never wrong, only slower."""
     import shutil
     import time
 
-    base = Path(current).parent
+    base = Path(current).resolve().parent
+    # Only in this package's own __pycache__, which holds this checkout's caches alone (a shared
+    # $NUMBA_CACHE_DIR or ~/.cache/teleop-drake may hold other checkouts' live ones).
+    own = (Path(__file__).parent / "__pycache__") if own is None else own
+    if base != own.resolve():
+        return
     now = time.time()
     for folder in base.glob("numba-*"):
-        if str(folder) == current or len(folder.name) != len("numba-") + 16:
+        if folder.resolve() == Path(current).resolve() or len(folder.name) != len("numba-") + 16:
             continue
         try:
             newest = max((p.stat().st_mtime for p in folder.rglob("*")), default=folder.stat().st_mtime)

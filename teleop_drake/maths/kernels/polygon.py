@@ -245,6 +245,8 @@ def shrink_polygon_kernel(V, margin_m):
             j = (i + 1) % count
             px, py, qx, qy = poly[i, 0], poly[i, 1], poly[j, 0], poly[j, 1]
             sp, sq = nx * px + ny * py - o, nx * qx + ny * qy - o
+            if kept + 2 > size:
+                return np.zeros((0, 2)), False  # not convex: more than one vertex a clip (the reference then)
             if sp <= 0.0:
                 clipped[kept, 0], clipped[kept, 1] = px, py
                 kept += 1
