@@ -196,7 +196,7 @@ def _snapshot(system) -> dict:
 
 def test_blocks_keep_their_state_in_the_context():
     """Stepping experiment III's loop (no Meshcat) for 50 ms changes no attribute of any block: the
-    state, the memos and the scratch (the plant context, the foot-wrench QP) live in the Context;
+    state and the scratch (the plant context, the foot-wrench QP) live in the Context;
     two Contexts of the balancer have their own QP."""
     import numpy as np
     from pydrake.systems.analysis import Simulator

@@ -591,8 +591,8 @@ def compute_haptics(
             the measured state, the steep barriers and that lag made a 1 Hz limit cycle at
             full reach). The potentials, alpha and the edge distances are always the
             measured state's.
-        geometry: polygon_geometry(vertices) when the caller has it (the block keeps it while the
-            polygon does not change), else computed here.
+        geometry: polygon_geometry(vertices) when the caller has it (the block computes it each
+            step by its compiled twin, polygon_geometry_kernel), else computed here.
     """
     clamp = config.potential_clamp_fraction
     vertices = np.asarray(vertices, float)
