@@ -192,11 +192,24 @@ def test_command_on_its_own_local_cluster(tmp_path, capsys):
 
 
 def _slower_for_lower_f_min(base_yaml, assignments, duration_s, output_dir):
-    """A runner that makes the grid's first variants the last to finish."""
+    """A runner that makes the grid's first variant the last to finish: it starts only once the
+    last one has finished (a marker file beside the variants' folders; at most 120 s), so the order
+    does not hang on how long each worker takes to start (a fresh clone's workers compile the
+    kernels first, and a fixed sleep was once not enough)."""
     import time
+    from pathlib import Path
 
-    time.sleep({5: 3.0, 10: 1.5}.get(assignments["balancer.f_min_N"], 0.0))
-    return run_variant(base_yaml, assignments, duration_s, output_dir)
+    marker = Path(output_dir).parent / "last_variant_done"
+    f_min = assignments["balancer.f_min_N"]
+    if f_min == 5:
+        deadline = time.monotonic() + 120.0
+        while not marker.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    row = run_variant(base_yaml, assignments, duration_s, output_dir)
+    if f_min == 15:
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    return row
 
 
 def test_rows_keep_the_grid_order_whatever_order_they_arrive(loopback_dask_scheduler, tmp_path, capsys):
