@@ -445,3 +445,87 @@ def test_fast_path_equals_the_reference_composition():
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field)
         assert fast.saturated == reference.saturated
         assert fast.hand_wrench_scale == pytest.approx(reference.hand_wrench_scale, abs=1e-12)
+
+
+@pytest.mark.parametrize("polygon", ["none", "stance", "small", "tiny"])
+def test_fused_step_equals_its_parts(polygon):
+    """BalancerLaw.step's two compiled calls around the QP (balancer_before_qp_kernel,
+    balancer_after_qp_kernel) give what its parts give one by one: DesiredPoseLimits.apply,
+    hand_share_limit (the reference) and BalancerLaw.command, on 12 random states with desired
+    poses near and beyond the limits, with no polygon, a stance-sized one, one small enough that
+    the CoM is projected and the hands give way, and one too small for the margin (the centroid):
+    the limited flags exactly, the torques, wrenches, residual, share and held poses to 1e-9 of
+    their size. The fused path is the one taken (its parts are not called)."""
+    from teleop_drake.maths.command_limits import DesiredPoseLimits, initial_pose_references
+    from teleop_drake.maths.compliance import BalancerLaw, hand_share_limit
+    from teleop_drake.maths.rotations import pose_to_vector
+
+    rng = np.random.default_rng({"none": 20, "stance": 21, "small": 22, "tiny": 23}[polygon])
+    config = BalancerConfig()
+    arm_joints = rng.random(25) < 0.5
+    acted, shares = np.zeros(3), []
+    for k in range(12):
+        robot = _random_robot(rng)
+        kin = robot["kin"]
+        c = kin.p_WCm[:2]
+        polygon_W = {
+            "none": None,
+            "stance": c + np.array([[-0.1, -0.15], [0.15, -0.15], [0.15, 0.15], [-0.1, 0.15]]),
+            "small": c + np.array([[-0.01, -0.02], [0.04, -0.03], [0.05, 0.04], [-0.02, 0.05]]),
+            "tiny": c + np.array([[0.0, 0.0], [0.01, 0.0], [0.0, 0.01]]),
+        }[polygon]
+        initial = {"com": kin.X_WC, **{h: kin.end_effectors[h].X_WE for h in HANDS}}
+        pose_limits = DesiredPoseLimits(initial_pose_references(initial), config.limits)
+        s = 0.1 if k % 3 == 0 else 1.0
+        D = np.stack(
+            [
+                RigidTransform(
+                    RotationMatrix(RollPitchYaw(*rng.uniform(-0.4, 0.4, 3) * s)) @ X.rotation(),
+                    X.translation() + rng.normal(scale=0.04 * s, size=3),
+                ).GetAsMatrix4()
+                for X in initial.values()
+            ]
+        )
+        q_posture = kin.q[7:] + rng.uniform(-0.2, 0.2, 25)
+        law = BalancerLaw(config, robot["limits"], robot["v_idx"], arm_joints)
+        limited_D, limited = pose_limits.apply(D, kin.pose_stack, kin.p_WCm, polygon_W)
+        share = 1.0
+        if polygon_W is not None and config.limits.keep_com_in_polygon:
+            share = hand_share_limit(kin.p_WCm[:2], polygon_W, config.limits.com_margin_m)
+        reference = law.command(kin, limited_D, _make_qp(config), q_posture, share)
+        fused_law = BalancerLaw(config, robot["limits"], robot["v_idx"], arm_joints)
+        fused_law.command = None  # the parts' path would call it
+        command, got_limited, held = fused_law.step(
+            D, kin, polygon_W, pose_limits, _make_qp(config), q_posture
+        )
+        np.testing.assert_array_equal(got_limited, limited)
+        for field in (
+            "joint_torques_unclipped",
+            "joint_torques",
+            "F_c",
+            "W_hands",
+            "F_feet_S",
+            "F_feet_W",
+            "residual",
+        ):
+            a, b = getattr(command, field), getattr(reference, field)
+            np.testing.assert_allclose(
+                a, b, rtol=0, atol=1e-9 * max(1.0, float(np.abs(b).max())), err_msg=field
+            )
+        assert command.saturated == reference.saturated
+        assert command.qp_status == reference.qp_status == 0
+        assert command.hand_wrench_scale == pytest.approx(reference.hand_wrench_scale, abs=1e-12)
+        expected = np.concatenate([pose_to_vector(RigidTransform(M)) for M in limited_D])
+        np.testing.assert_allclose(held, expected, rtol=0, atol=1e-9)
+        acted += limited
+        shares.append(share)
+    # The limits acted on some states, and the hands' not on all; the tiny polygon, with no room
+    # for the margin, always moves the CoM, and without a polygon or with the stance's some
+    # desired CoMs are within the limits.
+    assert np.all(acted > 0) and np.all(acted[1:] < 12)
+    if polygon == "tiny":
+        assert acted[0] == 12
+    elif polygon in ("none", "stance"):
+        assert acted[0] < 12
+    # The cap on the hands' share fell below 1 near the edges of the two small polygons only.
+    assert (min(shares) < 1.0) == (polygon in ("small", "tiny"))

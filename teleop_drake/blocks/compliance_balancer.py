@@ -15,11 +15,10 @@ from teleop_drake.maths.compliance import (
     BalancerCommand,
     BalancerConfig,
     BalancerLaw,
-    hand_share_limit,
     make_wrench_qp,
     validate_balancer_config,
 )
-from teleop_drake.maths.kernels import hand_share_kernel, pose_matrices_kernel, pose_vectors_kernel
+from teleop_drake.maths.kernels import pose_matrices_kernel
 from teleop_drake.maths.rotations import pose_to_vector
 from teleop_drake.maths.wrench_distribution import (
     CopRectangle,
@@ -228,21 +227,15 @@ class ComplianceBalancer(LeafSystem):
         polygon = (
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
-        limited_D, limited = self._pose_limits.apply(D, kin.pose_stack, kin.p_WCm, polygon)
-        share = 1.0
-        limits = self._config.limits
-        if polygon is not None and len(polygon) >= 3 and limits.keep_com_in_polygon:
-            share, ok = hand_share_kernel(kin.p_WCm[0], kin.p_WCm[1], polygon, limits.com_margin_m)
-            if not ok:
-                share = hand_share_limit(kin.p_WCm[:2], polygon, limits.com_margin_m)
-        command = self._law.command(
+        command, limited, held_next = self._law.step(
+            D,
             kin,
-            limited_D,
+            polygon,
+            self._pose_limits,
             self.wrench_qp_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow(),
             context.get_numeric_parameter(self._q_posture).value(),
-            share,
         )
-        value.set_value(_BalancerStep(command, invalid, pose_vectors_kernel(limited_D).ravel(), limited))
+        value.set_value(_BalancerStep(command, invalid, held_next, limited))
 
 
 class _BalancerStep(NamedTuple):

@@ -32,9 +32,17 @@ from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import require_non_negative, require_positive, require_positive_vector
 from teleop_drake.maths.command_limits import (
     CommandLimitsConfig,
+    DesiredPoseLimits,
     validate_command_limits_config,
 )
-from teleop_drake.maths.kernels import balancer_demand_kernel, balancer_torques_kernel
+from teleop_drake.maths.kernels import (
+    balancer_after_qp_kernel,
+    balancer_before_qp_kernel,
+    balancer_demand_kernel,
+    balancer_torques_kernel,
+    hand_share_kernel,
+    pose_vectors_kernel,
+)
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.maths.wrench_distribution import (
     PITCH_MOMENT_WEIGHT,
@@ -424,14 +432,9 @@ class BalancerLaw:
             self.limits,
         )
         if not fast:
-            # null_space_direction's QR: the posture torque N N^T tau_posture (the reference's).
-            w = np.concatenate([-F_W, scale * W[6:]])
-            N = null_space_direction(J_nu[:, 6:])
-            tau_v = w @ J_nu[:, 6:]
-            tau_v += N @ (N.T @ (self.kp * (q_posture - q_joints) - self.kd * v_joints))
-            u = tau_v[self.joint_index] - self.joint_damping * v_joints[self.joint_index]
-            clipped = np.minimum(np.maximum(u, -self.limits), self.limits)
-            saturated = int(np.sum(np.abs(u) >= self.limits))
+            clipped, u, saturated = self._torques_by_qr(
+                F_W, scale * W[6:], J_nu, q_posture, q_joints, v_joints
+            )
         return BalancerCommand(
             joint_torques=clipped,
             joint_torques_unclipped=u,
@@ -446,3 +449,129 @@ class BalancerLaw:
             qp_solve_us=solution.solve_us,
             hand_wrench_scale=scale,
         )
+
+    def _torques_by_qr(self, F_W, W_hands, J_nu, q_posture, q_joints, v_joints):
+        """(clipped, unclipped, the number at a limit): the torques with the posture's null
+        direction from null_space_direction's QR (the reference's), where the fast solve fails."""
+        w = np.concatenate([-F_W, W_hands])
+        N = null_space_direction(J_nu[:, 6:])
+        tau_v = w @ J_nu[:, 6:]
+        tau_v += N @ (N.T @ (self.kp * (np.asarray(q_posture, float) - q_joints) - self.kd * v_joints))
+        u = tau_v[self.joint_index] - self.joint_damping * v_joints[self.joint_index]
+        clipped = np.minimum(np.maximum(u, -self.limits), self.limits)
+        return clipped, u, int(np.sum(np.abs(u) >= self.limits))
+
+    def step(
+        self,
+        desired_M: np.ndarray,
+        kin: KinematicsResults,
+        polygon_W: np.ndarray | None,
+        pose_limits: DesiredPoseLimits,
+        qp: WrenchDistributionQP,
+        q_posture: np.ndarray,
+    ) -> tuple[BalancerCommand, np.ndarray, np.ndarray]:
+        """The balancer's step from its desired poses: they are limited (pose_limits.apply, with
+        the support polygon polygon_W (N, 2) or None), the hands' share falls near the polygon's
+        edge (hand_share_limit, with limits.keep_com_in_polygon), then :meth:`command`.
+
+        Returns (the command, the limited flags (3), the held-pose vector (21): the limited poses
+        as (p, quaternion wxyz)). For two feet and the feet-then-hands stack this is two compiled
+        calls around the QP (balancer_before_qp_kernel, balancer_after_qp_kernel: the same parts,
+        fused); elsewhere, and wherever a part hands over to its reference, the parts one by one.
+        """
+        stack = kin.stack
+        limits = pose_limits.config
+        if (
+            stack is not None
+            and stack.names == _EE_ORDER
+            and len(qp.F) == 12
+            and (polygon_W is None or _is_float_polygon(polygon_W))
+        ):
+            E = kin.pose_stack
+            H, g = qp.cost_arrays
+            limited_D, limited, share, W, A, b, h, F_def, ok = balancer_before_qp_kernel(
+                desired_M,
+                E,
+                kin.p_WCm,
+                np.concatenate((kin.V_WC, stack.V_WE[12:24])),
+                _NO_POLYGON if polygon_W is None else polygon_W,
+                limits.keep_com_in_polygon,
+                limits.com_margin_m,
+                pose_limits.M_C0,
+                pose_limits.M_C0H,
+                pose_limits.bounds,
+                kin.mass_kg,
+                GRAVITY_M_S2,
+                self.stiffness,
+                self.damping,
+                *qp.cost_weights,
+                H,
+                g,
+            )
+            if ok:
+                x, status, iterations, solve_us, _, s_max = qp.solve_cost(share)
+                F, scale, residual, clipped, u, saturated, F_W, W_hands, held, fast = (
+                    balancer_after_qp_kernel(
+                        x if status == 0 else F_def,
+                        status == 0,
+                        s_max,
+                        F_def,
+                        A,
+                        b,
+                        h,
+                        W,
+                        E,
+                        stack.J_nu,
+                        self.kp,
+                        self.kd,
+                        q_posture,
+                        kin.q[7:],
+                        kin.v[6:],
+                        self.joint_index,
+                        self.joint_damping,
+                        self.limits,
+                        limited_D,
+                    )
+                )
+                if not fast:
+                    clipped, u, saturated = self._torques_by_qr(
+                        F_W, W_hands, stack.J_nu, q_posture, kin.q[7:], kin.v[6:]
+                    )
+                command = BalancerCommand(
+                    clipped,
+                    u,
+                    int(saturated),
+                    W[:6],
+                    W_hands,
+                    F,
+                    F_W,
+                    residual,
+                    status,
+                    iterations,
+                    solve_us,
+                    scale,
+                )
+                return command, limited, held
+        limited_D, limited = pose_limits.apply(desired_M, kin.pose_stack, kin.p_WCm, polygon_W)
+        share = 1.0
+        if polygon_W is not None and len(polygon_W) >= 3 and limits.keep_com_in_polygon:
+            share, ok = hand_share_kernel(
+                kin.p_WCm[0], kin.p_WCm[1], np.asarray(polygon_W, float), limits.com_margin_m
+            )
+            if not ok:
+                share = hand_share_limit(kin.p_WCm[:2], polygon_W, limits.com_margin_m)
+        command = self.command(kin, limited_D, qp, q_posture, share)
+        return command, limited, pose_vectors_kernel(limited_D).ravel()
+
+
+def _is_float_polygon(polygon_W) -> bool:
+    """Whether polygon_W is an (N, 2) float array, as the fused kernel takes it."""
+    return (
+        isinstance(polygon_W, np.ndarray)
+        and polygon_W.ndim == 2
+        and polygon_W.shape[1] == 2
+        and polygon_W.dtype == np.float64
+    )
+
+
+_NO_POLYGON = np.zeros((0, 2))

@@ -329,10 +329,6 @@ class WrenchDistributionQP:
         """Solves with the equality A F = b + s h weighted by W, the regulariser Q toward F_def, and
         the hands' share s in [0, hand_share_max] (module docstring). b: b_0 (6,), what the balance
         needs at the CoM; hand_wrench: h (6,), the hands' reactions at the CoM (None: no hands)."""
-        s_max = min(max(float(hand_share_max), 0.0), 1.0)
-        if s_max != self._s_max:
-            self._s_bounds.evaluator().UpdateUpperBound([s_max])
-            self._s_max = s_max
         A = np.asarray(A, float)
         b = np.asarray(b, float)
         h = np.zeros(6) if hand_wrench is None else np.asarray(hand_wrench, float)
@@ -355,7 +351,7 @@ class WrenchDistributionQP:
                 g,
             )
         ):
-            H, g = wrench_qp_cost(
+            wrench_qp_cost(
                 A,
                 b,
                 h,
@@ -366,9 +362,47 @@ class WrenchDistributionQP:
                 H,
                 g,
             )
+        x, status, iterations, solve_us, solver_name, s_max = self.solve_cost(hand_share_max)
+        if status == 0:
+            F, scale = x[:n], min(max(float(x[n]), 0.0), s_max)
+        else:
+            F, scale = F_def.copy(), s_max
+        residual = A @ F
+        residual -= b
+        residual -= scale * h
+        return WrenchSolution(F, residual, status, iterations, solve_us, solver_name, scale)
+
+    @property
+    def cost_weights(self) -> tuple[np.ndarray, float, float, float, float]:
+        """(q_diagonal, roll_moment_weight, pitch_moment_weight, HAND_YIELD_WEIGHT, eps): the
+        weights wrench_qp_cost_kernel takes after A, b, h and F_def (eps regularises s)."""
+        return (
+            self._q_diagonal,
+            self.roll_moment_weight,
+            self.pitch_moment_weight,
+            HAND_YIELD_WEIGHT,
+            _HAND_SCALE_REGULARIZATION,
+        )
+
+    @property
+    def cost_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(H (n+1 x n+1), g (n+1)): the cost's arrays, which :meth:`solve_cost` hands to the
+        program; :meth:`solve` writes them, and so may a caller that computes the cost itself."""
+        return self._H, self._g
+
+    def solve_cost(
+        self, hand_share_max: float = 1.0
+    ) -> tuple[np.ndarray | None, int, int, float, str, float]:
+        """Solves with the cost now in :attr:`cost_arrays` and s in [0, hand_share_max]:
+        (x = (F, s) or None, status (0 solved), iterations, solve time (us), solver name, the
+        bound on s in use). Where the solver fails, the fallback (Clarabel) tries."""
+        s_max = min(max(float(hand_share_max), 0.0), 1.0)
+        if s_max != self._s_max:
+            self._s_bounds.evaluator().UpdateUpperBound([s_max])
+            self._s_max = s_max
         # H is symmetric (to round-off; Drake symmetrises the cost): pass its transpose, the same
         # matrix in the column-major order the binding wants, without a copy.
-        self._cost_evaluator.UpdateCoefficients(H.T, g, 0.0, True)
+        self._cost_evaluator.UpdateCoefficients(self._H.T, self._g, 0.0, True)
         solver = self.solver
         if solver is not self._named_solver:
             self._named_solver, self._solver_name = solver, solver.SolverName()
@@ -383,16 +417,9 @@ class WrenchDistributionQP:
             solver_name = "clarabel (fallback)"
             success = result.is_success()
         if success:
-            status = 0
-            x = result.get_x_val()
-            F, scale = x[:n], min(max(float(x[n]), 0.0), s_max)
-        else:
-            status = int(result.get_solution_result().value) or 1
-            F, scale = F_def.copy(), s_max
-        residual = A @ F
-        residual -= b
-        residual -= scale * h
-        return WrenchSolution(F, residual, status, _iterations(result), solve_us, solver_name, scale)
+            return result.get_x_val(), 0, _iterations(result), solve_us, solver_name, s_max
+        status = int(result.get_solution_result().value) or 1
+        return None, status, _iterations(result), solve_us, solver_name, s_max
 
 
 def _iterations(result) -> int:

@@ -88,6 +88,8 @@ numba.config.CACHE_DIR = _cache_dir()
 _remove_stale_caches(numba.config.CACHE_DIR)
 
 from teleop_drake.maths.kernels.balancer import (  # noqa: E402
+    balancer_after_qp_kernel,
+    balancer_before_qp_kernel,
     balancer_demand_kernel,
     balancer_torques_kernel,
     wrench_qp_cost_kernel,
@@ -147,6 +149,8 @@ __all__ = [
     "POLYGON_CENTROID",
     "POLYGON_NONE",
     "POLYGON_PROJECT",
+    "balancer_after_qp_kernel",
+    "balancer_before_qp_kernel",
     "balancer_demand_kernel",
     "balancer_torques_kernel",
     "cholesky_solve_kernel",
@@ -211,6 +215,14 @@ def warm_up() -> None:
     J[:, 7:] = np.eye(24)
     joints = (zeros(25), zeros(25), zeros(25), np.arange(25), zeros(25), np.ones(25))
     balancer_torques_kernel(zeros(12), 1.0, W, stack5, J, 1.0, 1.0, *joints)
+    weights = (np.ones(12), 1.0, 1.0, 0.01, 1.0)
+    bounds_and_mass = (eye, stack2, bounds, 1.0, 9.81, np.ones(18), np.ones(18))
+    parts = balancer_before_qp_kernel(
+        stack3, stack5, zeros(3), zeros(18), no_polygon, True, 0.02, *bounds_and_mass, *weights, H, g
+    )
+    balancer_after_qp_kernel(
+        zeros(13), True, 1.0, zeros(12), A, zeros(6), zeros(6), W, stack5, J, 1.0, 1.0, *joints, parts[0]
+    )
     limit_hand_velocity_kernel(zeros(12), zeros(12), np.ones(4), 0.001)
     J = zeros((24, 31))
     J[:, :24] = np.eye(24)

@@ -7,6 +7,13 @@ import math
 import numpy as np
 from numba import njit
 
+from teleop_drake.maths.kernels.limits import (
+    POLYGON_CENTROID,
+    POLYGON_NONE,
+    POLYGON_PROJECT,
+    hand_share_kernel,
+    limit_desired_poses_kernel,
+)
 from teleop_drake.maths.kernels.linear_algebra import (
     dot,
     lu_solve_kernel,
@@ -16,7 +23,8 @@ from teleop_drake.maths.kernels.linear_algebra import (
     mat_t_vec,
     mat_vec,
 )
-from teleop_drake.maths.kernels.rotations import rotation_error_kernel
+from teleop_drake.maths.kernels.polygon import polygon_centroid_kernel, shrink_polygon_kernel
+from teleop_drake.maths.kernels.rotations import pose_vectors_kernel, rotation_error_kernel
 
 # --- the foot-wrench QP's cost ------------------------------------------------------------------------
 
@@ -186,3 +194,125 @@ def balancer_torques_kernel(
         else:
             clipped[k] = value
     return clipped, u, saturated, F_W, True
+
+
+# --- the balancer's step, fused: one call before the QP and one after it ------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def balancer_before_qp_kernel(
+    D,
+    E,
+    p_WCm,
+    V,
+    polygon,
+    keep_com_in_polygon,
+    com_margin_m,
+    M_C0,
+    M_C0H,
+    bounds,
+    mass_kg,
+    gravity,
+    stiffness,
+    damping,
+    q_diagonal,
+    roll_weight,
+    pitch_weight,
+    hand_yield_weight,
+    eps,
+    H,
+    g,
+):
+    """The balancer's step up to the QP in one call, for two feet: the kernels of
+    command_limits.DesiredPoseLimits.apply (the polygon shrunk by the margin, or its centroid, then
+    limit_desired_poses_kernel), hand_share_kernel, balancer_demand_kernel, F_def
+    (WrenchDistributionQP.default_wrenches) and wrench_qp_cost_kernel (written into H and g), in
+    the order and with the arguments the parts take one by one.
+
+    Returns (the limited desired poses (3, 4, 4), the limited flags (3), the hands' share, W (18),
+    A (6 x 12), b (6), h (6), F_def (12), ok). ok is False where a part would hand over to its
+    reference (a polygon neither shrinks nor has a centroid, an edge without length, A A^T
+    singular): the caller then takes the parts one by one, and nothing returned is meaningful.
+
+    polygon: the support polygon (N, 2), N = 0 for none; keep_com_in_polygon, com_margin_m: as
+    CommandLimitsConfig's; the rest as the parts' arguments."""
+    mode = POLYGON_NONE
+    inner = np.zeros((0, 2))
+    centroid = np.zeros(2)
+    share = 1.0
+    ok = True
+    if keep_com_in_polygon and polygon.shape[0] >= 3:
+        inner, ok = shrink_polygon_kernel(polygon, com_margin_m)
+        if ok:
+            mode = POLYGON_PROJECT
+        else:
+            centroid, ok = polygon_centroid_kernel(polygon)
+            mode = POLYGON_CENTROID
+        if ok:
+            share, ok = hand_share_kernel(p_WCm[0], p_WCm[1], polygon, com_margin_m)
+    limited_D, limited = limit_desired_poses_kernel(
+        D, E[0], p_WCm, E[3:5], mode, inner, centroid, M_C0, M_C0H, bounds
+    )
+    W, A, b, h = balancer_demand_kernel(limited_D, E, p_WCm, V, mass_kg, gravity, stiffness, damping)
+    F_def = np.zeros(12)
+    F_def[5] = F_def[11] = mass_kg * gravity / 2.0
+    if ok:
+        ok = wrench_qp_cost_kernel(
+            A, b, h, F_def, q_diagonal, roll_weight, pitch_weight, hand_yield_weight, eps, H, g
+        )
+    return limited_D, limited, share, W, A, b, h, F_def, ok
+
+
+@njit(cache=True, error_model="numpy")
+def balancer_after_qp_kernel(
+    x,
+    solved,
+    s_max,
+    F_def,
+    A,
+    b,
+    h,
+    W,
+    E,
+    J_nu,
+    kp,
+    kd,
+    q_posture,
+    q_joints,
+    v_joints,
+    joint_index,
+    joint_damping,
+    limits,
+    limited_D,
+):
+    """The balancer's step after the QP in one call: the QP's solution as
+    WrenchDistributionQP.solve takes it (F and s clamped to [0, s_max] where it solved, else F_def
+    and s_max), its residual A F - (b + s h), balancer_torques_kernel, the hands' applied wrenches
+    s W[6:] and the held-pose vector (pose_vectors_kernel of the limited poses, 21).
+
+    Returns (F (12), s, the residual (6), the torques (clipped), unclipped, the number at a limit,
+    F_W (12), s W_hands (12), the held-pose vector (21), fast: as balancer_torques_kernel's; where
+    it is False the torques are not meaningful and the caller takes the reference's QR path).
+    x: the QP's (F, s) (13), read only where solved."""
+    if solved:
+        F = x[:12].copy()
+        scale = x[12]
+        scale = 0.0 if 0.0 > scale else scale  # max(s, 0.0) and min(s, s_max) as Python's
+        scale = s_max if s_max < scale else scale
+    else:
+        F = F_def.copy()
+        scale = s_max
+    residual = np.empty(6)
+    for i in range(6):
+        total = 0.0
+        for j in range(12):
+            total += A[i, j] * F[j]
+        residual[i] = total - b[i] - scale * h[i]
+    clipped, u, saturated, F_W, fast = balancer_torques_kernel(
+        F, scale, W, E, J_nu, kp, kd, q_posture, q_joints, v_joints, joint_index, joint_damping, limits
+    )
+    W_hands = np.empty(12)
+    for i in range(12):
+        W_hands[i] = scale * W[6 + i]
+    held = pose_vectors_kernel(limited_D).reshape(21)
+    return F, scale, residual, clipped, u, saturated, F_W, W_hands, held, fast
