@@ -1,6 +1,8 @@
 """The compiled kernels (teleop_drake.maths.kernels) against their reference functions, on random
 inputs: equal to 1e-9 of the values' size."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from pydrake.common.eigen_geometry import Quaternion
@@ -338,9 +340,95 @@ def test_integrate_desired_poses_equals_the_reference(random_kinematics):
                 mode, inner, centroid, limits.M_C0, limits.M_C0H, limits.bounds,
             )  # fmt: skip
             np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+            # The fused call, which takes the polygon itself, is the same bit for bit.
+            fused, ok = kernels.integrate_desired_poses_in_polygon_kernel(
+                x, v_c, v_null, v_h, hands_limited, orientation, 0.001, kin.pose_stack, kin.p_WCm,
+                np.zeros((0, 2)) if polygon is None else polygon, config.keep_com_in_polygon,
+                config.com_margin_m, limits.M_C0, limits.M_C0H, limits.bounds,
+            )  # fmt: skip
+            assert ok
+            np.testing.assert_array_equal(fused, got)
             acted += expected[33:37]
             count += 1
     assert np.all(acted > 0) and np.all(acted < count)
+
+
+@pytest.mark.parametrize(
+    "polygon",
+    [None, [[-0.3, -0.3], [0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]], [[0.0, 0.0], [0.01, 0.0], [0.0, 0.01]]],
+    ids=["none", "square", "tiny"],
+)
+def test_polygon_limit_arguments_equal_the_reference(polygon):
+    """polygon_limit_arguments_kernel gives DesiredPoseLimits.polygon_arguments's mode, inner
+    polygon and centroid, bit for bit: none, a polygon the margin shrinks, one with no room for it
+    (the centroid); and no polygon limit with keep_com_in_polygon off."""
+    config = CommandLimitsConfig()
+    V = np.zeros((0, 2)) if polygon is None else np.array(polygon, float)
+    for keep in (True, False):
+        limits = DesiredPoseLimits(
+            initial_pose_references({n: RigidTransform() for n in ("com", "right_hand", "left_hand")}),
+            dataclasses.replace(config, keep_com_in_polygon=keep),
+        )
+        mode, inner, centroid = limits.polygon_arguments(None if polygon is None else V)
+        got_mode, got_inner, got_centroid, ok = kernels.polygon_limit_arguments_kernel(
+            V, keep, config.com_margin_m
+        )
+        assert ok and got_mode == mode
+        np.testing.assert_array_equal(got_inner, inner)
+        np.testing.assert_array_equal(got_centroid, centroid)
+        # Each case reaches the mode it stands for.
+        expected = {None: kernels.POLYGON_NONE, 4: kernels.POLYGON_PROJECT, 3: kernels.POLYGON_CENTROID}
+        assert mode == (expected[None if polygon is None else len(polygon)] if keep else kernels.POLYGON_NONE)
+
+
+@pytest.mark.parametrize("first_term", ["pseudo_inverse", "adjoint"])
+def test_integrator_command_equals_its_parts(random_kinematics, first_term):
+    """integrator_command_kernel gives what NullSpaceIntegrator's parts give: limit_hand_velocity
+    of the command (0 where it is not finite), and com_velocity_command's v_c (0 where the command
+    or nu_des is not finite) with the null-space term's part of it, on random postures and
+    commands, some not finite."""
+    from teleop_drake.maths.null_space import (
+        NullSpaceConfig,
+        com_velocity_command,
+        limit_hand_velocity,
+        null_space_kernel_settings,
+    )
+
+    config = NullSpaceConfig(first_term=first_term)
+    settings = null_space_kernel_settings(config)
+    rng = np.random.default_rng(14)
+    for kin in random_kinematics:
+        for case in ("finite", "command", "nu_des"):
+            last = rng.normal(scale=0.05, size=12)
+            v_h = last + rng.normal(scale=0.01, size=12)
+            nu_des = rng.normal(scale=0.1, size=31)
+            if case == "command":
+                v_h[rng.integers(12)] = np.nan
+            elif case == "nu_des":
+                nu_des[rng.integers(31)] = np.inf
+            finite = case == "finite"
+            expected_v_h, limited = limit_hand_velocity(
+                v_h if case != "command" else np.zeros(12), last, config, 0.001
+            )
+            got_v_h, got_limited, v_c, v_null, ok = kernels.integrator_command_kernel(
+                v_h, last, settings.hand_speeds, 0.001, nu_des, kin.stack.J_nu, settings.first_term,
+                settings.gain, settings.com_speeds,
+            )  # fmt: skip
+            assert ok and got_limited == limited
+            np.testing.assert_allclose(got_v_h, expected_v_h, rtol=0, atol=1e-12)
+            if not finite:
+                assert not v_c.any() and not v_null.any()
+                continue
+            expected, first, null = com_velocity_command(kin, expected_v_h, nu_des, config)
+            np.testing.assert_allclose(v_c, expected, rtol=0, atol=1e-9 * max(1.0, np.abs(expected).max()))
+            total = first + null
+            share = float(expected @ total) / float(total @ total) if float(total @ total) > 0 else 0.0
+            np.testing.assert_allclose(v_null, share * null, rtol=0, atol=1e-9)
+    # No kernel for the mass-weighted first term: the caller takes the reference.
+    assert not kernels.integrator_command_kernel(
+        v_h, last, settings.hand_speeds, 0.001, np.zeros(31), kin.stack.J_nu, -1, settings.gain,
+        settings.com_speeds,
+    )[4]  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- the haptic shared control

@@ -8,10 +8,18 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from teleop_drake.common.validation import all_finite, require_positive
-from teleop_drake.maths.command_limits import CommandLimitsConfig, DesiredPoseLimits, initial_pose_references
+from teleop_drake.maths.command_limits import (
+    NO_POLYGON,
+    CommandLimitsConfig,
+    DesiredPoseLimits,
+    initial_pose_references,
+    is_float_polygon,
+)
 from teleop_drake.maths.kernels import (
     com_velocity_command_kernel,
+    integrate_desired_poses_in_polygon_kernel,
     integrate_desired_poses_kernel,
+    integrator_command_kernel,
     limit_hand_velocity_kernel,
 )
 from teleop_drake.maths.null_space import (
@@ -22,7 +30,7 @@ from teleop_drake.maths.null_space import (
     validate_nullspace_config,
 )
 from teleop_drake.maths.rotations import pose_to_vector, vector_to_pose
-from teleop_drake.robot.kinematics import KinematicsResults
+from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 POSES = ("com", "right_hand", "left_hand")
 
@@ -154,21 +162,33 @@ class NullSpaceIntegrator(LeafSystem):
 
     def _calc_step(self, context, value):
         """An _IntegratorStep: the limited hand command (an input that is not finite counts as 0,
-        and then v_c is 0 too), and v_c with the null-space term's part of it: com_velocity_command's
-        (its compiled twin unless first_term is mass_weighted or a solve is singular)."""
+        and then v_c is 0 too), and v_c with the null-space term's part of it: com_velocity_command's.
+        For the kinematics' feet-then-hands stack this is one compiled call
+        (integrator_command_kernel, tested equal to the parts); elsewhere (first_term
+        mass_weighted, a singular solve, another stack) the parts and the reference."""
         v_h = self.hand_velocity_command_input.EvalBasicVector(context).value()
+        last = context.get_discrete_state(self._poses).get_value()[21:33]
+        nu_des = self.desired_state_velocity_input.EvalBasicVector(context).value()
+        kin = self.robot_kinematics_input.Eval(context)
+        settings = self._kernel_settings
+        stack = kin.stack
+        if stack is not None and stack.names == FEET + HANDS:
+            first_term = -1 if settings.first_term is None else settings.first_term
+            v_h_limited, hands_limited, v_c, v_null, ok = integrator_command_kernel(
+                v_h, last, settings.hand_speeds, self.time_step_s, nu_des, stack.J_nu, first_term,
+                settings.gain, settings.com_speeds,
+            )  # fmt: skip
+            if ok:
+                value.set_value(_IntegratorStep(v_h_limited, hands_limited, v_c, v_null))
+                return
         finite = all_finite(v_h)
         if not finite:
             v_h = np.zeros(12)
-        last = context.get_discrete_state(self._poses).get_value()[21:33]
-        settings = self._kernel_settings
         v_h, hands_limited = limit_hand_velocity_kernel(v_h, last, settings.hand_speeds, self.time_step_s)
-        nu_des = self.desired_state_velocity_input.EvalBasicVector(context).value()
         if not (finite and all_finite(nu_des)):
             # Writable zeros: the update's kernel then takes the arrays it always takes.
             value.set_value(_IntegratorStep(v_h, hands_limited, np.zeros(6), np.zeros(6)))
             return
-        kin = self.robot_kinematics_input.Eval(context)
         if settings.first_term is not None:
             J, y = task_jacobian_and_velocities(kin, v_h)
             v_c, v_null, _, _, ok = com_velocity_command_kernel(
@@ -184,30 +204,36 @@ class NullSpaceIntegrator(LeafSystem):
         value.set_value(_IntegratorStep(v_h, hands_limited, v_c, scale * null))
 
     def _integrate(self, context, discrete_state):
-        """integrate_desired_poses_kernel: the poses integrated, then limited (see its docstring)."""
+        """integrate_desired_poses_kernel: the poses integrated, then limited (see its docstring);
+        with the polygon's arguments in the same call (integrate_desired_poses_in_polygon_kernel)
+        unless the polygon needs the references (DesiredPoseLimits.polygon_arguments)."""
         v_h, hands_limited, v_c, v_null = self._step_cache.Eval(context)
         kin = self.robot_kinematics_input.Eval(context)
         polygon = (
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
         limits = self._pose_limits
+        state = context.get_discrete_state(self._poses).get_value()
+        integrate = (
+            state, v_c, v_null, v_h, hands_limited, self._config.integrate_com_orientation, self.time_step_s,
+            kin.pose_stack, kin.p_WCm,
+        )  # fmt: skip
+        if polygon is None or is_float_polygon(polygon):
+            x, ok = integrate_desired_poses_in_polygon_kernel(
+                *integrate,
+                NO_POLYGON if polygon is None else polygon,
+                limits.config.keep_com_in_polygon,
+                limits.config.com_margin_m,
+                limits.M_C0,
+                limits.M_C0H,
+                limits.bounds,
+            )
+            if ok:
+                discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
+                return
         mode, inner, centroid = limits.polygon_arguments(polygon)
         x = integrate_desired_poses_kernel(
-            context.get_discrete_state(self._poses).get_value(),
-            v_c,
-            v_null,
-            v_h,
-            hands_limited,
-            self._config.integrate_com_orientation,
-            self.time_step_s,
-            kin.pose_stack,
-            kin.p_WCm,
-            mode,
-            inner,
-            centroid,
-            limits.M_C0,
-            limits.M_C0H,
-            limits.bounds,
+            *integrate, mode, inner, centroid, limits.M_C0, limits.M_C0H, limits.bounds
         )
         discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
 

@@ -313,8 +313,19 @@ def initial_pose_references(initial_poses: dict[str, RigidTransform]) -> dict[st
     return out
 
 
-_NO_POLYGON = np.zeros((0, 2))
+#: No support polygon, as the compiled paths take it (0 x 2).
+NO_POLYGON = np.zeros((0, 2))
 _NO_CENTROID = np.zeros(2)
+
+
+def is_float_polygon(polygon_W) -> bool:
+    """Whether polygon_W is an (N, 2) float64 array, as the compiled paths take a polygon."""
+    return (
+        isinstance(polygon_W, np.ndarray)
+        and polygon_W.ndim == 2
+        and polygon_W.shape[1] == 2
+        and polygon_W.dtype == np.float64
+    )
 
 
 class DesiredPoseLimits:
@@ -358,9 +369,9 @@ class DesiredPoseLimits:
                     return POLYGON_PROJECT, shrunk, _NO_CENTROID
                 centroid, ok = polygon_centroid_kernel(V)
                 if ok:
-                    return POLYGON_CENTROID, _NO_POLYGON, centroid
+                    return POLYGON_CENTROID, NO_POLYGON, centroid
             shrunk = shrink_polygon(polygon_W, config.com_margin_m)
             if shrunk is None:
-                return POLYGON_CENTROID, _NO_POLYGON, np.array(polygon_centroid(polygon_W), float)
+                return POLYGON_CENTROID, NO_POLYGON, np.array(polygon_centroid(polygon_W), float)
             return POLYGON_PROJECT, np.array(shrunk, float), _NO_CENTROID
-        return POLYGON_NONE, _NO_POLYGON, _NO_CENTROID
+        return POLYGON_NONE, NO_POLYGON, _NO_CENTROID

@@ -31,8 +31,10 @@ from pydrake.math import RigidTransform, RotationMatrix
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import require_non_negative, require_positive, require_positive_vector
 from teleop_drake.maths.command_limits import (
+    NO_POLYGON,
     CommandLimitsConfig,
     DesiredPoseLimits,
+    is_float_polygon,
     validate_command_limits_config,
 )
 from teleop_drake.maths.kernels import (
@@ -485,7 +487,7 @@ class BalancerLaw:
             stack is not None
             and stack.names == _EE_ORDER
             and len(qp.F) == 12
-            and (polygon_W is None or _is_float_polygon(polygon_W))
+            and (polygon_W is None or is_float_polygon(polygon_W))
         ):
             E = kin.pose_stack
             H, g = qp.cost_arrays
@@ -494,7 +496,7 @@ class BalancerLaw:
                 E,
                 kin.p_WCm,
                 np.concatenate((kin.V_WC, stack.V_WE[12:24])),
-                _NO_POLYGON if polygon_W is None else polygon_W,
+                NO_POLYGON if polygon_W is None else polygon_W,
                 limits.keep_com_in_polygon,
                 limits.com_margin_m,
                 pose_limits.M_C0,
@@ -562,16 +564,3 @@ class BalancerLaw:
                 share = hand_share_limit(kin.p_WCm[:2], polygon_W, limits.com_margin_m)
         command = self.command(kin, limited_D, qp, q_posture, share)
         return command, limited, pose_vectors_kernel(limited_D).ravel()
-
-
-def _is_float_polygon(polygon_W) -> bool:
-    """Whether polygon_W is an (N, 2) float array, as the fused kernel takes it."""
-    return (
-        isinstance(polygon_W, np.ndarray)
-        and polygon_W.ndim == 2
-        and polygon_W.shape[1] == 2
-        and polygon_W.dtype == np.float64
-    )
-
-
-_NO_POLYGON = np.zeros((0, 2))

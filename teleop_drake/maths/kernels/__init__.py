@@ -106,6 +106,7 @@ from teleop_drake.maths.kernels.limits import (  # noqa: E402
     edge_margin_kernel,
     hand_share_kernel,
     limit_desired_poses_kernel,
+    polygon_limit_arguments_kernel,
 )
 from teleop_drake.maths.kernels.linear_algebra import (  # noqa: E402
     cholesky_solve_kernel,
@@ -134,7 +135,9 @@ from teleop_drake.maths.kernels.teleop import (  # noqa: E402
     com_velocity_command_kernel,
     haptics_kernel,
     human_arm_force_kernel,
+    integrate_desired_poses_in_polygon_kernel,
     integrate_desired_poses_kernel,
+    integrator_command_kernel,
     limit_hand_velocity_kernel,
     master_update_kernel,
     master_update_parts_kernel,
@@ -160,7 +163,9 @@ __all__ = [
     "hand_share_kernel",
     "haptics_kernel",
     "human_arm_force_kernel",
+    "integrate_desired_poses_in_polygon_kernel",
     "integrate_desired_poses_kernel",
+    "integrator_command_kernel",
     "kinematics_stack_kernel",
     "limit_desired_poses_kernel",
     "limit_hand_velocity_kernel",
@@ -170,6 +175,7 @@ __all__ = [
     "master_update_parts_kernel",
     "polygon_centroid_kernel",
     "polygon_geometry_kernel",
+    "polygon_limit_arguments_kernel",
     "pose_matrices_kernel",
     "pose_matrix_kernel",
     "pose_vectors_kernel",
@@ -233,6 +239,15 @@ def warm_up() -> None:
     integrate_desired_poses_kernel(
         x, zeros(6), zeros(6), zeros(12), False, True, 0.001, stack5, zeros(3), *polygon
     )
+    polygon = (no_polygon, True, 0.02, eye, stack2, bounds)
+    integrate_desired_poses_in_polygon_kernel(
+        x, zeros(6), zeros(6), zeros(12), False, True, 0.001, stack5, zeros(3), *polygon
+    )
+    J = zeros((24, 31))
+    J[:, :24] = np.eye(24)
+    integrator_command_kernel(
+        zeros(12), zeros(12), np.ones(4), 0.001, zeros(31), J, FIRST_TERM_ADJOINT, 1.0, np.ones(4)
+    )
     geometry = (np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]]), np.ones(3), np.ones(3))
     settings = np.array([1.0, 0.01, 0.5, 1.0, 1.0, 0.02, 0.7, 0.0, 0.0, 15.0, 1.0])  # HAPTIC_SETTINGS
     twists = (zeros(12), zeros(12), settings, True, np.ones(2))
@@ -259,4 +274,5 @@ def warm_up() -> None:
     support_polygon_kernel(stack2, np.array([[-0.1, 0.1, -0.05, 0.05]] * 2), 0.01)
     polygon_geometry_kernel(square)
     shrink_polygon_kernel(square, 0.1)
+    polygon_limit_arguments_kernel(square, True, 0.1)
     polygon_centroid_kernel(square)

@@ -8,11 +8,9 @@ import numpy as np
 from numba import njit
 
 from teleop_drake.maths.kernels.limits import (
-    POLYGON_CENTROID,
-    POLYGON_NONE,
-    POLYGON_PROJECT,
     hand_share_kernel,
     limit_desired_poses_kernel,
+    polygon_limit_arguments_kernel,
 )
 from teleop_drake.maths.kernels.linear_algebra import (
     dot,
@@ -23,7 +21,6 @@ from teleop_drake.maths.kernels.linear_algebra import (
     mat_t_vec,
     mat_vec,
 )
-from teleop_drake.maths.kernels.polygon import polygon_centroid_kernel, shrink_polygon_kernel
 from teleop_drake.maths.kernels.rotations import pose_vectors_kernel, rotation_error_kernel
 
 # --- the foot-wrench QP's cost ------------------------------------------------------------------------
@@ -224,7 +221,7 @@ def balancer_before_qp_kernel(
     g,
 ):
     """The balancer's step up to the QP in one call, for two feet: the kernels of
-    command_limits.DesiredPoseLimits.apply (the polygon shrunk by the margin, or its centroid, then
+    command_limits.DesiredPoseLimits.apply (polygon_limit_arguments_kernel, then
     limit_desired_poses_kernel), hand_share_kernel, balancer_demand_kernel, F_def
     (WrenchDistributionQP.default_wrenches) and wrench_qp_cost_kernel (written into H and g), in
     the order and with the arguments the parts take one by one.
@@ -236,20 +233,10 @@ def balancer_before_qp_kernel(
 
     polygon: the support polygon (N, 2), N = 0 for none; keep_com_in_polygon, com_margin_m: as
     CommandLimitsConfig's; the rest as the parts' arguments."""
-    mode = POLYGON_NONE
-    inner = np.zeros((0, 2))
-    centroid = np.zeros(2)
+    mode, inner, centroid, ok = polygon_limit_arguments_kernel(polygon, keep_com_in_polygon, com_margin_m)
     share = 1.0
-    ok = True
-    if keep_com_in_polygon and polygon.shape[0] >= 3:
-        inner, ok = shrink_polygon_kernel(polygon, com_margin_m)
-        if ok:
-            mode = POLYGON_PROJECT
-        else:
-            centroid, ok = polygon_centroid_kernel(polygon)
-            mode = POLYGON_CENTROID
-        if ok:
-            share, ok = hand_share_kernel(p_WCm[0], p_WCm[1], polygon, com_margin_m)
+    if ok and keep_com_in_polygon and polygon.shape[0] >= 3:
+        share, ok = hand_share_kernel(p_WCm[0], p_WCm[1], polygon, com_margin_m)
     limited_D, limited = limit_desired_poses_kernel(
         D, E[0], p_WCm, E[3:5], mode, inner, centroid, M_C0, M_C0H, bounds
     )

@@ -8,6 +8,7 @@ import numpy as np
 from numba import njit
 
 from teleop_drake.maths.kernels.linear_algebra import mat_mul
+from teleop_drake.maths.kernels.polygon import polygon_centroid_kernel, shrink_polygon_kernel
 from teleop_drake.maths.kernels.rotations import ROUND_OFF, limit_rotation_kernel
 
 #: Indices into the ``bounds`` array of limit_desired_poses_kernel (CommandLimitsConfig's fields).
@@ -168,3 +169,18 @@ def hand_share_kernel(x, y, V, com_margin_m):
     if distance != distance:
         return distance, True
     return min(max(distance / com_margin_m, 0.0), 1.0), True
+
+
+@njit(cache=True, error_model="numpy")
+def polygon_limit_arguments_kernel(polygon, keep_com_in_polygon, com_margin_m):
+    """command_limits.DesiredPoseLimits.polygon_arguments on a float polygon (N, 2; N = 0 for
+    none): (polygon_mode, inner, centroid, ok): the polygon shrunk by the margin
+    (shrink_polygon_kernel), or where nothing is left its centroid (polygon_centroid_kernel). ok
+    is False where neither can take the polygon (the references then: the caller's)."""
+    if keep_com_in_polygon and polygon.shape[0] >= 3:
+        inner, ok = shrink_polygon_kernel(polygon, com_margin_m)
+        if ok:
+            return POLYGON_PROJECT, inner, np.zeros(2), True
+        centroid, ok = polygon_centroid_kernel(polygon)
+        return POLYGON_CENTROID, np.zeros((0, 2)), centroid, ok
+    return POLYGON_NONE, np.zeros((0, 2)), np.zeros(2), True

@@ -8,7 +8,11 @@ import math
 import numpy as np
 from numba import njit
 
-from teleop_drake.maths.kernels.limits import clamp_norm3, limit_desired_poses_kernel
+from teleop_drake.maths.kernels.limits import (
+    clamp_norm3,
+    limit_desired_poses_kernel,
+    polygon_limit_arguments_kernel,
+)
 from teleop_drake.maths.kernels.linear_algebra import (
     cholesky_solve_kernel,
     dot,
@@ -170,6 +174,54 @@ def integrate_desired_poses_kernel(
     out_x[33:36] = flags
     out_x[36] = 1.0 if hands_limited else 0.0
     return out_x
+
+
+@njit(cache=True, error_model="numpy")
+def integrator_command_kernel(v_h, last, hand_speeds, dt, nu_des, J_nu, first_term, gain, com_speeds):
+    """NullSpaceIntegrator's step value in one call, for the kinematics' feet-then-hands stack
+    J_nu (24 x 31): (v_h limited (12), whether a limit acted, v_c (6), the null-space term's part
+    of it (6), ok). The hand command counts as 0 where it is not finite, and then, or where nu_des
+    is not finite, v_c is 0; else limit_hand_velocity_kernel, then com_velocity_command_kernel on
+    the stack with the feet held (as null_space.task_jacobian_and_velocities orders it).
+
+    first_term: as com_velocity_command_kernel's, or -1 (no kernel: ok is False); ok is False too
+    where a solve was singular: the caller then takes the references."""
+    finite = True
+    for i in range(12):
+        if not np.isfinite(v_h[i]):
+            finite = False
+    v_h_limited, hands_limited = limit_hand_velocity_kernel(
+        v_h if finite else np.zeros(12), last, hand_speeds, dt
+    )
+    for i in range(nu_des.shape[0]):
+        if not np.isfinite(nu_des[i]):
+            finite = False
+    if not finite:
+        return v_h_limited, hands_limited, np.zeros(6), np.zeros(6), True
+    if first_term < 0:
+        return v_h_limited, hands_limited, np.zeros(6), np.zeros(6), False
+    y = np.zeros(24)
+    y[12:] = v_h_limited
+    v_c, v_null, _, _, ok = com_velocity_command_kernel(J_nu, y, nu_des, first_term, gain, com_speeds)
+    return v_h_limited, hands_limited, v_c, v_null, ok
+
+
+@njit(cache=True, error_model="numpy")
+def integrate_desired_poses_in_polygon_kernel(
+    x, v_c, v_null, v_h, hands_limited, integrate_com_orientation, dt,
+    E, p_WCm, polygon, keep_com_in_polygon, com_margin_m, M_C0, M_C0H, bounds,
+):  # fmt: skip
+    """integrate_desired_poses_kernel with the polygon's arguments from the polygon itself
+    (polygon_limit_arguments_kernel; polygon (N, 2), N = 0 for none): (the next state (37), ok;
+    where ok is False the polygon needs the references and the state is not meaningful)."""
+    mode, inner, centroid, ok = polygon_limit_arguments_kernel(polygon, keep_com_in_polygon, com_margin_m)
+    if not ok:
+        return x.copy(), False
+    out = integrate_desired_poses_kernel(
+        x, v_c, v_null, v_h, hands_limited, integrate_com_orientation, dt,
+        E, p_WCm, mode, inner, centroid, M_C0, M_C0H, bounds,
+    )  # fmt: skip
+    return out, True
 
 
 # --- the haptic shared control ----------------------------------------------------------------------
