@@ -29,6 +29,7 @@ from teleop_drake.maths.compliance import (
     rotation_error_W,
     validate_balancer_config,
 )
+from teleop_drake.maths.rotations import pose_to_vector
 from teleop_drake.maths.wrench_distribution import CopRectangle, WrenchDistributionQP
 from teleop_drake.robot.kinematics import FEET, HANDS, compute_robot_kinematics
 from teleop_drake.robot.model import actuated_joint_indices, add_toro, load_keyframe, set_keyframe
@@ -287,14 +288,10 @@ def _initial_poses(kin, com_offset_m=(0.0, 0.0, 0.0)):
 
 
 def _fix_inputs(balancer, context, kin, poses):
+    """The kinematics, and the desired poses (RigidTransforms) as the 7-vectors the ports take."""
     balancer.robot_kinematics_input.FixValue(context, AbstractValue.Make(kin))
-    balancer.desired_com_pose_input.FixValue(context, AbstractValue.Make(poses["desired_com_pose"]))
-    balancer.desired_right_hand_pose_input.FixValue(
-        context, AbstractValue.Make(poses["desired_right_hand_pose"])
-    )
-    balancer.desired_left_hand_pose_input.FixValue(
-        context, AbstractValue.Make(poses["desired_left_hand_pose"])
-    )
+    for name, X in poses.items():
+        balancer.GetInputPort(name).FixValue(context, pose_to_vector(X))
 
 
 def test_system_torques_within_limits(robot):
@@ -333,6 +330,12 @@ def test_system_holds_last_valid_pose_on_nan(robot):
     nan_poses["desired_com_pose"] = RigidTransform(kin.X_WC.rotation(), [math.nan, 0.0, 0.9])
     _fix_inputs(balancer, nan_context, kin, nan_poses)
     np.testing.assert_array_equal(balancer.desired_pose_invalid_output.Eval(nan_context), [1.0, 0.0, 0.0])
+    # A zero quaternion has no orientation: held too.
+    zero_context = balancer.CreateDefaultContext()
+    _fix_inputs(balancer, zero_context, kin, _initial_poses(kin))
+    balancer.desired_com_pose_input.FixValue(zero_context, np.r_[kin.p_WCm, np.zeros(4)])
+    np.testing.assert_array_equal(balancer.desired_pose_invalid_output.Eval(zero_context), [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(balancer.joint_torques_output.Eval(zero_context), u_held, atol=1e-6)
     u_nan = balancer.joint_torques_output.Eval(nan_context)
     assert np.all(np.isfinite(u_nan))
     np.testing.assert_allclose(u_nan, u_held, atol=1e-6)

@@ -22,7 +22,7 @@ from teleop_drake.maths.null_space import (
     stacked_task_jacobian,
     validate_nullspace_config,
 )
-from teleop_drake.maths.rotations import integrate_pose
+from teleop_drake.maths.rotations import integrate_pose, vector_to_pose
 from teleop_drake.robot.kinematics import compute_robot_kinematics
 from teleop_drake.robot.model import add_toro, load_keyframe, set_keyframe
 
@@ -204,11 +204,11 @@ def test_integrator_system_integrates_hand_commands(kin):
     for _ in range(100):
         update = system.EvalUniquePeriodicDiscreteUpdate(context)
         context.get_mutable_discrete_state().SetFrom(update)  # re-fetched: notifies dependents
-    right = system.pose_outputs["right_hand"].Eval(context).translation()
+    right = vector_to_pose(system.pose_outputs["right_hand"].Eval(context)).translation()
     dt, a = 0.001, NullSpaceConfig().max_hand_acceleration_m_s2
     expected = sum(min(0.05, k * a * dt) for k in range(1, 101)) * dt
     np.testing.assert_allclose(right - poses["right_hand"].translation(), [expected, 0.0, 0.0], atol=1e-12)
-    com = system.pose_outputs["com"].Eval(context).translation()
+    com = vector_to_pose(system.pose_outputs["com"].Eval(context)).translation()
     # The first term is linear in the (limited) hand command: the CoM moves by the same integral.
     v_c_full = com_velocity_command(kin, v_h, np.zeros(31), NullSpaceConfig(enabled=False))[0]
     np.testing.assert_allclose(com - poses["com"].translation(), v_c_full[3:] * expected / 0.05, atol=1e-12)
@@ -228,9 +228,10 @@ def test_non_finite_commands_hold_the_poses(kin):
     system.robot_kinematics_input.FixValue(context, AbstractValue.Make(kin))
     system.hand_velocity_command_input.FixValue(context, np.full(12, np.nan))
     system.desired_state_velocity_input.FixValue(context, np.zeros(31))
-    before = context.get_discrete_state_vector().CopyToVector()
+    before = [system.pose_outputs[name].Eval(context).copy() for name in ("com", "right_hand", "left_hand")]
     context.get_mutable_discrete_state().SetFrom(system.EvalUniquePeriodicDiscreteUpdate(context))
-    np.testing.assert_allclose(context.get_discrete_state_vector().CopyToVector(), before)
+    for name, x in zip(("com", "right_hand", "left_hand"), before, strict=True):
+        np.testing.assert_allclose(system.pose_outputs[name].Eval(context), x)
 
 
 def test_config_validation():
@@ -310,7 +311,7 @@ def test_blocked_null_space_term_does_not_turn_the_com_frame(kin):
         v_c = system.com_velocity_command_output.Eval(context)
         for _ in range(10):
             context.get_mutable_discrete_state().SetFrom(system.EvalUniquePeriodicDiscreteUpdate(context))
-        R = system.pose_outputs["com"].Eval(context).rotation()
+        R = vector_to_pose(system.pose_outputs["com"].Eval(context)).rotation()
         turns[name] = ((R @ kin.X_WC.rotation().inverse()).ToAngleAxis().angle(), v_c)
     angle, v_c = turns["free"]
     assert angle == pytest.approx(np.linalg.norm(v_c[:3]) * 10 * DT, rel=1e-6)

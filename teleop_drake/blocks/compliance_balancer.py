@@ -57,8 +57,10 @@ class ComplianceBalancer(LeafSystem):
 
     Ports:
         robot_kinematics: abstract KinematicsResults.
-        desired_com_pose: abstract RigidTransform X_WCd (CoM position, pelvis orientation), m.
-        desired_right_hand_pose, desired_left_hand_pose: abstract RigidTransform X_WHd of the hand points.
+        desired_com_pose: 7, X_WCd as (p (m), quaternion wxyz), world: the CoM position and the
+            pelvis's orientation (rotations.pose_to_vector; the quaternion is normalised).
+        desired_right_hand_pose, desired_left_hand_pose: 7 each, X_WHd of the hand points, as
+            desired_com_pose.
         support_polygon_W: abstract numpy array (N, 2), the support polygon (world x-y, m), for the
             desired CoM's margin (teleop_drake.maths.command_limits); optional (unconnected: no polygon limit).
         joint_torques: 25, actuator order, N m, limited.
@@ -124,9 +126,7 @@ class ComplianceBalancer(LeafSystem):
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(KinematicsResults.__new__(KinematicsResults))
         )
-        self._pose_inputs = [
-            self.DeclareAbstractInputPort(name, AbstractValue.Make(RigidTransform())) for name in POSE_INPUTS
-        ]
+        self._pose_inputs = [self.DeclareVectorInputPort(name, 7) for name in POSE_INPUTS]
         self.desired_com_pose_input, self.desired_right_hand_pose_input, self.desired_left_hand_pose_input = (
             self._pose_inputs
         )
@@ -204,15 +204,16 @@ class ComplianceBalancer(LeafSystem):
         )
 
     def _calc_step(self, context, value):
-        """The desired poses in use: each input pose (or the held one where it is not finite),
-        then limited (teleop_drake.maths.command_limits); then the command from them.
+        """The desired poses in use: each input pose (or the held one where its matrix is not
+        finite: an entry that is not, or a zero quaternion), then limited (teleop_drake.maths.command_limits); then the command from them.
 
         Value: a _BalancerStep (the command, the invalid flags (3), the held-pose vector (21) for
         the next state, the limited flags (3)).
         """
-        D = np.empty((3, 4, 4))
+        x = np.empty((3, 7))
         for i, port in enumerate(self._pose_inputs):
-            D[i] = port.Eval(context).GetAsMatrix4()
+            x[i] = port.EvalBasicVector(context).value()
+        D = pose_matrices_kernel(x)
         invalid = _ALL_VALID
         # A sum is finite when every entry is (the exact test only where it is not).
         if not math.isfinite(D.sum()):

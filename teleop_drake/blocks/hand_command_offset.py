@@ -9,16 +9,17 @@ the loop behaves exactly as without them.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
 HANDS = ("right_hand", "left_hand")
 
 
-def offset_pose(X_WH: RigidTransform, offset_W: np.ndarray) -> RigidTransform:
-    """X_WH moved by offset_W (3, m, world), orientation unchanged."""
-    return RigidTransform(X_WH.rotation(), X_WH.translation() + np.asarray(offset_W, float))
+def offset_pose(x_WH: np.ndarray, offset_W: np.ndarray) -> np.ndarray:
+    """The pose x_WH (7: p (m), quaternion wxyz, world) moved by offset_W (3, m, world),
+    orientation unchanged."""
+    out = np.array(x_WH, float)
+    out[:3] += np.asarray(offset_W, float)
+    return out
 
 
 class HandCommandOffset(LeafSystem):
@@ -36,31 +37,28 @@ class HandCommandOffset(LeafSystem):
         - commanded_left_hand_pose
 
     Ports:
-        desired_<hand>_pose: abstract RigidTransform X_WHd, the null-space integrator's
-            desired hand pose, world frame (m).
+        desired_<hand>_pose: 7, X_WHd as (p (m), quaternion wxyz), world: the null-space
+            integrator's desired hand pose.
         hand_position_offset: 6, p_HdHc_W for the right then the left hand, world frame, m.
-        commanded_<hand>_pose: abstract RigidTransform X_WHc, the desired pose moved by the
-            offset, orientation unchanged. Direct feedthrough.
+        commanded_<hand>_pose: 7, X_WHc, the desired pose moved by the offset, orientation
+            unchanged. Direct feedthrough.
 
     No state.
     """
 
     def __init__(self):
         super().__init__()
-        self.pose_inputs = {
-            name: self.DeclareAbstractInputPort(f"desired_{name}_pose", AbstractValue.Make(RigidTransform()))
-            for name in HANDS
-        }
+        self.pose_inputs = {name: self.DeclareVectorInputPort(f"desired_{name}_pose", 7) for name in HANDS}
         self.hand_position_offset_input = self.DeclareVectorInputPort("hand_position_offset", 6)
         self.pose_outputs = {}
         for k, name in enumerate(HANDS):
-            self.pose_outputs[name] = self.DeclareAbstractOutputPort(
+            self.pose_outputs[name] = self.DeclareVectorOutputPort(
                 f"commanded_{name}_pose",
-                alloc=lambda: AbstractValue.Make(RigidTransform()),
-                calc=lambda context, out, k=k, name=name: out.set_value(
+                7,
+                lambda context, out, k=k, name=name: out.SetFromVector(
                     offset_pose(
-                        self.pose_inputs[name].Eval(context),
-                        self.hand_position_offset_input.Eval(context)[3 * k : 3 * k + 3],
+                        self.pose_inputs[name].EvalBasicVector(context).value(),
+                        self.hand_position_offset_input.EvalBasicVector(context).value()[3 * k : 3 * k + 3],
                     )
                 ),
             )

@@ -29,7 +29,7 @@ from teleop_drake.maths.null_space import (
     task_jacobian_and_velocities,
     validate_nullspace_config,
 )
-from teleop_drake.maths.rotations import pose_to_vector, vector_to_pose
+from teleop_drake.maths.rotations import pose_to_vector
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 POSES = ("com", "right_hand", "left_hand")
@@ -60,8 +60,10 @@ class NullSpaceIntegrator(LeafSystem):
         desired_state_velocity: 31, nu_des (eq. 16), paper coordinates.
         support_polygon_W: abstract numpy array (N, 2), the support polygon (world x-y, m);
             optional (unconnected: no polygon limit on the desired CoM).
-        desired_com_pose, desired_right_hand_pose, desired_left_hand_pose: abstract
-            RigidTransforms (world, m), from the state.
+        desired_com_pose, desired_right_hand_pose, desired_left_hand_pose: 7 each, the pose
+            as (p (m), quaternion wxyz), world: X_WCd (the CoM position, the pelvis's orientation)
+            and X_WHd of the hand points; the state itself (the quaternion of unit length to
+            round-off; rotations.vector_to_pose gives the RigidTransform).
         com_velocity_command: 6, v_c of eq. (19), [w; v] (rad/s, m/s), from the limited hand
             command (the one the hands integrate).
         desired_positions_W: 9, the desired CoM, right and left hand positions (m), for logs.
@@ -73,8 +75,9 @@ class NullSpaceIntegrator(LeafSystem):
     The hand commands are limited in speed and acceleration before they are integrated, and
     the integrated poses are kept within the balancer's limits.
 
-    State (discrete, period time_step_s, one vector of 37): the three desired poses as (p,
-    quaternion wxyz), 21; the last limited hand velocity command, 12; the limit flags, 4.
+    State (discrete, period time_step_s; four groups, 37 in all): the three desired poses as (p,
+    quaternion wxyz), 7 each (com, right hand, left hand: the pose ports are these groups); the
+    last limited hand velocity command and the limit flags, 12 + 4.
     """
 
     def __init__(
@@ -97,10 +100,11 @@ class NullSpaceIntegrator(LeafSystem):
         )
         self.hand_velocity_command_input = self.DeclareVectorInputPort("hand_velocity_command", 12)
         self.desired_state_velocity_input = self.DeclareVectorInputPort("desired_state_velocity", 31)
-        # One group: the poses (21), the last limited hand command (12), the limit flags (4).
-        self._poses = self.DeclareDiscreteState(
-            np.concatenate([*(pose_to_vector(initial_poses[n]) for n in POSES), np.zeros(12 + 4)])
-        )
+        # A group per desired pose (7: the pose ports are its state output ports), then the last
+        # limited hand command (12) and the limit flags (4).
+        self._pose_groups = [self.DeclareDiscreteState(pose_to_vector(initial_poses[n])) for n in POSES]
+        self._command_and_flags = self.DeclareDiscreteState(np.zeros(12 + 4))
+        self._groups = (*self._pose_groups, self._command_and_flags)
         self.support_polygon_input = self.DeclareAbstractInputPort(
             "support_polygon_W", AbstractValue.Make(np.zeros((0, 2)))
         )
@@ -113,7 +117,7 @@ class NullSpaceIntegrator(LeafSystem):
                 self.desired_state_velocity_input,
             )
         }
-        state = {self.discrete_state_ticket(self._poses)}
+        state = {self.discrete_state_ticket(group) for group in self._groups}
         # One cached value a step: the hands' command after the speed and acceleration limits
         # (from the last step's, in the state), which the CoM law's first term and the hands'
         # integration both use, and the CoM law's v_c from it.
@@ -127,16 +131,10 @@ class NullSpaceIntegrator(LeafSystem):
             ),
             prerequisites_of_calc=inputs | state,
         )
-        self.pose_outputs = {}
-        for i, name in enumerate(POSES):
-            self.pose_outputs[name] = self.DeclareAbstractOutputPort(
-                f"desired_{name}_pose",
-                alloc=lambda: AbstractValue.Make(RigidTransform()),
-                calc=lambda context, out, i=i: out.set_value(
-                    vector_to_pose(context.get_discrete_state(self._poses).get_value()[7 * i : 7 * i + 7])
-                ),
-                prerequisites_of_calc=state,
-            )
+        self.pose_outputs = {
+            name: self.DeclareStateOutputPort(f"desired_{name}_pose", group)
+            for name, group in zip(POSES, self._pose_groups, strict=True)
+        }
         self.com_velocity_command_output = self.DeclareVectorOutputPort(
             "com_velocity_command",
             6,
@@ -147,7 +145,7 @@ class NullSpaceIntegrator(LeafSystem):
             "desired_positions_W",
             9,
             lambda context, out: out.SetFromVector(
-                context.get_discrete_state(self._poses).get_value()[:21].reshape(3, 7)[:, :3].ravel()
+                np.concatenate([context.get_discrete_state(g).get_value()[:3] for g in self._pose_groups])
             ),
             prerequisites_of_calc=state,
         )
@@ -155,7 +153,7 @@ class NullSpaceIntegrator(LeafSystem):
             "demand_limited",
             4,
             lambda context, out: out.SetFromVector(
-                context.get_discrete_state(self._poses).get_value()[33:37]
+                context.get_discrete_state(self._command_and_flags).get_value()[12:16]
             ),
             prerequisites_of_calc=state,
         )
@@ -167,7 +165,7 @@ class NullSpaceIntegrator(LeafSystem):
         (integrator_command_kernel, tested equal to the parts); elsewhere (first_term
         mass_weighted, a singular solve, another stack) the parts and the reference."""
         v_h = self.hand_velocity_command_input.EvalBasicVector(context).value()
-        last = context.get_discrete_state(self._poses).get_value()[21:33]
+        last = context.get_discrete_state(self._command_and_flags).get_value()[:12]
         nu_des = self.desired_state_velocity_input.EvalBasicVector(context).value()
         kin = self.robot_kinematics_input.Eval(context)
         settings = self._kernel_settings
@@ -213,7 +211,7 @@ class NullSpaceIntegrator(LeafSystem):
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
         limits = self._pose_limits
-        state = context.get_discrete_state(self._poses).get_value()
+        state = np.concatenate([context.get_discrete_state(g).get_value() for g in self._groups])
         integrate = (
             state, v_c, v_null, v_h, hands_limited, self._config.integrate_com_orientation, self.time_step_s,
             kin.pose_stack, kin.p_WCm,
@@ -229,13 +227,19 @@ class NullSpaceIntegrator(LeafSystem):
                 limits.bounds,
             )
             if ok:
-                discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
+                self._set_state(discrete_state, x)
                 return
         mode, inner, centroid = limits.polygon_arguments(polygon)
         x = integrate_desired_poses_kernel(
             *integrate, mode, inner, centroid, limits.M_C0, limits.M_C0H, limits.bounds
         )
-        discrete_state.get_mutable_vector(self._poses).SetFromVector(x)
+        self._set_state(discrete_state, x)
+
+    def _set_state(self, discrete_state, x):
+        """The four groups from the kernels' state vector x (37: the poses, the command, the flags)."""
+        for k, group in enumerate(self._pose_groups):
+            discrete_state.get_mutable_vector(group).SetFromVector(x[7 * k : 7 * k + 7])
+        discrete_state.get_mutable_vector(self._command_and_flags).SetFromVector(x[21:37])
 
 
 class _IntegratorStep(NamedTuple):

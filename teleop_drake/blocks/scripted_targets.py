@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
+
+from teleop_drake.maths.rotations import pose_to_vector
 
 
 def minimum_jerk(s: float) -> float:
@@ -39,8 +40,9 @@ class ScriptedTargets(LeafSystem):
         - desired_right_hand_pose
         - desired_left_hand_pose
 
-    Ports: abstract RigidTransforms X_WCd, X_WHd (world, m); orientations stay at
-    the initial ones. The schedule is a list of scenario ``TargetMove``s.
+    Ports: 7 each, X_WCd and X_WHd as (p (m), quaternion wxyz), world (the balancer's pose
+    ports); orientations stay at the initial ones. The schedule is a list of scenario
+    ``TargetMove``s.
     """
 
     TARGETS = (
@@ -55,15 +57,16 @@ class ScriptedTargets(LeafSystem):
         self._moves = list(moves)
         self.outputs = {}
         for port_name, target in self.TARGETS:
-            self.outputs[target] = self.DeclareAbstractOutputPort(
+            self.outputs[target] = self.DeclareVectorOutputPort(
                 port_name,
-                alloc=lambda: AbstractValue.Make(RigidTransform()),
-                calc=lambda context, output, target=target: output.set_value(
-                    self._pose(target, context.get_time())
+                7,
+                lambda context, output, target=target: output.SetFromVector(
+                    pose_to_vector(self._pose(target, context.get_time()))
                 ),
                 prerequisites_of_calc={self.time_ticket()},
             )
 
     def _pose(self, target: str, t: float) -> RigidTransform:
+        """The target's pose at time t (s)."""
         X0 = self._initial[target]
         return RigidTransform(X0.rotation(), X0.translation() + scheduled_offset(self._moves, target, t))
