@@ -438,7 +438,9 @@ def test_integrator_command_equals_its_parts(random_kinematics, first_term):
 def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled):
     """HapticsLaw.compute (haptics_kernel) gives compute_haptics's every field, on random postures,
     polygons around the CoM (near and past an edge), hand twists and desired positions (given or
-    not, finite or not), with the damping printed and corrected."""
+    not, finite or not), with the damping printed and corrected; and compute_from_polygon (the
+    geometry in the same call, haptics_step_kernel) gives compute's, bit for bit, without calling
+    the geometry function it is handed."""
     import dataclasses
 
     from teleop_drake.maths.haptics import HapticConfig, compute_haptics, polygon_geometry
@@ -470,6 +472,11 @@ def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled)
                 a, b = getattr(got, field.name), getattr(expected, field.name)
                 scale = max(1.0, float(np.abs(b).max()))
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field.name)
+            fused = HapticsLaw(config).compute_from_polygon(kin, vertices, twists, coupled, desired, None)
+            for field in dataclasses.fields(expected):
+                np.testing.assert_array_equal(
+                    getattr(fused, field.name), getattr(got, field.name), field.name
+                )
             alphas.append(expected.alpha)
     assert min(alphas) == 0.0 and max(alphas) > 0.5
 

@@ -126,17 +126,16 @@ class HapticFeedback(LeafSystem):
         return tuple(np.array(part, float) for part in polygon_geometry(V))
 
     def _calc_result(self, context, value):
-        vertices = self.support_polygon_input.Eval(context)
         value.set_value(
-            self._law.compute(
+            self._law.compute_from_polygon(
                 self.robot_kinematics_input.Eval(context),
-                vertices,
+                self.support_polygon_input.Eval(context),
                 self.handle_twists_input.EvalBasicVector(context).value(),
                 self.coupled_handle_twists_input.EvalBasicVector(context).value(),
-                self.desired_positions_input.Eval(context)
+                self.desired_positions_input.EvalBasicVector(context).value()
                 if self.desired_positions_input.HasValue(context)
                 else None,
-                self._geometry(vertices),
+                self._geometry,
             )
         )
 

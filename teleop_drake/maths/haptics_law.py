@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from teleop_drake.common.validation import all_finite
+from teleop_drake.maths.command_limits import is_float_polygon
 from teleop_drake.maths.haptics import HapticConfig, HapticResult, compute_haptics
-from teleop_drake.maths.kernels import HAPTIC_SETTINGS, haptics_kernel
+from teleop_drake.maths.kernels import HAPTIC_SETTINGS, haptics_kernel, haptics_step_kernel
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 _NO_DESIRED_POSITIONS = np.zeros(9)
@@ -63,4 +64,42 @@ class HapticsLaw:
                 )  # fmt: skip
         return compute_haptics(
             kin, vertices, handle_twists, coupled_handle_twists, config, desired_positions_W, geometry
+        )
+
+    def compute_from_polygon(
+        self,
+        kin: KinematicsResults,
+        vertices: np.ndarray,
+        handle_twists: np.ndarray,
+        coupled_handle_twists: np.ndarray,
+        desired_positions_W: np.ndarray | None,
+        geometry,
+    ) -> HapticResult:
+        """:meth:`compute` with the polygon's geometry in the same compiled call
+        (haptics_step_kernel): HapticFeedback's step. geometry: a function of the vertices giving
+        the (normals, offsets, distances) :meth:`compute` takes, called only where the kernel
+        cannot take the polygon or the kinematics (then :meth:`compute`, and the references)."""
+        stack = kin.stack
+        if stack is not None and stack.names == FEET + HANDS and is_float_polygon(vertices):
+            (H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands, nu_des, v_tilde,
+             command, force, ok) = haptics_step_kernel(
+                kin.p_WCm,
+                kin.pose_stack,
+                stack.J_nu,
+                vertices,
+                _NO_DESIRED_POSITIONS if desired_positions_W is None else desired_positions_W,
+                desired_positions_W is not None,
+                handle_twists,
+                coupled_handle_twists,
+                self.settings,
+                self.config.guidance_enabled,
+                self.damping,
+            )  # fmt: skip
+            if ok:
+                return HapticResult(
+                    H_b, float(h_hands.sum()), h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon,
+                    alpha_hands, nu_des, v_tilde, command, force,
+                )  # fmt: skip
+        return self.compute(
+            kin, vertices, handle_twists, coupled_handle_twists, desired_positions_W, geometry(vertices)
         )

@@ -134,6 +134,7 @@ from teleop_drake.maths.kernels.teleop import (  # noqa: E402
     HAPTIC_SETTINGS,
     com_velocity_command_kernel,
     haptics_kernel,
+    haptics_step_kernel,
     human_arm_force_kernel,
     integrate_desired_poses_in_polygon_kernel,
     integrate_desired_poses_kernel,
@@ -162,6 +163,7 @@ __all__ = [
     "edge_margin_kernel",
     "hand_share_kernel",
     "haptics_kernel",
+    "haptics_step_kernel",
     "human_arm_force_kernel",
     "integrate_desired_poses_in_polygon_kernel",
     "integrate_desired_poses_kernel",
@@ -252,6 +254,8 @@ def warm_up() -> None:
     settings = np.array([1.0, 0.01, 0.5, 1.0, 1.0, 0.02, 0.7, 0.0, 0.0, 15.0, 1.0])  # HAPTIC_SETTINGS
     twists = (zeros(12), zeros(12), settings, True, np.ones(2))
     haptics_kernel(zeros(3), zeros((2, 3)) + 1.0, J, *geometry, zeros(9), False, *twists)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    haptics_step_kernel(zeros(3), stack5, J, square, zeros(9), False, *twists)
     state = zeros(26)
     state[3] = state[16] = 1.0
     master_update_kernel(state, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True)

@@ -22,6 +22,7 @@ from teleop_drake.maths.kernels.linear_algebra import (
     mat_t_vec,
     mat_vec,
 )
+from teleop_drake.maths.kernels.polygon import polygon_geometry_kernel
 from teleop_drake.maths.kernels.rotations import (
     limit_rotation_kernel,
     pose_matrices_kernel,
@@ -387,6 +388,48 @@ def haptics_kernel(
     return (
         H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands,
         nu_des, v_tilde, command, force, ok,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def haptics_step_kernel(
+    p_WCm, E, J_nu, vertices, desired_positions, has_desired,
+    handle_twists, coupled_handle_twists, settings, guidance_enabled, damping,
+):  # fmt: skip
+    """HapticFeedback's step in one call: the polygon's geometry (polygon_geometry_kernel), then
+    haptics_kernel with the hand points from the pose stack E (5, 4, 4: the CoM frame, the feet,
+    the hands) and the desired positions (9) used where has_desired and every entry is finite.
+
+    Returns haptics_kernel's tuple; its last entry, ok, is also False where the polygon (N, 2)
+    is not one the geometry takes (fewer than 3 vertices, an entry that is not finite, no area,
+    an edge without length): the caller then takes the references."""
+    finite = vertices.shape[0] >= 3
+    for i in range(vertices.shape[0]):
+        if not (np.isfinite(vertices[i, 0]) and np.isfinite(vertices[i, 1])):
+            finite = False
+    if finite:
+        normals, offsets, distances, ok = polygon_geometry_kernel(vertices)
+    else:
+        normals, offsets, distances, ok = np.empty((0, 2)), np.empty(0), np.empty(0), False
+    use_desired = has_desired
+    for i in range(9):
+        if not np.isfinite(desired_positions[i]):
+            use_desired = False
+    P_WH = np.empty((2, 3))
+    for k in range(2):
+        for j in range(3):
+            P_WH[k, j] = E[3 + k, j, 3]
+    if not ok:
+        # A stand-in triangle, so that the one call below has arrays of its kinds; the result is
+        # flagged not ok and the caller discards it.
+        normals, offsets, distances = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]]), np.ones(3), np.ones(3)
+    result = haptics_kernel(
+        p_WCm, P_WH, J_nu, normals, offsets, distances, desired_positions, use_desired,
+        handle_twists, coupled_handle_twists, settings, guidance_enabled, damping,
+    )  # fmt: skip
+    return (
+        result[0], result[1], result[2], result[3], result[4], result[5], result[6], result[7],
+        result[8], result[9], result[10], result[11], result[12], result[13] and ok,
     )  # fmt: skip
 
 
