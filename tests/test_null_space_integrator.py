@@ -316,3 +316,54 @@ def test_blocked_null_space_term_does_not_turn_the_com_frame(kin):
     angle, v_c = turns["free"]
     assert angle == pytest.approx(np.linalg.norm(v_c[:3]) * 10 * DT, rel=1e-6)
     assert turns["pinned"][0] < 1e-3 * angle  # the 1 nm the leash leaves
+
+
+@pytest.mark.parametrize("polygon", [False, True], ids=["no polygon", "polygon"])
+def test_fused_update_equals_the_cached_path(kin_forward_polygon, monkeypatch, polygon):
+    """The integrator's update in one compiled call (integrator_update_kernel) gives, bit for bit,
+    the state of its parts (the step's cache entry, then integrate_desired_poses_in_polygon_kernel),
+    over 50 steps of a hand command fast enough to be limited and a balance gradient, with and
+    without the support polygon; and that cache entry's v_c stays what com_velocity_command_output
+    reports."""
+    import teleop_drake.blocks.null_space_integrator as module
+
+    kin, vertices = kin_forward_polygon
+    poses = {
+        "com": kin.X_WC,
+        "right_hand": kin.end_effectors["right_hand"].X_WE,
+        "left_hand": kin.end_effectors["left_hand"].X_WE,
+    }
+    rng = np.random.default_rng(3)
+    commands = [rng.normal(scale=0.3, size=12) for _ in range(50)]
+    nu_des = rng.normal(scale=0.2, size=31)
+
+    def run():
+        system = NullSpaceIntegrator(NullSpaceConfig(), poses)
+        context = system.CreateDefaultContext()
+        system.robot_kinematics_input.FixValue(context, AbstractValue.Make(kin))
+        system.desired_state_velocity_input.FixValue(context, nu_des)
+        if polygon:
+            system.support_polygon_input.FixValue(context, AbstractValue.Make(vertices))
+        states = []
+        for v_h in commands:
+            system.hand_velocity_command_input.FixValue(context, v_h)
+            # The update first, then the mutable state (which notifies the dependents): in one
+            # expression Python fetches the state first, and the update then refreshes the step's
+            # cache entry at the old state after that notice.
+            update = system.EvalUniquePeriodicDiscreteUpdate(context)
+            context.get_mutable_discrete_state().SetFrom(update)
+            states.append(context.get_discrete_state().get_vector(0).CopyToVector())
+            states[-1] = np.concatenate(
+                [
+                    context.get_discrete_state(i).get_value()
+                    for i in range(context.num_discrete_state_groups())
+                ]
+            )
+        return np.array(states), system.com_velocity_command_output.Eval(context)
+
+    fused, v_c = run()
+    assert fused[:, 33:37].any()  # the limits acted
+    monkeypatch.setattr(module, "integrator_update_kernel", lambda x, *rest: (x.copy(), False))
+    parts, v_c_parts = run()
+    np.testing.assert_array_equal(fused, parts)
+    np.testing.assert_array_equal(v_c, v_c_parts)

@@ -20,6 +20,7 @@ from teleop_drake.maths.kernels import (
     integrate_desired_poses_in_polygon_kernel,
     integrate_desired_poses_kernel,
     integrator_command_kernel,
+    integrator_update_kernel,
     limit_hand_velocity_kernel,
 )
 from teleop_drake.maths.null_space import (
@@ -202,30 +203,59 @@ class NullSpaceIntegrator(LeafSystem):
         value.set_value(_IntegratorStep(v_h, hands_limited, v_c, scale * null))
 
     def _integrate(self, context, discrete_state):
-        """integrate_desired_poses_kernel: the poses integrated, then limited (see its docstring);
-        with the polygon's arguments in the same call (integrate_desired_poses_in_polygon_kernel)
-        unless the polygon needs the references (DesiredPoseLimits.polygon_arguments)."""
-        v_h, hands_limited, v_c, v_null = self._step_cache.Eval(context)
+        """The poses integrated with the step's commands, then limited (integrate_desired_poses_kernel,
+        see its docstring). For the feet-then-hands stack and a float polygon (or none) this is one
+        compiled call from the inputs (integrator_update_kernel: integrator_command_kernel, then
+        integrate_desired_poses_in_polygon_kernel, each tested equal to its parts), without the
+        step's cache entry (com_velocity_command's, which the logs read); elsewhere the cache
+        entry's commands and the parts."""
         kin = self.robot_kinematics_input.Eval(context)
         polygon = (
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
         limits = self._pose_limits
         state = np.concatenate([context.get_discrete_state(g).get_value() for g in self._groups])
+        settings = self._kernel_settings
+        stack = kin.stack
+        polygon_arguments = (
+            NO_POLYGON if polygon is None else polygon,
+            limits.config.keep_com_in_polygon,
+            limits.config.com_margin_m,
+            limits.M_C0,
+            limits.M_C0H,
+            limits.bounds,
+        )
+        if (
+            stack is not None
+            and stack.names == FEET + HANDS
+            and settings.first_term is not None
+            and (polygon is None or is_float_polygon(polygon))
+        ):
+            x, ok = integrator_update_kernel(
+                state,
+                self.hand_velocity_command_input.EvalBasicVector(context).value(),
+                self.desired_state_velocity_input.EvalBasicVector(context).value(),
+                stack.J_nu,
+                settings.hand_speeds,
+                settings.first_term,
+                settings.gain,
+                settings.com_speeds,
+                self._config.integrate_com_orientation,
+                self.time_step_s,
+                kin.pose_stack,
+                kin.p_WCm,
+                *polygon_arguments,
+            )
+            if ok:
+                self._set_state(discrete_state, x)
+                return
+        v_h, hands_limited, v_c, v_null = self._step_cache.Eval(context)
         integrate = (
             state, v_c, v_null, v_h, hands_limited, self._config.integrate_com_orientation, self.time_step_s,
             kin.pose_stack, kin.p_WCm,
         )  # fmt: skip
         if polygon is None or is_float_polygon(polygon):
-            x, ok = integrate_desired_poses_in_polygon_kernel(
-                *integrate,
-                NO_POLYGON if polygon is None else polygon,
-                limits.config.keep_com_in_polygon,
-                limits.config.com_margin_m,
-                limits.M_C0,
-                limits.M_C0H,
-                limits.bounds,
-            )
+            x, ok = integrate_desired_poses_in_polygon_kernel(*integrate, *polygon_arguments)
             if ok:
                 self._set_state(discrete_state, x)
                 return

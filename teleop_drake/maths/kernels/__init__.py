@@ -139,6 +139,7 @@ from teleop_drake.maths.kernels.teleop import (  # noqa: E402
     integrate_desired_poses_in_polygon_kernel,
     integrate_desired_poses_kernel,
     integrator_command_kernel,
+    integrator_update_kernel,
     limit_hand_velocity_kernel,
     master_update_kernel,
     master_update_parts_kernel,
@@ -168,6 +169,7 @@ __all__ = [
     "integrate_desired_poses_in_polygon_kernel",
     "integrate_desired_poses_kernel",
     "integrator_command_kernel",
+    "integrator_update_kernel",
     "kinematics_stack_kernel",
     "limit_desired_poses_kernel",
     "limit_hand_velocity_kernel",
@@ -250,6 +252,10 @@ def warm_up() -> None:
     integrator_command_kernel(
         zeros(12), zeros(12), np.ones(4), 0.001, zeros(31), J, FIRST_TERM_ADJOINT, 1.0, np.ones(4)
     )
+    integrator_update_kernel(
+        x, zeros(12), zeros(31), J, np.ones(4), FIRST_TERM_ADJOINT, 1.0, np.ones(4), True, 0.001,
+        stack5, zeros(3), *polygon,
+    )  # fmt: skip
     geometry = (np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]]), np.ones(3), np.ones(3))
     settings = np.array([1.0, 0.01, 0.5, 1.0, 1.0, 0.02, 0.7, 0.0, 0.0, 15.0, 1.0])  # HAPTIC_SETTINGS
     twists = (zeros(12), zeros(12), settings, True, np.ones(2))

@@ -225,6 +225,26 @@ def integrate_desired_poses_in_polygon_kernel(
     return out, True
 
 
+@njit(cache=True, error_model="numpy")
+def integrator_update_kernel(
+    x, v_h, nu_des, J_nu, hand_speeds, first_term, gain, com_speeds, integrate_com_orientation, dt,
+    E, p_WCm, polygon, keep_com_in_polygon, com_margin_m, M_C0, M_C0H, bounds,
+):  # fmt: skip
+    """NullSpaceIntegrator's update in one call: integrator_command_kernel (the last limited hand
+    command from the state x (37)), then integrate_desired_poses_in_polygon_kernel. Returns (the
+    next state (37), ok; where ok is False, either part would hand over to the references and the
+    state is not meaningful)."""
+    v_h_limited, hands_limited, v_c, v_null, ok = integrator_command_kernel(
+        v_h, x[21:33], hand_speeds, dt, nu_des, J_nu, first_term, gain, com_speeds
+    )
+    if not ok:
+        return x.copy(), False
+    return integrate_desired_poses_in_polygon_kernel(
+        x, v_c, v_null, v_h_limited, hands_limited, integrate_com_orientation, dt,
+        E, p_WCm, polygon, keep_com_in_polygon, com_margin_m, M_C0, M_C0H, bounds,
+    )  # fmt: skip
+
+
 # --- the haptic shared control ----------------------------------------------------------------------
 
 #: Indices into the ``settings`` array of haptics_kernel (HapticConfig's fields, see there).
