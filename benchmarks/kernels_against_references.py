@@ -43,6 +43,7 @@ def main() -> None:
         task_jacobian_and_velocities,
     )
     from teleop_drake.maths.polygon import support_polygon
+    from teleop_drake.maths.rotations import vector_to_pose
     from teleop_drake.robot.kinematics import stack_jacobians
 
     start = time.perf_counter()
@@ -59,7 +60,7 @@ def main() -> None:
     context = balancer.GetMyContextFromRoot(root)
     kin = balancer.robot_kinematics_input.Eval(context)
     polygon = balancer.support_polygon_input.Eval(context)
-    poses = [port.Eval(context) for port in balancer._pose_inputs]
+    poses = [vector_to_pose(port.Eval(context)) for port in balancer._pose_inputs]
     D = np.stack([X.GetAsMatrix4() for X in poses])
     hands = {"right_hand": poses[1], "left_hand": poses[2]}
     X_WH = {name: kin.end_effectors[name].X_WE for name in hands}
@@ -140,6 +141,26 @@ def main() -> None:
             lambda: master.update(state, twists, twists, 0.001, 1.0, 1.0, 0, 0.0),
         ),
     ]
+
+    def balancer_parts():
+        limited_D, _ = balancer_limits.apply(D, kin.pose_stack, kin.p_WCm, polygon)
+        share, _ = kernels.hand_share_kernel(kin.p_WCm[0], kin.p_WCm[1], polygon, config.limits.com_margin_m)
+        return law.command(kin, limited_D, qp, q_posture, share)
+
+    balancer_limits = balancer._pose_limits
+    rows += [
+        (
+            "balancer step: parts against fused",
+            balancer_parts,
+            lambda: law.step(D, kin, polygon, balancer_limits, qp, q_posture),
+        ),
+        (
+            "haptic feedback: parts against fused",
+            lambda: haptics.compute(kin, polygon, twists, twists, None, polygon_geometry_kernel(polygon)[:3]),
+            lambda: haptics.compute_from_polygon(kin, polygon, twists, twists, None, None),
+        ),
+    ]
+    polygon_geometry_kernel = kernels.polygon_geometry_kernel
     print(f"{'function':38s} {'reference us':>13s} {'kernel us':>10s} {'ratio':>7s}")
     for name, reference, compiled in rows:
         a, b = _best_us(reference), _best_us(compiled)
