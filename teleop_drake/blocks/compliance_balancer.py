@@ -205,7 +205,8 @@ class ComplianceBalancer(LeafSystem):
 
     def _calc_step(self, context, value):
         """The desired poses in use: each input pose (or the held one where its matrix is not
-        finite: an entry that is not, or a zero quaternion), then limited (teleop_drake.maths.command_limits); then the command from them.
+        finite: an entry that is not, or a zero quaternion), then limited
+        (teleop_drake.maths.command_limits); then the command from them (BalancerLaw.step).
 
         Value: a _BalancerStep (the command, the invalid flags (3), the held-pose vector (21) for
         the next state, the limited flags (3)).

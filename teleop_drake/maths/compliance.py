@@ -526,7 +526,7 @@ class BalancerLaw:
                         stack.J_nu,
                         self.kp,
                         self.kd,
-                        q_posture,
+                        np.asarray(q_posture, float),
                         kin.q[7:],
                         kin.v[6:],
                         self.joint_index,
