@@ -532,3 +532,20 @@ def test_fused_step_equals_its_parts(polygon):
         assert acted[0] < 12
     # The cap on the hands' share fell below 1 near the edges of the two small polygons only.
     assert (min(shares) < 1.0) == (polygon in ("small", "tiny"))
+
+
+def test_pose_ports_normalise_the_quaternion(robot):
+    """The pose ports take (p, quaternion wxyz) with a quaternion of any length but zero: twice the
+    unit quaternion gives the same torques (to round-off) as the unit one."""
+    kin = robot["kin"]
+    poses = _initial_poses(kin, com_offset_m=(0.01, 0.0, 0.0))
+    balancer = ComplianceBalancer(robot["plant"], BalancerConfig(), PAPER_COPS, kin.q[7:], poses)
+    torques = []
+    for scale in (1.0, 2.0):
+        context = balancer.CreateDefaultContext()
+        _fix_inputs(balancer, context, kin, poses)
+        x = pose_to_vector(poses["desired_com_pose"])
+        x[3:] *= scale
+        balancer.desired_com_pose_input.FixValue(context, x)
+        torques.append(balancer.joint_torques_output.Eval(context).copy())
+    np.testing.assert_allclose(torques[1], torques[0], rtol=0, atol=1e-9 * np.abs(torques[0]).max())
