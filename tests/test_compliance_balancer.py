@@ -398,6 +398,18 @@ def _random_robot(rng: np.random.Generator) -> dict:
     return {**robot, "kin": compute_robot_kinematics(plant, context)}
 
 
+#: BalancerCommand's array fields, which the fast paths must give as their references do.
+_COMMAND_ARRAYS = (
+    "joint_torques_unclipped",
+    "joint_torques",
+    "F_c",
+    "W_hands",
+    "F_feet_S",
+    "F_feet_W",
+    "residual",
+)
+
+
 def test_fast_path_equals_the_reference_composition():
     """On 20 random states (postures, velocities, desired poses off the current ones, hands' share
     caps), the executed law (BalancerLaw.command, on floats and stacks) gives the same torques,
@@ -434,15 +446,7 @@ def test_fast_path_equals_the_reference_composition():
             arm_joints,
             share,
         )
-        for field in (
-            "joint_torques_unclipped",
-            "joint_torques",
-            "F_c",
-            "W_hands",
-            "F_feet_S",
-            "F_feet_W",
-            "residual",
-        ):
+        for field in _COMMAND_ARRAYS:
             a, b = getattr(fast, field), getattr(reference, field)
             scale = max(1.0, float(np.abs(b).max()))
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field)
@@ -502,15 +506,7 @@ def test_fused_step_equals_its_parts(polygon):
             D, kin, polygon_W, pose_limits, _make_qp(config), q_posture
         )
         np.testing.assert_array_equal(got_limited, limited)
-        for field in (
-            "joint_torques_unclipped",
-            "joint_torques",
-            "F_c",
-            "W_hands",
-            "F_feet_S",
-            "F_feet_W",
-            "residual",
-        ):
+        for field in _COMMAND_ARRAYS:
             a, b = getattr(command, field), getattr(reference, field)
             np.testing.assert_allclose(
                 a, b, rtol=0, atol=1e-9 * max(1.0, float(np.abs(b).max())), err_msg=field

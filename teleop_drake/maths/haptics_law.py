@@ -43,8 +43,7 @@ class HapticsLaw:
         stack = kin.stack
         if stack is not None and stack.names == FEET + HANDS:
             use_desired = desired_positions_W is not None and all_finite(desired_positions_W)
-            (H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands, nu_des, v_tilde,
-             command, force, ok) = haptics_kernel(
+            result = _result(haptics_kernel(
                 kin.p_WCm,
                 np.ascontiguousarray(kin.pose_stack[3:5, :3, 3]),
                 stack.J_nu,
@@ -56,12 +55,9 @@ class HapticsLaw:
                 self.settings,
                 config.guidance_enabled,
                 self.damping,
-            )  # fmt: skip
-            if ok:
-                return HapticResult(
-                    H_b, float(h_hands.sum()), h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon,
-                    alpha_hands, nu_des, v_tilde, command, force,
-                )  # fmt: skip
+            ))  # fmt: skip
+            if result is not None:
+                return result
         return compute_haptics(
             kin, vertices, handle_twists, coupled_handle_twists, config, desired_positions_W, geometry
         )
@@ -81,8 +77,7 @@ class HapticsLaw:
         cannot take the polygon or the kinematics (then :meth:`compute`, and the references)."""
         stack = kin.stack
         if stack is not None and stack.names == FEET + HANDS and is_float_polygon(vertices):
-            (H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands, nu_des, v_tilde,
-             command, force, ok) = haptics_step_kernel(
+            result = _result(haptics_step_kernel(
                 kin.p_WCm,
                 kin.pose_stack,
                 stack.J_nu,
@@ -94,12 +89,22 @@ class HapticsLaw:
                 self.settings,
                 self.config.guidance_enabled,
                 self.damping,
-            )  # fmt: skip
-            if ok:
-                return HapticResult(
-                    H_b, float(h_hands.sum()), h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon,
-                    alpha_hands, nu_des, v_tilde, command, force,
-                )  # fmt: skip
+            ))  # fmt: skip
+            if result is not None:
+                return result
         return self.compute(
             kin, vertices, handle_twists, coupled_handle_twists, desired_positions_W, geometry(vertices)
         )
+
+
+def _result(values: tuple) -> HapticResult | None:
+    """The HapticResult of haptics_kernel's (or haptics_step_kernel's) tuple, None where it is
+    not ok (the caller then takes the references)."""
+    (H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands, nu_des, v_tilde,
+     command, force, ok) = values  # fmt: skip
+    if not ok:
+        return None
+    return HapticResult(
+        H_b, float(h_hands.sum()), h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon,
+        alpha_hands, nu_des, v_tilde, command, force,
+    )  # fmt: skip
