@@ -113,6 +113,16 @@ from teleop_drake.maths.kernels.linear_algebra import (  # noqa: E402
     lu_solve_kernel,
     lu_solve_vector_kernel,
 )
+from teleop_drake.maths.kernels.null_space import (  # noqa: E402
+    FIRST_TERM_ADJOINT,
+    FIRST_TERM_PSEUDO_INVERSE,
+    com_velocity_command_kernel,
+    integrate_desired_poses_in_polygon_kernel,
+    integrate_desired_poses_kernel,
+    integrator_command_kernel,
+    integrator_update_kernel,
+    limit_hand_velocity_kernel,
+)
 from teleop_drake.maths.kernels.polygon import (  # noqa: E402
     polygon_centroid_kernel,
     polygon_geometry_kernel,
@@ -129,18 +139,10 @@ from teleop_drake.maths.kernels.rotations import (  # noqa: E402
     turn_quaternion_kernel,
 )
 from teleop_drake.maths.kernels.teleop import (  # noqa: E402
-    FIRST_TERM_ADJOINT,
-    FIRST_TERM_PSEUDO_INVERSE,
     HAPTIC_SETTINGS,
-    com_velocity_command_kernel,
     haptics_kernel,
     haptics_step_kernel,
     human_arm_force_kernel,
-    integrate_desired_poses_in_polygon_kernel,
-    integrate_desired_poses_kernel,
-    integrator_command_kernel,
-    integrator_update_kernel,
-    limit_hand_velocity_kernel,
     master_update_kernel,
     master_update_parts_kernel,
     scripted_operator_kernel,
