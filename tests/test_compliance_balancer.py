@@ -330,12 +330,13 @@ def test_system_holds_last_valid_pose_on_nan(robot):
     nan_poses["desired_com_pose"] = RigidTransform(kin.X_WC.rotation(), [math.nan, 0.0, 0.9])
     _fix_inputs(balancer, nan_context, kin, nan_poses)
     np.testing.assert_array_equal(balancer.desired_pose_invalid_output.Eval(nan_context), [1.0, 0.0, 0.0])
-    # A zero quaternion has no orientation: held too.
-    zero_context = balancer.CreateDefaultContext()
-    _fix_inputs(balancer, zero_context, kin, _initial_poses(kin))
-    balancer.desired_com_pose_input.FixValue(zero_context, np.r_[kin.p_WCm, np.zeros(4)])
-    np.testing.assert_array_equal(balancer.desired_pose_invalid_output.Eval(zero_context), [1.0, 0.0, 0.0])
-    np.testing.assert_allclose(balancer.joint_torques_output.Eval(zero_context), u_held, atol=1e-6)
+    # A zero quaternion has no orientation, nor has one whose squared length overflows: held too.
+    for quaternion in (np.zeros(4), np.array([1e200, 1e200, 0.0, 0.0])):
+        context = balancer.CreateDefaultContext()
+        _fix_inputs(balancer, context, kin, _initial_poses(kin))
+        balancer.desired_com_pose_input.FixValue(context, np.r_[kin.p_WCm, quaternion])
+        np.testing.assert_array_equal(balancer.desired_pose_invalid_output.Eval(context), [1.0, 0.0, 0.0])
+        np.testing.assert_allclose(balancer.joint_torques_output.Eval(context), u_held, atol=1e-6)
     u_nan = balancer.joint_torques_output.Eval(nan_context)
     assert np.all(np.isfinite(u_nan))
     np.testing.assert_allclose(u_nan, u_held, atol=1e-6)
@@ -545,3 +546,53 @@ def test_pose_ports_normalise_the_quaternion(robot):
         balancer.desired_com_pose_input.FixValue(context, x)
         torques.append(balancer.joint_torques_output.Eval(context).copy())
     np.testing.assert_allclose(torques[1], torques[0], rtol=0, atol=1e-9 * np.abs(torques[0]).max())
+
+
+class _FailingSolver:
+    """A solver that never solves (the QP's failure path)."""
+
+    def SolverName(self):
+        return "failing"
+
+    def Solve(self, prog, initial_guess=None, solver_options=None, result=None):
+        from pydrake.solvers import MathematicalProgramResult
+
+        return MathematicalProgramResult()
+
+
+def test_fused_step_equals_its_parts_where_the_qp_fails_and_where_a_part_refuses(robot, monkeypatch):
+    """Where the QP and its fallback both fail, BalancerLaw.step gives what its parts give (F_def,
+    the share's cap, the same status and residual; the torques from them); and where the fused
+    kernel cannot take the polygon (no area), the parts' reference raises its ValueError."""
+    import teleop_drake.maths.wrench_distribution as wrench_distribution
+    from teleop_drake.maths.command_limits import DesiredPoseLimits, initial_pose_references
+    from teleop_drake.maths.compliance import BalancerLaw, hand_share_limit
+
+    monkeypatch.setattr(wrench_distribution, "_iterations", lambda result: 0)
+    kin = robot["kin"]
+    config = BalancerConfig()
+    initial = {"com": kin.X_WC, **{h: kin.end_effectors[h].X_WE for h in HANDS}}
+    pose_limits = DesiredPoseLimits(initial_pose_references(initial), config.limits)
+    D = np.stack([X.GetAsMatrix4() for X in initial.values()])
+    polygon_W = kin.p_WCm[:2] + np.array([[-0.1, -0.15], [0.15, -0.15], [0.15, 0.15], [-0.1, 0.15]])
+
+    def failing_qp():
+        qp = _make_qp(config)
+        qp.solver = qp.fallback = _FailingSolver()
+        return qp
+
+    law = BalancerLaw(config, robot["limits"], robot["v_idx"])
+    limited_D, limited = pose_limits.apply(D, kin.pose_stack, kin.p_WCm, polygon_W)
+    share = hand_share_limit(kin.p_WCm[:2], polygon_W, config.limits.com_margin_m)
+    reference = law.command(kin, limited_D, failing_qp(), kin.q[7:], share)
+    command, got_limited, _ = law.step(D, kin, polygon_W, pose_limits, failing_qp(), kin.q[7:])
+    assert command.qp_status == reference.qp_status != 0
+    np.testing.assert_array_equal(got_limited, limited)
+    np.testing.assert_array_equal(command.F_feet_S, failing_qp().default_wrenches(kin.mass_kg * 9.81))
+    for field in _COMMAND_ARRAYS:
+        a, b = getattr(command, field), getattr(reference, field)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, float(np.abs(b).max())), err_msg=field)
+    assert command.hand_wrench_scale == reference.hand_wrench_scale == share
+    collinear = kin.p_WCm[:2] + np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0]])
+    with pytest.raises(ValueError):
+        law.step(D, kin, collinear, pose_limits, _make_qp(config), kin.q[7:])

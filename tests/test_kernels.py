@@ -361,7 +361,8 @@ def test_integrate_desired_poses_equals_the_reference(random_kinematics):
 def test_polygon_limit_arguments_equal_the_reference(polygon):
     """polygon_limit_arguments_kernel gives DesiredPoseLimits.polygon_arguments's mode, inner
     polygon and centroid, bit for bit: none, a polygon the margin shrinks, one with no room for it
-    (the centroid); and no polygon limit with keep_com_in_polygon off."""
+    (the centroid); and no polygon limit with keep_com_in_polygon off. (The shrink and the
+    centroid are the same kernels in both: what this checks is the choice among them.)"""
     config = CommandLimitsConfig()
     V = np.zeros((0, 2)) if polygon is None else np.array(polygon, float)
     for keep in (True, False):
@@ -379,6 +380,13 @@ def test_polygon_limit_arguments_equal_the_reference(polygon):
         # Each case reaches the mode it stands for.
         expected = {None: kernels.POLYGON_NONE, 4: kernels.POLYGON_PROJECT, 3: kernels.POLYGON_CENTROID}
         assert mode == (expected[None if polygon is None else len(polygon)] if keep else kernels.POLYGON_NONE)
+
+
+def test_polygon_limit_arguments_refuse_a_polygon_without_area():
+    """A collinear polygon neither shrinks nor has a centroid: polygon_limit_arguments_kernel says
+    so (ok False), and the callers then take the references."""
+    collinear = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0]])
+    assert not kernels.polygon_limit_arguments_kernel(collinear, True, 0.02)[3]
 
 
 @pytest.mark.parametrize("first_term", ["pseudo_inverse", "adjoint"])
@@ -479,6 +487,29 @@ def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled)
                 )
             alphas.append(expected.alpha)
     assert min(alphas) == 0.0 and max(alphas) > 0.5
+
+
+def test_haptics_fused_call_hands_a_polygon_it_cannot_take_to_the_references(random_kinematics):
+    """Where haptics_step_kernel cannot take the polygon (a vertex not finite, no area, two
+    vertices), compute_from_polygon calls the geometry function it is handed and then compute:
+    the reference's geometry then raises its ValueError, as it did before the fused call."""
+    from teleop_drake.maths.haptics import HapticConfig, polygon_geometry
+    from teleop_drake.maths.haptics_law import HapticsLaw
+
+    kin = random_kinematics[0]
+    c = kin.p_WCm[:2]
+    called = []
+
+    def geometry(vertices):
+        called.append(len(vertices))
+        return polygon_geometry(vertices)
+
+    law = HapticsLaw(HapticConfig())
+    square = c + np.array([[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]])
+    for vertices in (np.where(np.eye(4, 2, dtype=bool), np.nan, square), square[::-1], square[:2]):
+        with pytest.raises(ValueError, match="support polygon"):
+            law.compute_from_polygon(kin, vertices, np.zeros(12), np.zeros(12), None, geometry)
+    assert called == [4, 4, 2]
 
 
 # ----------------------------------------------------------------------------- the HUG master

@@ -228,10 +228,15 @@ def test_non_finite_commands_hold_the_poses(kin):
     system.robot_kinematics_input.FixValue(context, AbstractValue.Make(kin))
     system.hand_velocity_command_input.FixValue(context, np.full(12, np.nan))
     system.desired_state_velocity_input.FixValue(context, np.zeros(31))
-    before = [system.pose_outputs[name].Eval(context).copy() for name in ("com", "right_hand", "left_hand")]
+
+    def whole_state():
+        groups = range(context.num_discrete_state_groups())
+        return np.concatenate([context.get_discrete_state(i).get_value() for i in groups])
+
+    before = whole_state()
     context.get_mutable_discrete_state().SetFrom(system.EvalUniquePeriodicDiscreteUpdate(context))
-    for name, x in zip(("com", "right_hand", "left_hand"), before, strict=True):
-        np.testing.assert_allclose(system.pose_outputs[name].Eval(context), x)
+    # The poses, the (zero) hand command and the flags: the whole state as it was.
+    np.testing.assert_allclose(whole_state(), before)
 
 
 def test_config_validation():
@@ -321,7 +326,9 @@ def test_blocked_null_space_term_does_not_turn_the_com_frame(kin):
 @pytest.mark.parametrize("polygon", [False, True], ids=["no polygon", "polygon"])
 def test_fused_update_equals_the_cached_path(kin_forward_polygon, monkeypatch, polygon):
     """The integrator's update in one compiled call (integrator_update_kernel) gives, bit for bit,
-    the state of its parts (the step's cache entry, then integrate_desired_poses_in_polygon_kernel),
+    the state of its parts as they were before the fused calls (the step's cache entry by
+    limit_hand_velocity_kernel and com_velocity_command_kernel, then
+    integrate_desired_poses_in_polygon_kernel),
     over 50 steps of a hand command fast enough to be limited and a balance gradient, with and
     without the support polygon; and that cache entry's v_c stays what com_velocity_command_output
     reports."""
@@ -352,18 +359,18 @@ def test_fused_update_equals_the_cached_path(kin_forward_polygon, monkeypatch, p
             # cache entry at the old state after that notice.
             update = system.EvalUniquePeriodicDiscreteUpdate(context)
             context.get_mutable_discrete_state().SetFrom(update)
-            states.append(context.get_discrete_state().get_vector(0).CopyToVector())
-            states[-1] = np.concatenate(
-                [
-                    context.get_discrete_state(i).get_value()
-                    for i in range(context.num_discrete_state_groups())
-                ]
-            )
-        return np.array(states), system.com_velocity_command_output.Eval(context)
+            groups = range(context.num_discrete_state_groups())
+            states.append(np.concatenate([context.get_discrete_state(i).get_value() for i in groups]))
+        # A copy: the port's value is a view into the context, gone with it.
+        return np.array(states), system.com_velocity_command_output.Eval(context).copy()
 
     fused, v_c = run()
     assert fused[:, 33:37].any()  # the limits acted
+    # The parts as before the fused calls: neither integrator_update_kernel nor
+    # integrator_command_kernel (the cache entry then takes limit_hand_velocity_kernel and
+    # com_velocity_command_kernel).
     monkeypatch.setattr(module, "integrator_update_kernel", lambda x, *rest: (x.copy(), False))
+    monkeypatch.setattr(module, "integrator_command_kernel", lambda *args: (None, False, None, None, False))
     parts, v_c_parts = run()
     np.testing.assert_array_equal(fused, parts)
     np.testing.assert_array_equal(v_c, v_c_parts)

@@ -361,11 +361,14 @@ _EE_ORDER = FEET + HANDS
 class BalancerLaw:
     """compute_balancer_command with its constants (gains, limits, index maps) computed once.
 
-    A step is two compiled kernels (teleop_drake.maths.kernels) around the QP:
-    balancer_demand_kernel (the spring-dampers' wrenches, the feet's wrench map A, b_0 and h) and
-    balancer_torques_kernel (the foot wrenches in the world, J^T w and the posture in the null
-    space, the torque limits). Where the null direction's fast 24 x 24 solve does not apply
-    (other sizes, a singular solve), the posture takes null_space_direction's QR, as the reference.
+    The block's step is :meth:`step`: the desired poses' limits, the hands' share and the law, as
+    two compiled calls around the QP (balancer_before_qp_kernel, balancer_after_qp_kernel;
+    teleop_drake.maths.kernels). :meth:`command` is the law alone, on limited poses, as two
+    kernels around the QP: balancer_demand_kernel (the spring-dampers' wrenches, the feet's wrench
+    map A, b_0 and h) and balancer_torques_kernel (the foot wrenches in the world, J^T w and the
+    posture in the null space, the torque limits); step's parts, where a fused call hands over.
+    Where the null direction's fast 24 x 24 solve does not apply (other sizes, a singular solve),
+    the posture takes null_space_direction's QR, as the reference.
     """
 
     def __init__(

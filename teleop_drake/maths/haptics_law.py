@@ -1,5 +1,6 @@
 """HapticsLaw: HapticFeedback's per-step path, compute_haptics (teleop_drake.maths.haptics) by its
-compiled twin, haptics_kernel (teleop_drake.maths.kernels)."""
+compiled twins (teleop_drake.maths.kernels): haptics_step_kernel, the polygon's geometry and the law
+in one call, and haptics_kernel, the law on a geometry given."""
 
 from __future__ import annotations
 
@@ -15,10 +16,12 @@ _NO_DESIRED_POSITIONS = np.zeros(9)
 
 
 class HapticsLaw:
-    """compute_haptics with its settings as arrays, computed by haptics_kernel, its compiled twin
-    (teleop_drake.maths.kernels; tested equal to it): the per-step path of HapticFeedback. Where the
-    kinematics carry no feet-then-hands stack, or the feet's Jacobian is singular (the reference
-    then takes least squares), it is compute_haptics itself."""
+    """compute_haptics with its settings as arrays, computed by its compiled twins (tested equal to
+    it): :meth:`compute_from_polygon` (haptics_step_kernel, from the polygon's vertices) is the per-step
+    path of HapticFeedback, :meth:`compute` (haptics_kernel) takes the geometry given. Where the
+    kinematics carry no feet-then-hands stack, the polygon is not one the kernel takes, or the
+    feet's Jacobian is singular (the reference then takes least squares), it is compute_haptics
+    itself."""
 
     def __init__(self, config: HapticConfig):
         self.config = config

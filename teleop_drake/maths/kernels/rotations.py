@@ -102,9 +102,11 @@ def limit_rotation_kernel(D, B, max_angle_rad, out):
 @njit(cache=True, error_model="numpy")
 def quaternion_matrix_kernel(q, out):
     """Drake's RotationMatrix(Quaternion(q / |q|)) into out[:3, :3] (q: w, x, y, z, any length
-    but zero)."""
+    but zero; a zero quaternion, or one whose squared length overflows, gives NaN, not a
+    rotation)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
-    s = 2.0 / (w * w + x * x + y * y + z * z)
+    norm_sq = w * w + x * x + y * y + z * z
+    s = 2.0 / norm_sq if norm_sq < math.inf else math.nan
     sx, sy, sz = s * x, s * y, s * z
     swx, swy, swz = sx * w, sy * w, sz * w
     sxx, sxy, sxz = sx * x, sy * x, sz * x
