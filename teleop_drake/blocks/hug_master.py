@@ -71,7 +71,8 @@ class HugMaster(LeafSystem):
     State (discrete, period time_step_s): the device, master_step's 26-vector (per arm p,
     quaternion wxyz, w, v), held as three groups, the handle positions (6), quaternions (8)
     and twists (12) (the three outputs of the same names are those groups; device_state()
-    gives the 26-vector); and the fault state [active code, time of the last fault event (s)]. Parameters: device_parameters (4): translational_mass_kg,
+    gives the 26-vector); and the fault state [active code, time of the last fault event
+    (s)]. Parameters: device_parameters (4): translational_mass_kg,
     rotational_inertia_kg_m2, translational_friction_N_s_per_m,
     rotational_friction_N_m_s_per_rad (see MasterConfig for the model and where the
     defaults come from).
