@@ -411,48 +411,123 @@ _COMMAND_ARRAYS = (
 )
 
 
+def _random_desired(rng: np.random.Generator, kin) -> tuple[dict, np.ndarray]:
+    """Desired poses off the current ones (turned by up to 0.3 rad, moved by up to 5 cm) and a
+    posture within 0.2 rad of the current one."""
+    desired = {}
+    for name, X in (("com", kin.X_WC), *((h, kin.end_effectors[h].X_WE) for h in HANDS)):
+        turn = RotationMatrix(RollPitchYaw(*rng.uniform(-0.3, 0.3, 3)))
+        desired[name] = RigidTransform(turn @ X.rotation(), X.translation() + rng.uniform(-0.05, 0.05, 3))
+    return desired, kin.q[7:] + rng.uniform(-0.2, 0.2, 25)
+
+
+def _fast_and_reference(robot, desired, q_posture, arm_joints, share, limits=None):
+    """(BalancerLaw.command, reference_balancer_command) on the same state, limits and share."""
+    from teleop_drake.maths.compliance import BalancerLaw, reference_balancer_command
+
+    config = BalancerConfig()
+    kin = robot["kin"]
+    limits = robot["limits"] if limits is None else limits
+    poses = (desired["com"], desired["right_hand"], desired["left_hand"])
+    fast = BalancerLaw(config, limits, robot["v_idx"], arm_joints).command(
+        kin, np.stack([X.GetAsMatrix4() for X in poses]), _make_qp(config), q_posture, share
+    )
+    reference = reference_balancer_command(
+        kin,
+        desired["com"],
+        {h: desired[h] for h in HANDS},
+        config,
+        _make_qp(config),
+        q_posture,
+        limits,
+        robot["v_idx"],
+        arm_joints,
+        share,
+    )
+    return fast, reference
+
+
+def _assert_commands_equal(fast, reference):
+    """Every array field to 1e-9 of its size, the count at a limit and the share."""
+    for field in _COMMAND_ARRAYS:
+        a, b = getattr(fast, field), getattr(reference, field)
+        scale = max(1.0, float(np.abs(b).max()))
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field)
+    assert fast.saturated == reference.saturated
+    assert fast.hand_wrench_scale == pytest.approx(reference.hand_wrench_scale, abs=1e-12)
+
+
 def test_fast_path_equals_the_reference_composition():
     """On 20 random states (postures, velocities, desired poses off the current ones, hands' share
     caps), the executed law (BalancerLaw.command, on floats and stacks) gives the same torques,
     foot wrenches, hand wrenches and residual as reference_balancer_command, the composition of
     compliance_wrench, foot_wrench_map, the QP and null_space_direction: to 1e-9 of their size."""
-    from teleop_drake.maths.compliance import BalancerLaw, reference_balancer_command
-
     rng = np.random.default_rng(12)
-    config = BalancerConfig()
     arm_joints = rng.random(25) < 0.5
     for _ in range(20):
         robot = _random_robot(rng)
-        kin = robot["kin"]
-        desired = {}
-        for name, X in (("com", kin.X_WC), *((h, kin.end_effectors[h].X_WE) for h in HANDS)):
-            turn = RotationMatrix(RollPitchYaw(*rng.uniform(-0.3, 0.3, 3)))
-            desired[name] = RigidTransform(turn @ X.rotation(), X.translation() + rng.uniform(-0.05, 0.05, 3))
-        q_posture = kin.q[7:] + rng.uniform(-0.2, 0.2, 25)
+        desired, q_posture = _random_desired(rng, robot["kin"])
         share = float(rng.choice([1.0, 0.5, 0.0]))
-        poses = (desired["com"], desired["right_hand"], desired["left_hand"])
-        qp = _make_qp(config)
-        fast = BalancerLaw(config, robot["limits"], robot["v_idx"], arm_joints).command(
-            kin, np.stack([X.GetAsMatrix4() for X in poses]), qp, q_posture, share
-        )
-        reference = reference_balancer_command(
-            kin,
-            desired["com"],
-            {h: desired[h] for h in HANDS},
-            config,
-            qp,
-            q_posture,
-            robot["limits"],
-            robot["v_idx"],
-            arm_joints,
-            share,
-        )
-        for field in _COMMAND_ARRAYS:
-            a, b = getattr(fast, field), getattr(reference, field)
-            scale = max(1.0, float(np.abs(b).max()))
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field)
-        assert fast.saturated == reference.saturated
-        assert fast.hand_wrench_scale == pytest.approx(reference.hand_wrench_scale, abs=1e-12)
+        _assert_commands_equal(*_fast_and_reference(robot, desired, q_posture, arm_joints, share))
+
+
+def test_fast_path_clips_torques_as_the_reference():
+    """With torque limits of 1-40 N m (TORO's are 40-176), so that on each of 12 random states some
+    joints reach their limit and others do not, the compiled torques' clipping gives the
+    reference's clipped torques and count at a limit: every clipped torque is at its limit with
+    the unclipped one's sign, and the rest equal the unclipped ones."""
+    rng = np.random.default_rng(31)
+    arm_joints = rng.random(25) < 0.5
+    for _ in range(12):
+        robot = _random_robot(rng)
+        desired, q_posture = _random_desired(rng, robot["kin"])
+        limits = rng.uniform(1.0, 40.0, 25)
+        fast, reference = _fast_and_reference(robot, desired, q_posture, arm_joints, 1.0, limits)
+        _assert_commands_equal(fast, reference)
+        u, clipped = fast.joint_torques_unclipped, fast.joint_torques
+        at_limit = np.abs(u) >= limits
+        assert 0 < fast.saturated == at_limit.sum() < 25
+        np.testing.assert_array_equal(clipped[at_limit], np.sign(u[at_limit]) * limits[at_limit])
+        np.testing.assert_array_equal(clipped[~at_limit], u[~at_limit])
+
+
+def test_fast_path_takes_the_reference_qr_where_the_null_direction_solve_is_singular(monkeypatch):
+    """Where two joint columns of the stacked Jacobian are equal (the 24 x 24 solve for the
+    posture's null direction singular), BalancerLaw.command hands the posture to
+    null_space_direction's QR (the branch is taken on every state) and gives the reference's
+    command; the posture's torque then lies in the null space found, e_i - e_j, equal and
+    opposite on the two joints."""
+    from teleop_drake.maths.compliance import BalancerLaw
+
+    taken = []
+    original = BalancerLaw._torques_by_qr
+
+    def spy(self, *args):
+        taken.append(True)
+        return original(self, *args)
+
+    monkeypatch.setattr(BalancerLaw, "_torques_by_qr", spy)
+    rng = np.random.default_rng(32)
+    for k in range(6):
+        robot = _random_robot(rng)
+        kin = robot["kin"]
+        J_nu = kin.stack.J_nu  # the end effectors' J_nu are views of it
+        i, j = 7 + k, 20 - k  # two joints other than the pivot (the waist yaw, column 6)
+        J_nu[:, j] = J_nu[:, i]
+        assert np.shares_memory(kin.end_effectors["right_foot"].J_nu, J_nu)
+        desired, q_posture = _random_desired(rng, kin)
+        fast, reference = _fast_and_reference(robot, desired, q_posture, None, 1.0)
+        _assert_commands_equal(fast, reference)
+        assert len(taken) == k + 1
+        # Zero wrenches and no damping: the torques are the posture's projection, on e_i - e_j.
+        config = BalancerConfig()
+        law = BalancerLaw(config, robot["limits"], robot["v_idx"])
+        tau, _, _ = original(law, np.zeros(12), np.zeros(12), J_nu, q_posture, kin.q[7:], np.zeros(25))
+        tau_v = np.zeros(25)
+        tau_v[law.joint_index] = tau
+        e = np.zeros(25)
+        e[i - 6], e[j - 6] = 1.0, -1.0
+        assert np.abs(tau_v - (tau_v @ e / 2) * e).max() <= 1e-9 * max(1.0, np.abs(tau_v).max())
 
 
 @pytest.mark.parametrize("polygon", ["none", "stance", "small", "tiny"])

@@ -291,6 +291,56 @@ def test_com_velocity_command_equals_the_reference(random_kinematics, first_term
             np.testing.assert_allclose(got_share, share * null, rtol=0, atol=1e-12)
 
 
+def test_singular_solves_hand_over_where_the_references_fail(random_kinematics, monkeypatch):
+    """Where a solve is singular (a stacked Jacobian or a wrench map with a zero row: no pivot, in
+    exact arithmetic), the compiled CoM command and QP cost report it rather than return a result,
+    exactly where their references raise numpy's LinAlgError: the CoM command's pseudo-inverse LU;
+    with the adjoint first term, the null-space term's Cholesky and then its LU (the same
+    kernel without the null-space term still equals the reference); and the QP cost's A A^T."""
+    from teleop_drake.maths import null_space
+    from teleop_drake.maths.null_space import (
+        NullSpaceConfig,
+        com_velocity_command,
+        null_space_kernel_settings,
+    )
+
+    kin = random_kinematics[0]
+    rng = np.random.default_rng(13)
+    v_h, nu_des = rng.normal(scale=0.05, size=12), rng.normal(scale=0.1, size=31)
+    J, y = null_space.task_jacobian_and_velocities(kin, v_h)
+    J, y = J.copy(), y.copy()
+    J[23], y[23] = 0.0, 0.0
+    monkeypatch.setattr(null_space, "task_jacobian_and_velocities", lambda kin, v: (J, y))
+    outcomes = {}
+    for first_term, enabled in (("pseudo_inverse", True), ("adjoint", True), ("adjoint", False)):
+        config = NullSpaceConfig(first_term=first_term, enabled=enabled)
+        settings = null_space_kernel_settings(config)
+        got = kernels.com_velocity_command_kernel(
+            J, y, nu_des, settings.first_term, settings.gain, settings.com_speeds
+        )
+        try:
+            v_c, _, _ = com_velocity_command(kin, v_h, nu_des, config)
+        except np.linalg.LinAlgError:
+            v_c = None
+        outcomes[first_term, enabled] = (got[-1], v_c is not None)
+        if v_c is not None and got[-1]:
+            np.testing.assert_allclose(got[0], v_c, rtol=0, atol=1e-9 * max(1.0, np.abs(v_c).max()))
+    assert outcomes == {
+        ("pseudo_inverse", True): (False, False),
+        ("adjoint", True): (False, False),
+        ("adjoint", False): (True, True),
+    }
+    A = _random_wrench_map(rng)
+    A[2] = 0.0
+    b, h, F_def, q = rng.normal(size=6), rng.normal(size=6), rng.normal(size=12), np.full(12, 1e-4)
+    H, g = np.zeros((13, 13)), np.zeros(13)
+    assert not kernels.wrench_qp_cost_kernel(
+        A, b, h, F_def, q, 1.0, 1.0, HAND_YIELD_WEIGHT, _HAND_SCALE_REGULARIZATION, H, g
+    )
+    with pytest.raises(np.linalg.LinAlgError):
+        wrench_qp_cost(A, b, h, F_def, q, 1.0, 1.0)
+
+
 def test_integrate_desired_poses_equals_the_reference(random_kinematics):
     """integrate_desired_poses_kernel gives integrate_desired_poses's next state (poses, hand command,
     flags), on random postures and commands fast enough that every limit acts in some steps,
