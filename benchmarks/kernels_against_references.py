@@ -3,7 +3,7 @@ types, or Python floats) against its compiled twin in teleop_drake.maths.kernels
 (the robot standing at its keyframe, experiment III's settings), in one run, printed as times and
 ratios (best of 7 repeats of 200 calls each).
 
-    .venv/bin/python benchmarks/kernels_against_references.py
+    .venv/bin/python benchmarks/kernels_against_references.py [--calls 200] [--repeats 7]
 
 The kernels' equality with their references (1e-9) is tested in tests/test_kernels.py; this only
 times them. It also prints what the first compile costs (numba's on-disk cache cleared for a
@@ -12,6 +12,7 @@ fresh process is not measured here: see the README's "Compiled maths").
 
 from __future__ import annotations
 
+import argparse
 import time
 import timeit
 
@@ -23,7 +24,13 @@ def _best_us(function, number: int = 200, repeat: int = 7) -> float:
     return min(timeit.repeat(function, number=number, repeat=repeat)) / number * 1e6
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--calls", type=int, default=200, help="calls per repeat (default 200)")
+    parser.add_argument("--repeats", type=int, default=7, help="repeats; the best is kept (default 7)")
+    args = parser.parse_args(argv)
+    if args.calls < 1 or args.repeats < 1:
+        parser.error(f"--calls and --repeats must be at least 1, got {args.calls} and {args.repeats}")
     from teleop_drake.blocks.support_polygon import foot_contacts_from_kinematics
     from teleop_drake.builders.scenario import load_scenario
     from teleop_drake.builders.teleop import build_teleop_diagram
@@ -163,7 +170,8 @@ def main() -> None:
     polygon_geometry_kernel = kernels.polygon_geometry_kernel
     print(f"{'function':38s} {'reference us':>13s} {'kernel us':>10s} {'ratio':>7s}")
     for name, reference, compiled in rows:
-        a, b = _best_us(reference), _best_us(compiled)
+        a = _best_us(reference, args.calls, args.repeats)
+        b = _best_us(compiled, args.calls, args.repeats)
         print(f"{name:38s} {a:13.1f} {b:10.1f} {a / b:7.1f}")
 
 

@@ -77,3 +77,26 @@ def test_interleaved_windows_time_every_loop_alike():
         assert len(factors) == 2 and all(f > 0.0 for f in factors)
         assert context.get_time() == pytest.approx(WARM_UP_S + 2 * WINDOW_S)
         assert pelvis_z > 0.9
+
+
+def test_kernels_benchmark_times_every_row(capsys):
+    """benchmarks/kernels_against_references.py (not part of the package, so nothing else imports
+    it) runs on the loop's own state with one call per row: every row's reference and kernel run
+    and take a positive, finite time (one call may include a kernel's first compile), so the script cannot break unseen when a block changes."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "kernels_against_references.py"
+    spec = importlib.util.spec_from_file_location("kernels_against_references", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(["--calls", "1", "--repeats", "1"])
+    lines = capsys.readouterr().out.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.startswith("function"))
+    rows = [line for line in lines[header + 1 :] if line.strip()]
+    assert len(rows) == 9
+    for row in rows:
+        reference_us, kernel_us, ratio = (float(x) for x in row.split()[-3:])
+        assert 0 < reference_us < np.inf and 0 < kernel_us < np.inf and ratio >= 0, row
+    with pytest.raises(SystemExit):
+        module.main(["--calls", "0"])
