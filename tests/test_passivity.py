@@ -128,6 +128,37 @@ def test_observer_step_accumulates_energy_into_the_network():
     assert passivity_observer_step(0.5, [np.nan, 0.0], [1.0, 1.0], dt) == 0.5
 
 
+def test_observer_update_is_the_step_the_minimum_and_the_finite_force():
+    """passivity_observer_update gives passivity_observer_step's E (bit for bit: the same dot
+    product) on 200 random forces, velocities and energies, the least of E and the old minimum,
+    and holds the new force where it is finite and zeros where any entry is not (a NaN, an inf);
+    a non-finite power leaves E and the minimum unchanged."""
+    from teleop_drake.maths.passivity import passivity_observer_update
+
+    rng = np.random.default_rng(3)
+    dt = 0.001
+    lowered = kept = 0
+    for _ in range(200):
+        E_prev, E_min = rng.normal(scale=0.1), rng.normal(scale=0.1) - 0.05
+        F_prev, v, F = rng.normal(scale=20, size=12), rng.normal(scale=0.2, size=12), rng.normal(size=12)
+        E, minimum, held = passivity_observer_update(E_prev, E_min, F_prev, v, F, dt)
+        assert E == passivity_observer_step(E_prev, F_prev, v, dt)
+        assert minimum == min(E, E_min)
+        lowered += minimum == E < E_min
+        kept += minimum == E_min <= E
+        np.testing.assert_array_equal(held, F)
+    assert lowered > 0 and kept > 0
+    for bad in (np.nan, np.inf):
+        F = np.ones(12)
+        F[4] = bad
+        E, minimum, held = passivity_observer_update(0.2, -0.1, np.ones(12), np.ones(12), F, dt)
+        np.testing.assert_array_equal(held, np.zeros(12))
+        F_prev = np.ones(12)
+        F_prev[0] = bad
+        E, minimum, _ = passivity_observer_update(0.2, -0.1, F_prev, np.ones(12), np.ones(12), dt)
+        assert (E, minimum) == (0.2, -0.1)
+
+
 def test_controller_damping_law():
     """alpha = -E / (dt |v|^2) when E < 0, so alpha |v|^2 dt = -E; 0 when E >= 0 or v = 0;
     saturated at the maximum."""

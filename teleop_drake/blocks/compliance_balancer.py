@@ -199,9 +199,7 @@ class ComplianceBalancer(LeafSystem):
         )
 
     def _update_held_poses(self, context, discrete_state):
-        discrete_state.get_mutable_vector(self._held_poses).SetFromVector(
-            self._step_cache.Eval(context).held_next
-        )
+        discrete_state.set_value(self._held_poses, self._step_cache.Eval(context).held_next)
 
     def _calc_step(self, context, value):
         """The desired poses in use: each input pose (or the held one where its matrix is not
@@ -216,8 +214,9 @@ class ComplianceBalancer(LeafSystem):
             x[i] = port.EvalBasicVector(context).value()
         D = pose_matrices_kernel(x)
         invalid = _ALL_VALID
-        # A sum is finite when every entry is (the exact test only where it is not).
-        if not math.isfinite(D.sum()):
+        # A sum is finite when every entry is (the exact test only where it is not); np.add.reduce
+        # is ndarray.sum without its Python wrapper.
+        if not math.isfinite(np.add.reduce(D, axis=None)):
             finite = np.isfinite(D).all(axis=(1, 2))
             if not finite.all():
                 held = pose_matrices_kernel(

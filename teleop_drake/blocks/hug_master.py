@@ -182,22 +182,25 @@ class HugMaster(LeafSystem):
         return config, MasterLaw(config)
 
     def _update(self, context, discrete_state):
+        state = context.get_discrete_state()
+        positions_index, quaternions_index, twists_index = self._device_groups
         positions, quaternions, twists, code, last_event_s = self._model_config_cache.Eval(context)[
             1
         ].update_parts(
-            *(context.get_discrete_state(index).get_value() for index in self._device_groups),
+            state.get_value(positions_index),
+            state.get_value(quaternions_index),
+            state.get_value(twists_index),
             self.operator_force_input.EvalBasicVector(context).value(),
             self.haptic_force_input.EvalBasicVector(context).value(),
             self.time_step_s,
             context.get_time(),
             float(self.operator_sample_time_input.EvalBasicVector(context).value()[0]),
-            *self.fault_state(context),
+            *state.get_value(self.fault_state_index),
         )
-        for index, part in zip(self._device_groups, (positions, quaternions, twists), strict=True):
-            discrete_state.get_mutable_vector(index).SetFromVector(part)
-        fault = discrete_state.get_mutable_vector(self.fault_state_index)
-        fault.SetAtIndex(0, float(code))
-        fault.SetAtIndex(1, float(last_event_s))
+        discrete_state.set_value(positions_index, positions)
+        discrete_state.set_value(quaternions_index, quaternions)
+        discrete_state.set_value(twists_index, twists)
+        discrete_state.set_value(self.fault_state_index, [float(code), float(last_event_s)])
 
     def _calc_coupled_twists(self, context, out):
         twists = context.get_discrete_state(self.handle_twists_state_index).get_value()

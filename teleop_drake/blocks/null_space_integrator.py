@@ -145,9 +145,7 @@ class NullSpaceIntegrator(LeafSystem):
         self.desired_positions_output = self.DeclareVectorOutputPort(
             "desired_positions_W",
             9,
-            lambda context, out: out.SetFromVector(
-                np.concatenate([context.get_discrete_state(g).get_value()[:3] for g in self._pose_groups])
-            ),
+            lambda context, out: out.SetFromVector(self._desired_positions(context.get_discrete_state())),
             prerequisites_of_calc=state,
         )
         self.demand_limited_output = self.DeclareVectorOutputPort(
@@ -214,7 +212,8 @@ class NullSpaceIntegrator(LeafSystem):
             self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
         limits = self._pose_limits
-        state = np.concatenate([context.get_discrete_state(g).get_value() for g in self._groups])
+        discrete = context.get_discrete_state()
+        state = np.concatenate([discrete.get_value(g) for g in self._groups])
         settings = self._kernel_settings
         stack = kin.stack
         polygon_arguments = (
@@ -268,8 +267,15 @@ class NullSpaceIntegrator(LeafSystem):
     def _set_state(self, discrete_state, x):
         """The four groups from the kernels' state vector x (37: the poses, the command, the flags)."""
         for k, group in enumerate(self._pose_groups):
-            discrete_state.get_mutable_vector(group).SetFromVector(x[7 * k : 7 * k + 7])
-        discrete_state.get_mutable_vector(self._command_and_flags).SetFromVector(x[21:37])
+            discrete_state.set_value(group, x[7 * k : 7 * k + 7])
+        discrete_state.set_value(self._command_and_flags, x[21:37])
+
+    def _desired_positions(self, discrete) -> np.ndarray:
+        """The desired CoM's and hands' positions (9, world, m) of the pose groups in ``discrete``."""
+        com, right, left = self._pose_groups
+        return np.concatenate(
+            (discrete.get_value(com)[:3], discrete.get_value(right)[:3], discrete.get_value(left)[:3])
+        )
 
 
 class _IntegratorStep(NamedTuple):

@@ -2,14 +2,12 @@
 
 import math
 
-import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.common.validation import all_finite
 from teleop_drake.maths.passivity import (
     check_port_arguments,
-    passivity_observer_step,
+    passivity_observer_update,
 )
 
 # ----------------------------------------------------------------------------------------------
@@ -106,20 +104,18 @@ class PassivityObserver(LeafSystem):
         # The held pairing: the force sampled at t_k-1 acted over [t_k-1, t_k), during which the
         # port moved with the velocity sampled at t_k (the master's position update uses the new
         # velocity), so its work is dt F_k-1 . v_k.
-        E = passivity_observer_step(
-            self.observed_energy(context),
-            context.get_discrete_state(self.previous_force_state_index).get_value(),
+        state = context.get_discrete_state()
+        E, E_min, force = passivity_observer_update(
+            state.get_value(self.energy_state_index)[0],
+            state.get_value(self.min_energy_state_index)[0],
+            state.get_value(self.previous_force_state_index),
             self.port_velocity_input.EvalBasicVector(context).value(),
+            self.port_force_input.EvalBasicVector(context).value(),
             self._time_step_s,
         )
-        force = np.asarray(self.port_force_input.EvalBasicVector(context).value(), float)
-        if not all_finite(force):
-            force = np.zeros(self._size)  # what the master applies for a non-finite operator force
-        discrete_state.get_mutable_vector(self.previous_force_state_index).SetFromVector(force)
-        discrete_state.get_mutable_vector(self.energy_state_index).SetAtIndex(0, E)
-        discrete_state.get_mutable_vector(self.min_energy_state_index).SetAtIndex(
-            0, min(E, self.min_observed_energy(context))
-        )
+        discrete_state.set_value(self.previous_force_state_index, force)
+        discrete_state.set_value(self.energy_state_index, [E])
+        discrete_state.set_value(self.min_energy_state_index, [E_min])
 
     def _calc_port_active(self, context, out):
         out.SetAtIndex(0, 1.0 if self.observed_energy(context) < -self._tolerance_J else 0.0)

@@ -107,7 +107,8 @@ def _result(values: tuple) -> HapticResult | None:
      command, force, ok) = values  # fmt: skip
     if not ok:
         return None
+    # The two hands' terms added as floats: np.sum of two is the same sum, 4 us more in the loop.
     return HapticResult(
-        H_b, float(h_hands.sum()), h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon,
+        H_b, float(h_hands[0]) + float(h_hands[1]), h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon,
         alpha_hands, nu_des, v_tilde, command, force,
     )  # fmt: skip

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.common.validation import require_non_negative
+from teleop_drake.common.validation import all_finite, require_non_negative
 
 
 @dataclass
@@ -172,6 +172,26 @@ def passivity_observer_step(E_prev: float, force: np.ndarray, velocity: np.ndarr
     if not math.isfinite(power):
         return float(E_prev)
     return float(E_prev) + dt * power
+
+
+def passivity_observer_update(
+    E_prev: float,
+    E_min: float,
+    previous_force: np.ndarray,
+    velocity: np.ndarray,
+    force: np.ndarray,
+    dt: float,
+) -> tuple[float, float, np.ndarray]:
+    """PassivityObserver's whole update, on its state and inputs: (E_k, the least E so far, the force
+    to hold for the next step). E_k is passivity_observer_step(E_prev, previous_force, velocity, dt)
+    (the held pairing); the force held is ``force``, or zeros where an entry is not finite (what the
+    master applies). The arrays are float (n,) of one size, as the block's ports give them: this is
+    the per-step form, without port_power's conversions and checks (the same dot product)."""
+    power = float(previous_force @ velocity)
+    E = float(E_prev) if not math.isfinite(power) else float(E_prev) + dt * power
+    if not all_finite(force):
+        force = np.zeros(force.shape[0])
+    return E, min(E, float(E_min)), force
 
 
 def passivity_controller_damping(
