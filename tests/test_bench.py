@@ -100,3 +100,33 @@ def test_kernels_benchmark_times_every_row(capsys):
         assert 0 < reference_us < np.inf and 0 < kernel_us < np.inf and ratio >= 0, row
     with pytest.raises(SystemExit):
         module.main(["--calls", "0"])
+
+
+def test_replayed_loop_follows_the_recorded_run_without_the_blocks_maths(monkeypatch):
+    """The floor's replay (CallbackReplayer): after 0.3 s of the full loop recorded, a second run of
+    the same diagram from its start, with the blocks' laws made to raise (so none of their maths
+    can run), finds a recorded result for every callback and ends in the recorded run's plant state
+    bit for bit: the plant got the same torques, step for step."""
+    from teleop_drake.apps.bench import replayed_teleop
+    from teleop_drake.maths.compliance import BalancerLaw
+    from teleop_drake.maths.haptics_law import HapticsLaw
+    from teleop_drake.maths.master import MasterLaw
+
+    diagram, plant, replayer, recorded_x = replayed_teleop(0.3)
+
+    def not_in_a_replay(*args, **kwargs):
+        raise AssertionError("a block's law ran in the replay")
+
+    for law, method in (
+        (BalancerLaw, "step"),
+        (HapticsLaw, "compute_from_polygon"),
+        (MasterLaw, "update_parts"),
+    ):
+        monkeypatch.setattr(law, method, not_in_a_replay)
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.3)
+    x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(simulator.get_context()))
+    assert replayer.misses == 0
+    np.testing.assert_array_equal(x, recorded_x)
+    assert x[6] > 0.9  # standing: the pelvis at its height

@@ -7,7 +7,9 @@ another process only ever slows a window down), with the median beside it. The l
 are taken in turn (interleaved_real_time_factors), so that a slow spell of the machine falls on
 every loop alike and the ratios between loops compare like with like. The baseline, "plant alone", is the plant with a stateless joint PD made of
 Drake's C++ systems (no Python in the loop, no continuous state); later loops are
-compared with it.
+compared with it. The floor is the full loop with every Python block's own work taken out
+(CallbackReplayer: the same calls from Drake and Evals, each writing the result recorded for its
+step in a run of the loop): what the loop costs for its structure alone, its blocks' maths free.
 The foot-wrench QP's solve times are measured inside the balancer's loop and,
 per solver, on one fixed set of random demands.
 """
@@ -191,6 +193,158 @@ class StepProfiler:
         self._saved.clear()
 
 
+_MISSING = object()
+
+
+class CallbackReplayer:
+    """The loop's floor: every call from Drake into a Python block, with the block's own work
+    taken out.
+
+    Build the Diagram inside ``with replayer:`` (as for StepProfiler, the callbacks are wrapped as
+    the blocks declare them: their vector and abstract output ports' calcs, cache entries' calcs
+    and periodic discrete updates) and simulate it there: while ``recording``, each callback runs
+    and its result is kept by the context's time, with the Evals it made (the input ports, output
+    ports and cache entries it read, in order, as it first ran). Then set ``recording`` to False
+    and simulate the same Diagram again from its start: each callback makes the same Evals and
+    writes the result kept for its time, and the blocks' maths do not run. The loop is
+    deterministic, so the replay follows the recorded run step for step (the plant gets the same
+    torques: a check is that its state ends the same); ``misses`` counts the callbacks that found
+    no result for their time (those run their own code instead).
+    """
+
+    def __init__(self):
+        self.recording = True
+        self.misses = 0
+        self._stack: list[list] = []
+        self._saved: list[tuple[object, str, object]] = []
+        self._evals: dict[tuple[str, str], object] = {}
+
+    def _wrap(self, function, kind: str):
+        results: dict[int, object] = {}
+        evals: list = []
+        first = [True]
+        replayer = self
+
+        def replayed(context, out):
+            key = round(context.get_time() * 1e9)
+            if replayer.recording:
+                reads: list = []
+                replayer._stack.append(reads)
+                try:
+                    function(context, out)
+                finally:
+                    replayer._stack.pop()
+                if first[0]:
+                    evals.extend(dict.fromkeys(reads))  # in order, once each
+                    first[0] = False
+                if kind == "vector":
+                    results[key] = np.array(out.get_value())
+                elif kind == "discrete":
+                    results[key] = [np.array(out.get_value(i)) for i in range(out.num_groups())]
+                else:
+                    results[key] = out.get_value()
+                return None
+            value = results.get(key, _MISSING)
+            if value is _MISSING:
+                replayer.misses += 1
+                return function(context, out)
+            for evaluate, owner in evals:
+                evaluate(owner, context)
+            if kind == "vector":
+                out.SetFromVector(value)
+            elif kind == "discrete":
+                for i, group in enumerate(value):
+                    out.set_value(i, group)
+            else:
+                out.set_value(value)
+            return None
+
+        return replayed
+
+    def _patch(self, owner, name: str, replacement) -> None:
+        self._saved.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, replacement)
+
+    def __enter__(self):
+        import sys
+
+        from pydrake.systems import framework
+
+        replayer = self
+        kinds = {
+            "DeclareVectorOutputPort": "vector",
+            "DeclareAbstractOutputPort": "abstract",
+            "DeclarePeriodicDiscreteUpdateEvent": "discrete",
+        }
+        for method, index, keyword in _DECLARATIONS:
+            if method not in kinds:
+                continue
+            original = getattr(framework.LeafSystem, method)
+
+            def declare(
+                system,
+                *args,
+                _original=original,
+                _index=index,
+                _keyword=keyword,
+                _kind=kinds[method],
+                **kwargs,
+            ):
+                if type(system).__module__.startswith("teleop_drake"):
+                    if _keyword in kwargs:
+                        kwargs[_keyword] = replayer._wrap(kwargs[_keyword], _kind)
+                    elif len(args) > _index and callable(args[_index]):
+                        args = (*args[:_index], replayer._wrap(args[_index], _kind), *args[_index + 1 :])
+                return _original(system, *args, **kwargs)
+
+            self._patch(framework.LeafSystem, method, declare)
+        original_producer = framework.ValueProducer
+
+        def value_producer(*args, **kwargs):
+            if "calc" in kwargs:
+                kwargs["calc"] = replayer._wrap(kwargs["calc"], "abstract")
+            return original_producer(*args, **kwargs)
+
+        for module in list(sys.modules.values()):
+            if (
+                getattr(module, "__name__", "").startswith("teleop_drake.")
+                and getattr(module, "ValueProducer", None) is original_producer
+            ):
+                self._patch(module, "ValueProducer", value_producer)
+        for class_name, methods in _EVALS:
+            owner = getattr(framework, class_name)
+            for method in methods:
+                original = self._evals.setdefault((class_name, method), getattr(owner, method))
+
+                def noted(port, context, *args, _original=original, **kwargs):
+                    if replayer.recording and replayer._stack:
+                        replayer._stack[-1].append((_original, port))
+                    return _original(port, context, *args, **kwargs)
+
+                self._patch(owner, method, noted)
+        return self
+
+    def __exit__(self, *exc):
+        for owner, name, original in reversed(self._saved):
+            setattr(owner, name, original)
+        self._saved.clear()
+
+
+def replayed_teleop(duration_s: float) -> tuple[object, object, CallbackReplayer, np.ndarray]:
+    """(the full loop's diagram, its plant, the CallbackReplayer, the plant's state at the end of
+    the recorded run): the loop built and simulated for ``duration_s`` while recording, then set to
+    replay; a Simulator of the diagram from its start then runs the loop's floor."""
+    replayer = CallbackReplayer()
+    with replayer:
+        diagram, plant = _build_teleop()
+        simulator = Simulator(diagram)
+        simulator.Initialize()
+        simulator.AdvanceTo(duration_s)
+    x_end = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(simulator.get_context())).copy()
+    replayer.recording = False
+    return diagram, plant, replayer, x_end
+
+
 def _build_teleop():
     from teleop_drake.builders.scenario import load_scenario
     from teleop_drake.builders.teleop import build_teleop_diagram
@@ -323,17 +477,20 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
         "full teleoperation loop (experiment3)": _build_teleop,
     }
     full = "full teleoperation loop (experiment3)"
+    floor = "full loop, blocks' work replayed (floor)"
     results: dict[str, float] = {}
     warm_up_kernels()  # compiled (or loaded from the cache) before any timing
+    windows = max(1, round(duration_s / WINDOW_S))
+    floor_diagram, floor_plant, replayer, recorded_x = replayed_teleop(WARM_UP_S + windows * WINDOW_S)
     print(
         f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster): "
         f"the fastest of {max(1, round(duration_s / WINDOW_S))} windows of {WINDOW_S:g} s, the median beside it; "
         "the loops' windows taken in turn"
     )
     in_loop_qp = None
-    built_loops = [build() for build in loops.values()]
+    built_loops = [build() for build in loops.values()] + [(floor_diagram, floor_plant)]
     measured = interleaved_real_time_factors([built[:2] for built in built_loops], duration_s)
-    for name, built, (factors, pelvis_z, context) in zip(loops, built_loops, measured, strict=True):
+    for name, built, (factors, pelvis_z, context) in zip([*loops, floor], built_loops, measured, strict=True):
         if len(built) > 2:
             in_loop_qp = built[2].FindLog(context).data()[2]
         results[name] = max(factors)
@@ -343,8 +500,20 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
             f"pelvis at {pelvis_z:.3f} m at the end)"
         )
     base = results["plant alone (stateless C++ joint PD)"]
-    for name in loops:
+    for name in [*loops, floor]:
         print(f"  {name:40s} {results[name] / base:6.2f} of plant alone")
+    floor_context = floor_plant.GetMyContextFromRoot(measured[-1][2])
+    followed = np.array_equal(floor_plant.GetPositionsAndVelocities(floor_context), recorded_x)
+    print(
+        "  the floor: the full loop with every Python block's calls from Drake and its Evals kept, each "
+        "writing the result recorded for that step in a run of the loop (its own work taken out); "
+        + (
+            "the replay followed the recorded run (the plant's final state equal)"
+            if followed and replayer.misses == 0
+            else f"the replay left the recorded run ({replayer.misses} callbacks without a recorded result)"
+        )
+    )
+    results["floor_followed_recording"] = bool(followed and replayer.misses == 0)
     # The blocks' costs, from a profiled run of the full loop (the profiler's own cost is in it,
     # so its step is slower than the figure above).
     profiler = StepProfiler()
