@@ -613,6 +613,31 @@ def test_master_update_equals_the_reference():
     assert any(old and not new for old, new in codes) and any(old and old == new for old, new in codes)
 
 
+def test_passivity_observer_equals_the_reference():
+    """passivity_observer_kernel gives passivity_observer_update's energy (to 1e-15 of the power's
+    scale: the sum's order may differ), minimum and held force, on 200 random steps, a force with a
+    NaN or an inf (zeros held) and a power that is not finite (the energy unchanged)."""
+    from teleop_drake.maths.passivity import passivity_observer_update
+
+    rng = np.random.default_rng(41)
+    for k in range(204):
+        E_prev, E_min = rng.normal(scale=0.1), rng.normal(scale=0.1) - 0.05
+        F_prev, v, F = rng.normal(scale=20, size=12), rng.normal(scale=0.2, size=12), rng.normal(size=12)
+        if k >= 200:
+            (F if k % 2 else F_prev)[k % 12] = (np.nan, np.inf)[k // 202]
+        expected = passivity_observer_update(E_prev, E_min, F_prev, v, F, 0.001)
+        got = kernels.passivity_observer_kernel(E_prev, E_min, F_prev, v, F, 0.001)
+        scale = 1e-15 * max(1.0, float(np.abs(F_prev * v).sum()))
+        assert got[0] == pytest.approx(expected[0], abs=scale) and got[1] == pytest.approx(
+            expected[1], abs=scale
+        )
+        np.testing.assert_array_equal(got[2], expected[2])
+        if k >= 200 and k % 2:
+            np.testing.assert_array_equal(got[2], np.zeros(12))
+        if k >= 200 and not k % 2:
+            assert (got[0], got[1]) == (E_prev, min(E_prev, E_min))
+
+
 def test_human_arm_force_equals_the_reference():
     """human_arm_force_kernel is human_arm_force (and so reference_human_arm_force), on random
     goals, handle poses and twists, with forces and torques both under and over their bounds."""

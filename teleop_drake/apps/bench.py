@@ -214,12 +214,14 @@ class CallbackReplayer:
 
     def __init__(self):
         self.recording = True
+        #: The blocks (class names) whose callbacks replay; None: every block's.
+        self.replaying_blocks: set[str] | None = None
         self.misses = 0
         self._stack: list[list] = []
         self._saved: list[tuple[object, str, object]] = []
         self._evals: dict[tuple[str, str], object] = {}
 
-    def _wrap(self, function, kind: str):
+    def _wrap(self, function, kind: str, label: str):
         results: dict[int, object] = {}
         evals: list = []
         first = [True]
@@ -244,6 +246,8 @@ class CallbackReplayer:
                 else:
                     results[key] = out.get_value()
                 return None
+            if replayer.replaying_blocks is not None and label not in replayer.replaying_blocks:
+                return function(context, out)
             value = results.get(key, _MISSING)
             if value is _MISSING:
                 replayer.misses += 1
@@ -291,18 +295,21 @@ class CallbackReplayer:
                 **kwargs,
             ):
                 if type(system).__module__.startswith("teleop_drake"):
+                    label = type(system).__name__
                     if _keyword in kwargs:
-                        kwargs[_keyword] = replayer._wrap(kwargs[_keyword], _kind)
+                        kwargs[_keyword] = replayer._wrap(kwargs[_keyword], _kind, label)
                     elif len(args) > _index and callable(args[_index]):
-                        args = (*args[:_index], replayer._wrap(args[_index], _kind), *args[_index + 1 :])
+                        wrapped = replayer._wrap(args[_index], _kind, label)
+                        args = (*args[:_index], wrapped, *args[_index + 1 :])
                 return _original(system, *args, **kwargs)
 
             self._patch(framework.LeafSystem, method, declare)
         original_producer = framework.ValueProducer
 
         def value_producer(*args, **kwargs):
-            if "calc" in kwargs:
-                kwargs["calc"] = replayer._wrap(kwargs["calc"], "abstract")
+            caller = sys._getframe(1).f_locals.get("self")
+            if caller is not None and "calc" in kwargs:
+                kwargs["calc"] = replayer._wrap(kwargs["calc"], "abstract", type(caller).__name__)
             return original_producer(*args, **kwargs)
 
         for module in list(sys.modules.values()):

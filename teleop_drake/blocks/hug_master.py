@@ -203,6 +203,11 @@ class HugMaster(LeafSystem):
         discrete_state.set_value(self.fault_state_index, [float(code), float(last_event_s)])
 
     def _calc_coupled_twists(self, context, out):
-        twists = context.get_discrete_state(self.handle_twists_state_index).get_value()
-        clutch = np.asarray(self.clutch_input.Eval(context), float)
-        out.SetFromVector(coupled_twists(twists, clutch, int(self.fault_state(context)[0])))
+        state = context.get_discrete_state()
+        out.SetFromVector(
+            coupled_twists(
+                state.get_value(self.handle_twists_state_index),
+                self.clutch_input.EvalBasicVector(context).value(),
+                int(state.get_value(self.fault_state_index)[0]),
+            )
+        )

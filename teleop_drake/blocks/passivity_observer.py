@@ -5,10 +5,8 @@ import math
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.maths.passivity import (
-    check_port_arguments,
-    passivity_observer_update,
-)
+from teleop_drake.maths.kernels import passivity_observer_kernel
+from teleop_drake.maths.passivity import check_port_arguments
 
 # ----------------------------------------------------------------------------------------------
 # Configuration.
@@ -101,11 +99,12 @@ class PassivityObserver(LeafSystem):
         return float(context.get_discrete_state(self.min_energy_state_index).get_value()[0])
 
     def _update(self, context, discrete_state):
+        # passivity_observer_update's compiled twin (tests/test_kernels.py), one call a step.
         # The held pairing: the force sampled at t_k-1 acted over [t_k-1, t_k), during which the
         # port moved with the velocity sampled at t_k (the master's position update uses the new
         # velocity), so its work is dt F_k-1 . v_k.
         state = context.get_discrete_state()
-        E, E_min, force = passivity_observer_update(
+        E, E_min, force = passivity_observer_kernel(
             state.get_value(self.energy_state_index)[0],
             state.get_value(self.min_energy_state_index)[0],
             state.get_value(self.previous_force_state_index),

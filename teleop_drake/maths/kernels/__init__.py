@@ -145,6 +145,7 @@ from teleop_drake.maths.kernels.teleop import (  # noqa: E402
     human_arm_force_kernel,
     master_update_kernel,
     master_update_parts_kernel,
+    passivity_observer_kernel,
     scripted_operator_kernel,
 )
 
@@ -182,6 +183,7 @@ __all__ = [
     "polygon_centroid_kernel",
     "polygon_geometry_kernel",
     "polygon_limit_arguments_kernel",
+    "passivity_observer_kernel",
     "pose_matrices_kernel",
     "pose_matrix_kernel",
     "pose_vectors_kernel",
@@ -271,6 +273,7 @@ def warm_up() -> None:
     master_update_parts_kernel(
         *parts, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True
     )
+    passivity_observer_kernel(0.0, 0.0, zeros(12), zeros(12), zeros(12), 0.001)
     quaternions = np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0])
     human_arm_force_kernel(zeros(6), quaternions, zeros(6), quaternions, zeros(12), np.ones(6))
     settings = np.array([0.5, 1.0, 0.02, 0.01, 5.0, 0.03, 0.005, 0.4, 0.07, 0.0, 1e-9, 1.0, 0.0, 0.0])

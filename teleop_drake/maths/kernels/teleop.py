@@ -434,3 +434,23 @@ def master_update_parts_kernel(
         q[4 * k : 4 * k + 4] = out[i + 3 : i + 7]
         w[6 * k : 6 * k + 6] = out[i + 7 : i + 13]
     return p, q, w, code, last_event_s
+
+
+# --- the passivity observer -------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def passivity_observer_kernel(E_prev, E_min, previous_force, velocity, force, dt):
+    """passivity.passivity_observer_update: (E_k, the least E so far, the force to hold: ``force``,
+    or zeros where an entry is not finite). The power's sum runs in order (numpy's dot may pair
+    its terms: the two agree to round-off)."""
+    power = 0.0
+    for i in range(previous_force.shape[0]):
+        power += previous_force[i] * velocity[i]
+    E = E_prev if not math.isfinite(power) else E_prev + dt * power
+    held = force.copy()
+    for i in range(force.shape[0]):
+        if not math.isfinite(force[i]):
+            held[:] = 0.0
+            break
+    return E, min(E, E_min), held
