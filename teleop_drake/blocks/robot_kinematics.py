@@ -99,14 +99,16 @@ class RobotKinematics(LeafSystem):
         ).GetMutableValueOrThrow()
         # A copy of the input (value() is a view of it), so q and v may be views of this.
         x = self.robot_state_input.EvalBasicVector(context).value().copy()
-        plant.SetPositionsAndVelocities(plant_context, x)
+        nq = self._nq
+        # Positions only: every quantity here is a function of q (the velocities are J v, in the
+        # stack's compiled call), so the scratch context's velocity caches are never needed.
+        plant.SetPositions(plant_context, x[:nq])
         # The CoM Jacobian from the mass matrix once that is known to give it
         # (see mass_matrix_gives_com_jacobian).
         M = plant.CalcMassMatrix(plant_context)
         J_Cm_v = (
             com_jacobian_from_mass_matrix_kernel(M, self._mass_kg) if self._com_from_mass_matrix else None
         )
-        nq = self._nq
         kin = compute_robot_kinematics_prepared(
             plant,
             plant_context,
