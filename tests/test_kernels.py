@@ -116,6 +116,25 @@ def test_cholesky_solve_equals_numpy():
         assert not kernels.cholesky_solve_kernel(A, np.ones(3))[1]
 
 
+def test_one_cholesky_factor_serves_two_solves():
+    """One cholesky_factor_kernel of J J^T (random 24 x 31 J with zero entries, as Jacobians have)
+    serves two right-hand sides with cholesky_solve_factored_kernel, each np.linalg.solve's to 1e-9
+    of its size and cholesky_solve_kernel's bit for bit; a matrix that is not positive definite is
+    reported."""
+    rng = np.random.default_rng(25)
+    for _ in range(4):
+        A = rng.normal(size=(24, 31)) * (rng.random((24, 31)) < 0.7)
+        G = A @ A.T
+        L, ok = kernels.cholesky_factor_kernel(G)
+        assert ok
+        for b in (rng.normal(size=24), rng.normal(size=24)):
+            x = kernels.cholesky_solve_factored_kernel(L, b)
+            expected = np.linalg.solve(G, b)
+            np.testing.assert_allclose(x, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+            np.testing.assert_array_equal(x, kernels.cholesky_solve_kernel(G, b)[0])
+    assert not kernels.cholesky_factor_kernel(-np.eye(3))[1]
+
+
 def test_wrench_qp_cost_equals_the_reference():
     """wrench_qp_cost_kernel writes the H and g of wrench_qp_cost (two feet), on 50 random feet
     poses, demands, hand wrenches and weights."""

@@ -109,6 +109,8 @@ from teleop_drake.maths.kernels.limits import (  # noqa: E402
     polygon_limit_arguments_kernel,
 )
 from teleop_drake.maths.kernels.linear_algebra import (  # noqa: E402
+    cholesky_factor_kernel,
+    cholesky_solve_factored_kernel,
     cholesky_solve_kernel,
     lu_solve_kernel,
     lu_solve_vector_kernel,
@@ -161,6 +163,8 @@ __all__ = [
     "balancer_before_qp_kernel",
     "balancer_demand_kernel",
     "balancer_torques_kernel",
+    "cholesky_factor_kernel",
+    "cholesky_solve_factored_kernel",
     "cholesky_solve_kernel",
     "com_jacobian_from_mass_matrix_kernel",
     "com_velocity_command_kernel",
@@ -218,6 +222,7 @@ def warm_up() -> None:
     turn_quaternion_kernel(np.array([1.0, 0, 0, 0]), 0.0, 0.0, 0.0)
     lu_solve_kernel(np.eye(2), np.ones(2))
     cholesky_solve_kernel(np.eye(2), np.ones(2))
+    cholesky_solve_factored_kernel(cholesky_factor_kernel(np.eye(2))[0], np.ones(2))
     lu_solve_vector_kernel(np.eye(2), np.ones(2))
     A = np.hstack([np.eye(6), np.eye(6)])
     H, g = zeros((13, 13)), zeros(13)

@@ -109,19 +109,17 @@ def lu_solve_kernel(A, B):
 
 
 @njit(cache=True, error_model="numpy")
-def cholesky_solve_kernel(A, b):
-    """np.linalg.solve(A, b) for a symmetric positive definite A (n x n; its lower triangle is
-    read) and b (n), by Cholesky (A = L L^T): (x (n), whether every pivot was positive and finite;
-    else the caller takes lu_solve_kernel). Half the work of LU with pivoting."""
+def cholesky_factor_kernel(A):
+    """(L, ok): A = L L^T for a symmetric positive definite A (n x n; its lower triangle is read);
+    ok is False where a pivot is not positive and finite (L is then not meaningful)."""
     n = A.shape[0]
     L = np.zeros((n, n))
-    x = np.empty(n)
     for j in range(n):
         d = A[j, j]
         for k in range(j):
             d -= L[j, k] * L[j, k]
         if not (d > 0.0 and d < np.inf):
-            return x, False
+            return L, False
         L[j, j] = np.sqrt(d)
         inv = 1.0 / L[j, j]
         for i in range(j + 1, n):
@@ -129,6 +127,14 @@ def cholesky_solve_kernel(A, b):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s * inv
+    return L, True
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky_solve_factored_kernel(L, b):
+    """x with L L^T x = b (L from cholesky_factor_kernel): the two triangular solves."""
+    n = L.shape[0]
+    x = np.empty(n)
     for i in range(n):  # L y = b
         s = b[i]
         for k in range(i):
@@ -139,7 +145,18 @@ def cholesky_solve_kernel(A, b):
         for k in range(i + 1, n):
             s -= L[k, i] * x[k]
         x[i] = s / L[i, i]
-    return x, True
+    return x
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky_solve_kernel(A, b):
+    """np.linalg.solve(A, b) for a symmetric positive definite A (n x n; its lower triangle is
+    read) and b (n), by Cholesky (A = L L^T): (x (n), whether every pivot was positive and finite;
+    else the caller takes lu_solve_kernel). Half the work of LU with pivoting."""
+    L, ok = cholesky_factor_kernel(A)
+    if not ok:
+        return np.empty(A.shape[0]), False
+    return cholesky_solve_factored_kernel(L, b), True
 
 
 @njit(cache=True, error_model="numpy")

@@ -14,7 +14,8 @@ from teleop_drake.maths.kernels.limits import (
     polygon_limit_arguments_kernel,
 )
 from teleop_drake.maths.kernels.linear_algebra import (
-    cholesky_solve_kernel,
+    cholesky_factor_kernel,
+    cholesky_solve_factored_kernel,
     dot,
     lu_solve_vector_kernel,
     mat_mul,
@@ -80,27 +81,37 @@ def com_velocity_command_kernel(J, y, nu_des, first_term, gain, speeds):
     max_com_command_angular_speed). The null-space term's part is NullSpaceIntegrator's: the
     projection of the saturated v_c on the sum, times the null-space term.
     """
-    JJt = mat_mul(J, J.T.copy())
+    # J J^T is factored once, by Cholesky where it is positive definite (J of full row rank), for
+    # both the first term's solve and the null-space term's; LU where Cholesky fails. (The full
+    # product: a half one of the symmetric matrix takes longer, its inner loop not contiguous.)
+    pseudo_inverse = first_term != FIRST_TERM_ADJOINT
+    JJt = mat_mul(J, J.T.copy()) if pseudo_inverse or gain > 0.0 else np.zeros((0, 0))
+    L, factored = np.zeros((0, 0)), False
+    if pseudo_inverse or gain > 0.0:
+        L, factored = cholesky_factor_kernel(JJt)
     first = np.zeros(6)
     null = np.zeros(6)
     zero = np.zeros(6)
-    if first_term == FIRST_TERM_ADJOINT:
+    if not pseudo_inverse:
         Ad = np.ascontiguousarray(J[:, :6])
         x, ok = lu_solve_vector_kernel(mat_t_mul(Ad, Ad), mat_t_vec(Ad, y))
         if not ok:
             return zero, zero, zero, zero, False
         first[:] = x
     else:
-        x, ok = lu_solve_vector_kernel(JJt, y)
-        if not ok:
-            return zero, zero, zero, zero, False
+        if factored:
+            x = cholesky_solve_factored_kernel(L, y)
+        else:
+            x, ok = lu_solve_vector_kernel(JJt, y)
+            if not ok:
+                return zero, zero, zero, zero, False
         first[:] = mat_t_vec(J, x)[:6]
     if gain > 0.0:
         scaled = gain * nu_des
         rhs = mat_vec(J, scaled)
-        # J J^T is symmetric positive definite where J has full row rank: Cholesky, else LU.
-        z, ok = cholesky_solve_kernel(JJt, rhs)
-        if not ok:
+        if factored:
+            z = cholesky_solve_factored_kernel(L, rhs)
+        else:
             z, ok = lu_solve_vector_kernel(JJt, rhs)
             if not ok:
                 return zero, zero, zero, zero, False
