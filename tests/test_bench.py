@@ -130,3 +130,17 @@ def test_replayed_loop_follows_the_recorded_run_without_the_blocks_maths(monkeyp
     assert replayer.misses == 0
     np.testing.assert_array_equal(x, recorded_x)
     assert x[6] > 0.9  # standing: the pelvis at its height
+
+
+def test_the_floors_blocks_are_the_full_loops_python_blocks():
+    """The bench's per-block replays (BLOCKS) name every Python block of the full loop, once: the
+    blocks' own work then sums to the whole loop's less its floor."""
+    from teleop_drake.apps.bench import BLOCKS, _build_teleop
+
+    diagram, _ = _build_teleop()
+    python_blocks = [
+        type(system).__name__
+        for system in diagram.GetSystems()
+        if type(system).__module__.startswith("teleop_drake")
+    ]
+    assert sorted(BLOCKS) == sorted(python_blocks)

@@ -194,6 +194,17 @@ class StepProfiler:
 
 
 _MISSING = object()
+#: The full loop's Python blocks (class names), as the floor's per-block replays take them.
+BLOCKS = (
+    "ComplianceBalancer",
+    "RobotKinematics",
+    "NullSpaceIntegrator",
+    "HugMaster",
+    "HapticFeedback",
+    "HumanOperator",
+    "PassivityObserver",
+    "SupportPolygon",
+)
 
 
 class CallbackReplayer:
@@ -413,28 +424,36 @@ def windowed_real_time_factors(diagram, plant, duration_s: float) -> tuple[list[
 
 
 def interleaved_real_time_factors(
-    loops: list[tuple[object, object]], duration_s: float
+    loops: list[tuple], duration_s: float
 ) -> list[tuple[list[float], float, object]]:
     """windowed_real_time_factors of several (diagram, plant) loops at once, their windows taken in
     turn (the first loop's first window, the second's, ..., then every loop's second window, ...):
     a slow spell of the machine then falls on every loop alike, not on whichever ran during it, so
-    that ratios between loops compare like with like."""
-    simulators = []
-    for diagram, _ in loops:
-        simulator = Simulator(diagram)
+    that ratios between loops compare like with like. A loop given as (diagram, plant, setup) has
+    ``setup()`` called before its warm-up and before each of its windows (the floor's loops set what
+    their CallbackReplayer replays)."""
+    simulators, setups = [], []
+    for loop in loops:
+        setup = loop[2] if len(loop) > 2 else None
+        if setup is not None:
+            setup()
+        simulator = Simulator(loop[0])
         simulator.Initialize()
         simulator.AdvanceTo(WARM_UP_S)
         simulators.append(simulator)
+        setups.append(setup)
     factors: list[list[float]] = [[] for _ in loops]
     for _ in range(max(1, round(duration_s / WINDOW_S))):
         for k, simulator in enumerate(simulators):
+            if setups[k] is not None:
+                setups[k]()
             t0 = simulator.get_context().get_time()
             start = time.perf_counter()
             simulator.AdvanceTo(t0 + WINDOW_S)
             factors[k].append(WINDOW_S / (time.perf_counter() - start))
     out = []
-    for (_, plant), simulator, own in zip(loops, simulators, factors, strict=True):
-        context = simulator.get_context()
+    for loop, simulator, own in zip(loops, simulators, factors, strict=True):
+        plant, context = loop[1], simulator.get_context()
         out.append((own, float(plant.GetPositions(plant.GetMyContextFromRoot(context))[6]), context))
     return out
 
@@ -477,10 +496,11 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     fastest of its windows, see windowed_real_time_factors; the median beside it); then the cost
     per step of each block of the full loop, from a second, profiled run of it; with
     ``analysis`` also the cost of a linearisation and of a sine-sweep point (analysis_costs)."""
+    balancer_loop = _build_balancer()
     loops = {
         "plant alone (stateless C++ joint PD)": build_plant_alone,
         "plant + stand-in controller (Python)": _build_stand_in,
-        "plant + kinematics + balancer QP": _build_balancer,
+        "plant + kinematics + balancer QP": lambda: balancer_loop,
         "full teleoperation loop (experiment3)": _build_teleop,
     }
     full = "full teleoperation loop (experiment3)"
@@ -491,15 +511,21 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     floor_diagram, floor_plant, replayer, recorded_x = replayed_teleop(WARM_UP_S + windows * WINDOW_S)
     print(
         f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster): "
-        f"the fastest of {max(1, round(duration_s / WINDOW_S))} windows of {WINDOW_S:g} s, the median beside it; "
+        f"the fastest of {windows} windows of {WINDOW_S:g} s, the median beside it; "
         "the loops' windows taken in turn"
     )
-    in_loop_qp = None
-    built_loops = [build() for build in loops.values()] + [(floor_diagram, floor_plant)]
-    measured = interleaved_real_time_factors([built[:2] for built in built_loops], duration_s)
-    for name, built, (factors, pelvis_z, context) in zip([*loops, floor], built_loops, measured, strict=True):
-        if len(built) > 2:
-            in_loop_qp = built[2].FindLog(context).data()[2]
+
+    def replaying(blocks):
+        return lambda: setattr(replayer, "replaying_blocks", blocks)
+
+    # On the replayed diagram: the floor (every block replayed); nothing replayed (the reference
+    # for the blocks' own work, with the replay's wrappers too); and each block replayed alone.
+    replays = {floor: None, "nothing replayed": set(), **{block: {block} for block in BLOCKS}}
+    built_loops = [build()[:2] for build in loops.values()]
+    built_loops += [(floor_diagram, floor_plant, replaying(blocks)) for blocks in replays.values()]
+    measured = interleaved_real_time_factors(built_loops, duration_s)
+    in_loop_qp = balancer_loop[2].FindLog(measured[2][2]).data()[2]
+    for name, (factors, pelvis_z, _) in zip([*loops, floor], measured, strict=False):
         results[name] = max(factors)
         results[name + " (median)"] = float(np.median(factors))
         print(
@@ -509,18 +535,34 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     base = results["plant alone (stateless C++ joint PD)"]
     for name in [*loops, floor]:
         print(f"  {name:40s} {results[name] / base:6.2f} of plant alone")
-    floor_context = floor_plant.GetMyContextFromRoot(measured[-1][2])
-    followed = np.array_equal(floor_plant.GetPositionsAndVelocities(floor_context), recorded_x)
+    replayed = dict(zip(replays, measured[len(loops) :], strict=True))
+    followed = replayer.misses == 0 and all(
+        np.array_equal(floor_plant.GetPositionsAndVelocities(floor_plant.GetMyContextFromRoot(c)), recorded_x)
+        for _, _, c in replayed.values()
+    )
     print(
         "  the floor: the full loop with every Python block's calls from Drake and its Evals kept, each "
         "writing the result recorded for that step in a run of the loop (its own work taken out); "
         + (
-            "the replay followed the recorded run (the plant's final state equal)"
-            if followed and replayer.misses == 0
-            else f"the replay left the recorded run ({replayer.misses} callbacks without a recorded result)"
+            "the replays followed the recorded run (the plant's final state equal)"
+            if followed
+            else f"a replay left the recorded run ({replayer.misses} callbacks without a recorded result)"
         )
     )
-    results["floor_followed_recording"] = bool(followed and replayer.misses == 0)
+    results["floor_followed_recording"] = bool(followed)
+    step_us = {name: 1e3 / max(factors) for name, (factors, _, _) in replayed.items()}
+    own_us = {block: step_us["nothing replayed"] - step_us[block] for block in BLOCKS}
+    print(
+        "each block's own work in the loop: the step with nothing replayed "
+        f"({step_us['nothing replayed']:.0f} us) less the step with that block's work alone replayed:"
+    )
+    for block, us in sorted(own_us.items(), key=lambda item: -item[1]):
+        print(f"  {block:28s} {us:7.1f} us  {us / (1e3 / base):5.2f}x plant alone")
+    print(
+        f"  {'in all':28s} {sum(own_us.values()):7.1f} us  (the step less the floor's: "
+        f"{step_us['nothing replayed'] - step_us[floor]:.1f} us)"
+    )
+    results["own_work_us"] = own_us
     # The blocks' costs, from a profiled run of the full loop (the profiler's own cost is in it,
     # so its step is slower than the figure above).
     profiler = StepProfiler()
