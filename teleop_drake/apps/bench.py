@@ -103,7 +103,86 @@ _EVALS = (
 )
 
 
-class StepProfiler:
+class _CallbackPatcher:
+    """Wraps the callbacks of teleop_drake's blocks as the blocks declare them (LeafSystem's
+    Declare* methods of ``_KINDS`` and the blocks' ValueProducer), and the Evals Python makes
+    (``_EVALS``), while inside ``with``; the callbacks stay wrapped after it. Subclasses give
+    :meth:`_wrap_callback` and :meth:`_evaluate`."""
+
+    #: The declaration methods whose callbacks are wrapped, each with the kind _wrap_callback gets
+    #: (a ValueProducer's calc is "abstract").
+    _KINDS: dict[str, str] = {method: "event" for method, _, _ in _DECLARATIONS}
+
+    def __init__(self):
+        self._saved: list[tuple[object, str, object]] = []
+
+    def _wrap_callback(self, function, kind: str, label: str):
+        raise NotImplementedError
+
+    def _evaluate(self, original, port, *args, **kwargs):
+        return original(port, *args, **kwargs)
+
+    def _patch(self, owner, name: str, replacement) -> None:
+        self._saved.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, replacement)
+
+    def __enter__(self):
+        import sys
+
+        from pydrake.systems import framework
+
+        patcher = self
+        for method, index, keyword in _DECLARATIONS:
+            if method not in self._KINDS:
+                continue
+            original = getattr(framework.LeafSystem, method)
+
+            def declare(
+                system, *args, _original=original, _index=index, _keyword=keyword, _kind=self._KINDS[method], **kwargs
+            ):  # fmt: skip
+                if type(system).__module__.startswith("teleop_drake"):
+                    label = type(system).__name__
+                    if _keyword in kwargs:
+                        kwargs[_keyword] = patcher._wrap_callback(kwargs[_keyword], _kind, label)
+                    elif len(args) > _index and callable(args[_index]):
+                        wrapped = patcher._wrap_callback(args[_index], _kind, label)
+                        args = (*args[:_index], wrapped, *args[_index + 1 :])
+                return _original(system, *args, **kwargs)
+
+            self._patch(framework.LeafSystem, method, declare)
+        original_producer = framework.ValueProducer
+
+        def value_producer(*args, **kwargs):
+            caller = sys._getframe(1).f_locals.get("self")
+            if caller is not None and "calc" in kwargs:
+                kwargs["calc"] = patcher._wrap_callback(kwargs["calc"], "abstract", type(caller).__name__)
+            return original_producer(*args, **kwargs)
+
+        # The blocks name ValueProducer from their own module's globals.
+        for module in list(sys.modules.values()):
+            if (
+                getattr(module, "__name__", "").startswith("teleop_drake.")
+                and getattr(module, "ValueProducer", None) is original_producer
+            ):
+                self._patch(module, "ValueProducer", value_producer)
+        for class_name, methods in _EVALS:
+            owner = getattr(framework, class_name)
+            for method in methods:
+                original = getattr(owner, method)
+
+                def evaluate(port, *args, _original=original, **kwargs):
+                    return patcher._evaluate(_original, port, *args, **kwargs)
+
+                self._patch(owner, method, evaluate)
+        return self
+
+    def __exit__(self, *exc):
+        for owner, name, original in reversed(self._saved):
+            setattr(owner, name, original)
+        self._saved.clear()
+
+
+class StepProfiler(_CallbackPatcher):
     """Counts and times every call from Drake into a Python block while active: its output ports'
     calcs (lambdas too), its cache entries' calcs and its event handlers; and counts the Evals of
     ports and cache entries the Python code makes (each a call from Python into Drake).
@@ -115,13 +194,13 @@ class StepProfiler:
     """
 
     def __init__(self):
+        super().__init__()
         self.seconds: dict[str, float] = {}
         self.calls: dict[str, int] = {}
         self.evals = 0
         self._stack: list[float] = []
-        self._saved: list[tuple[object, str, object]] = []
 
-    def _wrap(self, label: str, function):
+    def _wrap_callback(self, function, kind: str, label: str):
         def timed(*args, **kwargs):
             self._stack.append(0.0)
             start = time.perf_counter()
@@ -137,60 +216,9 @@ class StepProfiler:
 
         return timed
 
-    def _patch(self, owner, name: str, replacement) -> None:
-        self._saved.append((owner, name, getattr(owner, name)))
-        setattr(owner, name, replacement)
-
-    def __enter__(self):
-        import sys
-
-        from pydrake.systems import framework
-
-        profiler = self
-        for method, index, keyword in _DECLARATIONS:
-            original = getattr(framework.LeafSystem, method)
-
-            def declare(system, *args, _original=original, _index=index, _keyword=keyword, **kwargs):
-                label = type(system).__name__
-                if type(system).__module__.startswith("teleop_drake"):
-                    if _keyword in kwargs:
-                        kwargs[_keyword] = profiler._wrap(label, kwargs[_keyword])
-                    elif len(args) > _index and callable(args[_index]):
-                        args = (*args[:_index], profiler._wrap(label, args[_index]), *args[_index + 1 :])
-                return _original(system, *args, **kwargs)
-
-            self._patch(framework.LeafSystem, method, declare)
-        original_producer = framework.ValueProducer
-
-        def value_producer(*args, **kwargs):
-            caller = sys._getframe(1).f_locals.get("self")
-            if caller is not None and "calc" in kwargs:
-                kwargs["calc"] = profiler._wrap(type(caller).__name__, kwargs["calc"])
-            return original_producer(*args, **kwargs)
-
-        # The blocks name ValueProducer from their own module's globals.
-        for module in list(sys.modules.values()):
-            if (
-                getattr(module, "__name__", "").startswith("teleop_drake.")
-                and getattr(module, "ValueProducer", None) is original_producer
-            ):
-                self._patch(module, "ValueProducer", value_producer)
-        for class_name, methods in _EVALS:
-            owner = getattr(framework, class_name)
-            for method in methods:
-                original = getattr(owner, method)
-
-                def counted(port, *args, _original=original, **kwargs):
-                    profiler.evals += 1
-                    return _original(port, *args, **kwargs)
-
-                self._patch(owner, method, counted)
-        return self
-
-    def __exit__(self, *exc):
-        for owner, name, original in reversed(self._saved):
-            setattr(owner, name, original)
-        self._saved.clear()
+    def _evaluate(self, original, port, *args, **kwargs):
+        self.evals += 1
+        return original(port, *args, **kwargs)
 
 
 _MISSING = object()
@@ -207,7 +235,7 @@ BLOCKS = (
 )
 
 
-class CallbackReplayer:
+class CallbackReplayer(_CallbackPatcher):
     """The loop's floor: every call from Drake into a Python block, with the block's own work
     taken out.
 
@@ -220,19 +248,29 @@ class CallbackReplayer:
     writes the result kept for its time, and the blocks' maths do not run. The loop is
     deterministic, so the replay follows the recorded run step for step (the plant gets the same
     torques: a check is that its state ends the same); ``misses`` counts the callbacks that found
-    no result for their time (those run their own code instead).
+    no result for their time (those run their own code instead). ``replaying_blocks`` (class
+    names; None for all) picks the blocks that replay; the others run their own code.
     """
 
+    _KINDS = {
+        "DeclareVectorOutputPort": "vector",
+        "DeclareAbstractOutputPort": "abstract",
+        "DeclarePeriodicDiscreteUpdateEvent": "discrete",
+    }
+
     def __init__(self):
+        super().__init__()
         self.recording = True
-        #: The blocks (class names) whose callbacks replay; None: every block's.
         self.replaying_blocks: set[str] | None = None
         self.misses = 0
         self._stack: list[list] = []
-        self._saved: list[tuple[object, str, object]] = []
-        self._evals: dict[tuple[str, str], object] = {}
 
-    def _wrap(self, function, kind: str, label: str):
+    def _evaluate(self, original, port, *args, **kwargs):
+        if self.recording and self._stack:
+            self._stack[-1].append((original, port))
+        return original(port, *args, **kwargs)
+
+    def _wrap_callback(self, function, kind: str, label: str):
         results: dict[int, object] = {}
         evals: list = []
         first = [True]
@@ -275,77 +313,6 @@ class CallbackReplayer:
             return None
 
         return replayed
-
-    def _patch(self, owner, name: str, replacement) -> None:
-        self._saved.append((owner, name, getattr(owner, name)))
-        setattr(owner, name, replacement)
-
-    def __enter__(self):
-        import sys
-
-        from pydrake.systems import framework
-
-        replayer = self
-        kinds = {
-            "DeclareVectorOutputPort": "vector",
-            "DeclareAbstractOutputPort": "abstract",
-            "DeclarePeriodicDiscreteUpdateEvent": "discrete",
-        }
-        for method, index, keyword in _DECLARATIONS:
-            if method not in kinds:
-                continue
-            original = getattr(framework.LeafSystem, method)
-
-            def declare(
-                system,
-                *args,
-                _original=original,
-                _index=index,
-                _keyword=keyword,
-                _kind=kinds[method],
-                **kwargs,
-            ):
-                if type(system).__module__.startswith("teleop_drake"):
-                    label = type(system).__name__
-                    if _keyword in kwargs:
-                        kwargs[_keyword] = replayer._wrap(kwargs[_keyword], _kind, label)
-                    elif len(args) > _index and callable(args[_index]):
-                        wrapped = replayer._wrap(args[_index], _kind, label)
-                        args = (*args[:_index], wrapped, *args[_index + 1 :])
-                return _original(system, *args, **kwargs)
-
-            self._patch(framework.LeafSystem, method, declare)
-        original_producer = framework.ValueProducer
-
-        def value_producer(*args, **kwargs):
-            caller = sys._getframe(1).f_locals.get("self")
-            if caller is not None and "calc" in kwargs:
-                kwargs["calc"] = replayer._wrap(kwargs["calc"], "abstract", type(caller).__name__)
-            return original_producer(*args, **kwargs)
-
-        for module in list(sys.modules.values()):
-            if (
-                getattr(module, "__name__", "").startswith("teleop_drake.")
-                and getattr(module, "ValueProducer", None) is original_producer
-            ):
-                self._patch(module, "ValueProducer", value_producer)
-        for class_name, methods in _EVALS:
-            owner = getattr(framework, class_name)
-            for method in methods:
-                original = self._evals.setdefault((class_name, method), getattr(owner, method))
-
-                def noted(port, context, *args, _original=original, **kwargs):
-                    if replayer.recording and replayer._stack:
-                        replayer._stack[-1].append((_original, port))
-                    return _original(port, context, *args, **kwargs)
-
-                self._patch(owner, method, noted)
-        return self
-
-    def __exit__(self, *exc):
-        for owner, name, original in reversed(self._saved):
-            setattr(owner, name, original)
-        self._saved.clear()
 
 
 def replayed_teleop(duration_s: float) -> tuple[object, object, CallbackReplayer, np.ndarray]:

@@ -71,6 +71,15 @@ def _twist_scale(t, max_speed, max_angular_speed):
 
 
 @njit(cache=True, error_model="numpy")
+def _solve_factored(L, factored, A, b):
+    """(x with A x = b, ok): by A's Cholesky factor L where ``factored``, else by LU (ok False where
+    A is singular)."""
+    if factored:
+        return cholesky_solve_factored_kernel(L, b), True
+    return lu_solve_vector_kernel(A, b)
+
+
+@njit(cache=True, error_model="numpy")
 def com_velocity_command_kernel(J, y, nu_des, first_term, gain, speeds):
     """null_space.com_velocity_command on the stacked task Jacobian J (24 x 31) and its end
     effectors' twists y (24): (v_c (6), the null-space term's part of it (6), the first term,
@@ -99,22 +108,16 @@ def com_velocity_command_kernel(J, y, nu_des, first_term, gain, speeds):
             return zero, zero, zero, zero, False
         first[:] = x
     else:
-        if factored:
-            x = cholesky_solve_factored_kernel(L, y)
-        else:
-            x, ok = lu_solve_vector_kernel(JJt, y)
-            if not ok:
-                return zero, zero, zero, zero, False
+        x, ok = _solve_factored(L, factored, JJt, y)
+        if not ok:
+            return zero, zero, zero, zero, False
         first[:] = mat_t_vec(J, x)[:6]
     if gain > 0.0:
         scaled = gain * nu_des
         rhs = mat_vec(J, scaled)
-        if factored:
-            z = cholesky_solve_factored_kernel(L, rhs)
-        else:
-            z, ok = lu_solve_vector_kernel(JJt, rhs)
-            if not ok:
-                return zero, zero, zero, zero, False
+        z, ok = _solve_factored(L, factored, JJt, rhs)
+        if not ok:
+            return zero, zero, zero, zero, False
         nu_null = scaled - mat_t_vec(J, z)
         null[:] = nu_null[:6] * _twist_scale(nu_null[:6], speeds[0], speeds[1])
     v_c = first + null
