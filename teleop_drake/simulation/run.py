@@ -638,8 +638,13 @@ def _warm_up_step(diagram, context) -> None:
     """One discrete update of the built diagram, evaluated on a copy of its context (nothing is
     changed): numba compiles a kernel once per kind of array it is given (read-only, strided, ...),
     so this compiles, or loads from the cache, exactly the kinds the blocks pass, before the clock
-    of a run paced at real time starts. A diagram without one common update period is skipped."""
+    of a run paced at real time starts. The copy's cache entries are marked out of date first: the
+    run's set-up has evaluated some of the blocks' outputs already, and a copy keeps their values,
+    so without it the blocks' cached steps would not run here (and would compile, with a cold
+    cache, in the run's first steps). A diagram without one common update period is skipped."""
+    clone = context.Clone()
+    clone.SetAllCacheEntriesOutOfDate()
     try:
-        diagram.EvalUniquePeriodicDiscreteUpdate(context.Clone())
+        diagram.EvalUniquePeriodicDiscreteUpdate(clone)
     except RuntimeError:
         pass
