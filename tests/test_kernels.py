@@ -915,7 +915,8 @@ def test_a_run_compiles_nothing_after_its_warm_up_step(monkeypatch):
     kinematics first, as the run's does: a copy of a context keeps such values as copies (a
     read-only polygon becomes a writable one), which is why the warm-up marks the copy's cache
     entries out of date. The types are compared, not numba's signature counts, which other tests in
-    the same process may have raised already."""
+    the same process may have raised already. Every block's outputs are evaluated in both, as the
+    run's logs read them."""
     import sys
 
     import numba
@@ -924,7 +925,7 @@ def test_a_run_compiles_nothing_after_its_warm_up_step(monkeypatch):
 
     from teleop_drake.builders.scenario import load_scenario
     from teleop_drake.builders.teleop import build_teleop_diagram
-    from teleop_drake.simulation.run import _warm_up_step
+    from teleop_drake.simulation.run import _project_blocks, _warm_up_step
 
     seen: dict[str, set] = {"warm-up": set(), "run": set()}
     phase = ["set-up"]
@@ -953,7 +954,14 @@ def test_a_run_compiles_nothing_after_its_warm_up_step(monkeypatch):
     phase[0] = "warm-up"
     _warm_up_step(diagram, context)
     phase[0] = "run"
-    simulator.AdvanceTo(0.6)
+    for t in (0.2, 0.4, 0.6):
+        simulator.AdvanceTo(t)
+        for system, system_context in _project_blocks(diagram, context):  # as the logs read them
+            for i in range(system.num_output_ports()):
+                try:
+                    system.get_output_port(i).Eval(system_context)
+                except RuntimeError:
+                    pass
     assert seen["run"], "no kernel call was seen"
     assert seen["run"] <= seen["warm-up"], sorted(seen["run"] - seen["warm-up"])
 

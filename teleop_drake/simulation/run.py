@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput
 
 from teleop_drake.blocks.contact_force_monitor import ContactForceMonitor
@@ -648,3 +648,21 @@ def _warm_up_step(diagram, context) -> None:
         diagram.EvalUniquePeriodicDiscreteUpdate(clone)
     except RuntimeError:
         pass
+    # And every output of the project's blocks, which the logs and overlays read (the integrator's
+    # com_velocity_command, for one, computes its step only for them).
+    for system, system_context in _project_blocks(diagram, clone):
+        for i in range(system.num_output_ports()):
+            try:
+                system.get_output_port(i).Eval(system_context)
+            except RuntimeError:
+                pass  # an input left unconnected in this diagram
+
+
+def _project_blocks(diagram, context):
+    """(system, its context) for every teleop_drake LeafSystem in ``diagram`` and its sub-diagrams."""
+    for system in diagram.GetSystems():
+        subcontext = system.GetMyContextFromRoot(context)
+        if isinstance(system, Diagram):
+            yield from _project_blocks(system, context)
+        elif type(system).__module__.startswith("teleop_drake"):
+            yield system, subcontext
