@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput
 
 from teleop_drake.blocks.contact_force_monitor import ContactForceMonitor
@@ -35,6 +35,7 @@ from teleop_drake.maths.kernels import warm_up as warm_up_kernels
 from teleop_drake.maths.polygon import signed_distance_to_edges
 from teleop_drake.maths.wrench_distribution import constraint_violation
 from teleop_drake.simulation.view import frame_camera
+from teleop_drake.simulation.warm_up import warm_up_step
 
 #: The pelvis below this height (m) means the robot fell (a fixed floor, for runs that do not
 #: know their keyframe: the passivity analysis).
@@ -563,7 +564,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
             return base(context)
 
         simulator.set_monitor(teleop_monitor)
-    _warm_up_step(diagram, root)
+    warm_up_step(diagram, root)
     wall_start = time.perf_counter()
     try:
         simulator.Initialize()
@@ -632,37 +633,3 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
     written = sorted(p.name for p in output_dir.iterdir() if p.name in _OUTPUT_FILES)
     print(f"wrote {output_dir}/ ({', '.join(written)})", flush=True)
     return RunResult(output_dir, summary, meshcat)
-
-
-def _warm_up_step(diagram, context) -> None:
-    """One discrete update of the built diagram, evaluated on a copy of its context (nothing is
-    changed): numba compiles a kernel once per kind of array it is given (read-only, strided, ...),
-    so this compiles, or loads from the cache, exactly the kinds the blocks pass, before the clock
-    of a run paced at real time starts. The copy's cache entries are marked out of date first: the
-    run's set-up has evaluated some of the blocks' outputs already, and a copy keeps their values,
-    so without it the blocks' cached steps would not run here (and would compile, with a cold
-    cache, in the run's first steps). A diagram without one common update period is skipped."""
-    clone = context.Clone()
-    clone.SetAllCacheEntriesOutOfDate()
-    try:
-        diagram.EvalUniquePeriodicDiscreteUpdate(clone)
-    except RuntimeError:
-        pass
-    # And every output of the project's blocks, which the logs and overlays read (the integrator's
-    # com_velocity_command, for one, computes its step only for them).
-    for system, system_context in _project_blocks(diagram, clone):
-        for i in range(system.num_output_ports()):
-            try:
-                system.get_output_port(i).Eval(system_context)
-            except RuntimeError:
-                pass  # an input left unconnected in this diagram
-
-
-def _project_blocks(diagram, context):
-    """(system, its context) for every teleop_drake LeafSystem in ``diagram`` and its sub-diagrams."""
-    for system in diagram.GetSystems():
-        subcontext = system.GetMyContextFromRoot(context)
-        if isinstance(system, Diagram):
-            yield from _project_blocks(system, context)
-        elif type(system).__module__.startswith("teleop_drake"):
-            yield system, subcontext
