@@ -103,38 +103,56 @@ def test_kernels_benchmark_times_every_row(capsys):
 
 
 def test_replayed_loop_follows_the_recorded_run_without_the_blocks_maths(monkeypatch):
-    """The floor's replay (CallbackReplayer): after 0.3 s of the full loop recorded, a second run of
-    the same diagram from its start, with the blocks' laws made to raise (so none of their maths
-    can run), finds a recorded result for every callback and ends in the recorded run's plant state
-    bit for bit: the plant got the same torques, step for step."""
+    """The floor's replay (CallbackReplayer): after 0.6 s of the full loop recorded (past the
+    operator's start at 0.5 s, from which on it reads its haptic input), a second run of the same diagram from its start, with every
+    block's maths made to raise (the balancer's, haptics', master's and operator's laws, the
+    kinematics', polygon's, integrator's, observer's and arm force's compiled calls), finds a
+    recorded result for every callback, makes exactly as many Evals as the recorded run (each
+    call the Evals of its own step) and ends in the recorded run's plant state bit for bit."""
+    import teleop_drake.blocks.null_space_integrator as integrator_module
+    import teleop_drake.blocks.operator as operator_module
+    import teleop_drake.blocks.passivity_observer as observer_module
+    import teleop_drake.blocks.robot_kinematics as kinematics_module
+    import teleop_drake.blocks.support_polygon as polygon_module
     from teleop_drake.apps.bench import replayed_teleop
     from teleop_drake.maths.compliance import BalancerLaw
     from teleop_drake.maths.haptics_law import HapticsLaw
+    from teleop_drake.maths.human_arm import ScriptedOperatorLaw
     from teleop_drake.maths.master import MasterLaw
 
-    diagram, plant, replayer, recorded_x = replayed_teleop(0.3)
+    duration_s = 0.6
+    diagram, plant, replayer, recorded_x = replayed_teleop(duration_s)
+    recorded_evals = replayer.evals
 
     def not_in_a_replay(*args, **kwargs):
-        raise AssertionError("a block's law ran in the replay")
+        raise AssertionError("a block's maths ran in the replay")
 
-    for law, method in (
+    for owner, name in (
         (BalancerLaw, "step"),
         (HapticsLaw, "compute_from_polygon"),
         (MasterLaw, "update_parts"),
+        (ScriptedOperatorLaw, "step"),
+        (kinematics_module, "compute_robot_kinematics_prepared"),
+        (polygon_module, "support_polygon_kernel"),
+        (integrator_module, "integrator_update_kernel"),
+        (observer_module, "passivity_observer_kernel"),
+        (operator_module, "human_arm_force_kernel"),
     ):
-        monkeypatch.setattr(law, method, not_in_a_replay)
+        monkeypatch.setattr(owner, name, not_in_a_replay)
+    replayer.evals = 0
     simulator = Simulator(diagram)
     simulator.Initialize()
-    simulator.AdvanceTo(0.3)
+    simulator.AdvanceTo(duration_s)
     x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(simulator.get_context()))
     assert replayer.misses == 0
+    assert replayer.evals == recorded_evals > 0
     np.testing.assert_array_equal(x, recorded_x)
     assert x[6] > 0.9  # standing: the pelvis at its height
 
 
 def test_the_floors_blocks_are_the_full_loops_python_blocks():
-    """The bench's per-block replays (BLOCKS) name every Python block of the full loop, once: the
-    blocks' own work then sums to the whole loop's less its floor."""
+    """The bench's per-block replays (BLOCKS) name every Python block of the full loop, once, so
+    that the own-work table leaves none out."""
     from teleop_drake.apps.bench import BLOCKS, _build_teleop
 
     diagram, _ = _build_teleop()
@@ -144,3 +162,25 @@ def test_the_floors_blocks_are_the_full_loops_python_blocks():
         if type(system).__module__.startswith("teleop_drake")
     ]
     assert sorted(BLOCKS) == sorted(python_blocks)
+
+
+def test_one_callback_patcher_at_a_time():
+    """A StepProfiler or CallbackReplayer entered inside another raises (the inner one would find the
+    blocks' ValueProducer replaced and wrap no cache entry), and leaves the outer one's patches as
+    they were; after the outer one exits, a new one can be entered."""
+    from pydrake.systems import framework
+
+    from teleop_drake.apps.bench import CallbackReplayer
+
+    original = framework.InputPort.Eval
+    with StepProfiler():
+        patched = framework.InputPort.Eval
+        assert patched is not original
+        with pytest.raises(RuntimeError, match="one at a time"):
+            with CallbackReplayer():
+                pass
+        assert framework.InputPort.Eval is patched
+    assert framework.InputPort.Eval is original
+    with CallbackReplayer():
+        assert framework.InputPort.Eval is not original
+    assert framework.InputPort.Eval is original

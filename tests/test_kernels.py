@@ -119,8 +119,8 @@ def test_cholesky_solve_equals_numpy():
 def test_one_cholesky_factor_serves_two_solves():
     """One cholesky_factor_kernel of J J^T (random 24 x 31 J with zero entries, as Jacobians have)
     serves two right-hand sides with cholesky_solve_factored_kernel, each np.linalg.solve's to 1e-9
-    of its size and cholesky_solve_kernel's bit for bit; a matrix that is not positive definite is
-    reported."""
+    of its size (and cholesky_solve_kernel's, which is the pair since this change: the comparison
+    guards that it stays so); a matrix that is not positive definite is reported."""
     rng = np.random.default_rng(25)
     for _ in range(4):
         A = rng.normal(size=(24, 31)) * (rng.random((24, 31)) < 0.7)

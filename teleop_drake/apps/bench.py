@@ -16,6 +16,7 @@ per solver, on one fixed set of random demands.
 
 from __future__ import annotations
 
+import gc
 import time
 
 import numpy as np
@@ -110,8 +111,11 @@ class _CallbackPatcher:
     :meth:`_wrap_callback` and :meth:`_evaluate`."""
 
     #: The declaration methods whose callbacks are wrapped, each with the kind _wrap_callback gets
-    #: (a ValueProducer's calc is "abstract").
-    _KINDS: dict[str, str] = {method: "event" for method, _, _ in _DECLARATIONS}
+    #: (a ValueProducer's calc is "abstract"); here every declaration's, of one kind.
+    _KINDS: dict[str, str] = {method: "callback" for method, _, _ in _DECLARATIONS}
+    #: One patcher at a time: a second one inside a first would find the blocks' ValueProducer
+    #: already replaced, and wrap no cache entry.
+    _active = False
 
     def __init__(self):
         self._saved: list[tuple[object, str, object]] = []
@@ -127,6 +131,17 @@ class _CallbackPatcher:
         setattr(owner, name, replacement)
 
     def __enter__(self):
+        if _CallbackPatcher._active:
+            raise RuntimeError("another StepProfiler or CallbackReplayer is active: use one at a time")
+        try:
+            self._install()
+        except BaseException:
+            self.__exit__()
+            raise
+        _CallbackPatcher._active = True
+        return self
+
+    def _install(self) -> None:
         import sys
 
         from pydrake.systems import framework
@@ -174,12 +189,12 @@ class _CallbackPatcher:
                     return patcher._evaluate(_original, port, *args, **kwargs)
 
                 self._patch(owner, method, evaluate)
-        return self
 
     def __exit__(self, *exc):
         for owner, name, original in reversed(self._saved):
             setattr(owner, name, original)
         self._saved.clear()
+        _CallbackPatcher._active = False
 
 
 class StepProfiler(_CallbackPatcher):
@@ -242,10 +257,12 @@ class CallbackReplayer(_CallbackPatcher):
     Build the Diagram inside ``with replayer:`` (as for StepProfiler, the callbacks are wrapped as
     the blocks declare them: their vector and abstract output ports' calcs, cache entries' calcs
     and periodic discrete updates) and simulate it there: while ``recording``, each callback runs
-    and its result is kept by the context's time, with the Evals it made (the input ports, output
-    ports and cache entries it read, in order, as it first ran). Then set ``recording`` to False
-    and simulate the same Diagram again from its start: each callback makes the same Evals and
-    writes the result kept for its time, and the blocks' maths do not run. The loop is
+    and its result is kept by the context's time, with the Evals it made then (the input ports,
+    output ports and cache entries it read, in order: a block may read an input only from some
+    time on). Then set ``recording`` to False and simulate the same Diagram again from its start:
+    each callback makes the Evals of its recorded call at that time and writes the result kept for
+    it, and the blocks' maths do not run. ``evals`` counts the Evals the wrapped callbacks make
+    (recorded, then replayed: a replay makes as many as the run it replays). The loop is
     deterministic, so the replay follows the recorded run step for step (the plant gets the same
     torques: a check is that its state ends the same); ``misses`` counts the callbacks that found
     no result for their time (those run their own code instead). ``replaying_blocks`` (class
@@ -263,17 +280,18 @@ class CallbackReplayer(_CallbackPatcher):
         self.recording = True
         self.replaying_blocks: set[str] | None = None
         self.misses = 0
+        self.evals = 0
         self._stack: list[list] = []
+        self._patterns: dict[tuple, tuple] = {}  # each distinct Eval sequence, kept once
 
     def _evaluate(self, original, port, *args, **kwargs):
         if self.recording and self._stack:
             self._stack[-1].append((original, port))
+            self.evals += 1
         return original(port, *args, **kwargs)
 
     def _wrap_callback(self, function, kind: str, label: str):
-        results: dict[int, object] = {}
-        evals: list = []
-        first = [True]
+        results: dict[int, tuple[object, tuple]] = {}
         replayer = self
 
         def replayed(context, out):
@@ -285,24 +303,25 @@ class CallbackReplayer(_CallbackPatcher):
                     function(context, out)
                 finally:
                     replayer._stack.pop()
-                if first[0]:
-                    evals.extend(dict.fromkeys(reads))  # in order, once each
-                    first[0] = False
+                pattern = tuple(reads)
+                pattern = replayer._patterns.setdefault(pattern, pattern)
                 if kind == "vector":
-                    results[key] = np.array(out.get_value())
+                    results[key] = (np.array(out.get_value()), pattern)
                 elif kind == "discrete":
-                    results[key] = [np.array(out.get_value(i)) for i in range(out.num_groups())]
+                    results[key] = ([np.array(out.get_value(i)) for i in range(out.num_groups())], pattern)
                 else:
-                    results[key] = out.get_value()
+                    results[key] = (out.get_value(), pattern)
                 return None
             if replayer.replaying_blocks is not None and label not in replayer.replaying_blocks:
                 return function(context, out)
-            value = results.get(key, _MISSING)
-            if value is _MISSING:
+            recorded = results.get(key, _MISSING)
+            if recorded is _MISSING:
                 replayer.misses += 1
                 return function(context, out)
-            for evaluate, owner in evals:
+            value, pattern = recorded
+            for evaluate, owner in pattern:
                 evaluate(owner, context)
+                replayer.evals += 1
             if kind == "vector":
                 out.SetFromVector(value)
             elif kind == "discrete":
@@ -315,10 +334,15 @@ class CallbackReplayer(_CallbackPatcher):
         return replayed
 
 
-def replayed_teleop(duration_s: float) -> tuple[object, object, CallbackReplayer, np.ndarray]:
+def replayed_teleop(
+    duration_s: float, freeze_garbage: bool = False
+) -> tuple[object, object, CallbackReplayer, np.ndarray]:
     """(the full loop's diagram, its plant, the CallbackReplayer, the plant's state at the end of
     the recorded run): the loop built and simulated for ``duration_s`` while recording, then set to
-    replay; a Simulator of the diagram from its start then runs the loop's floor."""
+    replay; a Simulator of the diagram from its start then runs the loop's floor. With
+    ``freeze_garbage`` (the bench) the recording, some hundred thousand objects for 5 s, is moved
+    out of the garbage collector's way (gc.freeze), so that its full passes over them do not fall
+    in timed windows."""
     replayer = CallbackReplayer()
     with replayer:
         diagram, plant = _build_teleop()
@@ -327,6 +351,9 @@ def replayed_teleop(duration_s: float) -> tuple[object, object, CallbackReplayer
         simulator.AdvanceTo(duration_s)
     x_end = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(simulator.get_context())).copy()
     replayer.recording = False
+    if freeze_garbage:
+        gc.collect()
+        gc.freeze()
     return diagram, plant, replayer, x_end
 
 
@@ -458,7 +485,7 @@ def analysis_costs(full_loop_rtf: float | None = None) -> dict[str, float]:
     }
 
 
-def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, float]:
+def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, object]:
     """Prints and returns the real-time factors of the loops, measured in this one run (each the
     fastest of its windows, see windowed_real_time_factors; the median beside it); then the cost
     per step of each block of the full loop, from a second, profiled run of it; with
@@ -475,7 +502,9 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     results: dict[str, float] = {}
     warm_up_kernels()  # compiled (or loaded from the cache) before any timing
     windows = max(1, round(duration_s / WINDOW_S))
-    floor_diagram, floor_plant, replayer, recorded_x = replayed_teleop(WARM_UP_S + windows * WINDOW_S)
+    floor_diagram, floor_plant, replayer, recorded_x = replayed_teleop(
+        WARM_UP_S + windows * WINDOW_S, freeze_garbage=True
+    )
     print(
         f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster): "
         f"the fastest of {windows} windows of {WINDOW_S:g} s, the median beside it; "
@@ -492,7 +521,7 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     built_loops += [(floor_diagram, floor_plant, replaying(blocks)) for blocks in replays.values()]
     measured = interleaved_real_time_factors(built_loops, duration_s)
     in_loop_qp = balancer_loop[2].FindLog(measured[2][2]).data()[2]
-    for name, (factors, pelvis_z, _) in zip([*loops, floor], measured, strict=False):
+    for name, (factors, pelvis_z, _) in zip([*loops, floor], measured[: len(loops) + 1], strict=True):
         results[name] = max(factors)
         results[name + " (median)"] = float(np.median(factors))
         print(

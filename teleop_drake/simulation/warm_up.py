@@ -26,12 +26,14 @@ def warm_up_step(diagram: Diagram, context) -> None:
         pass
     # And every output of the project's blocks, which the logs and overlays read (the integrator's
     # com_velocity_command, for one, computes its step only for them).
+    # Best effort: an output that cannot be evaluated here (an input left unconnected in this
+    # diagram, a reference path's UserError) is skipped; if the run reads it, the run says so.
     for system, system_context in project_blocks(diagram, clone):
         for i in range(system.num_output_ports()):
             try:
                 system.get_output_port(i).Eval(system_context)
-            except RuntimeError:
-                pass  # an input left unconnected in this diagram
+            except Exception:  # noqa: BLE001 - see above
+                pass
 
 
 def project_blocks(diagram: Diagram, context) -> Iterator[tuple[object, object]]:
