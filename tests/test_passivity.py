@@ -129,8 +129,8 @@ def test_observer_step_accumulates_energy_into_the_network():
 
 
 def test_observer_update_is_the_step_the_minimum_and_the_finite_force():
-    """passivity_observer_update gives passivity_observer_step's E (bit for bit: the same dot
-    product) on 200 random forces, velocities and energies, the least of E and the old minimum,
+    """passivity_observer_update gives passivity_observer_step's E (it calls it; the check keeps it
+    so) on 200 random forces, velocities and energies, the least of E and the old minimum,
     and holds the new force where it is finite and zeros where any entry is not (a NaN, an inf);
     a non-finite power leaves E and the minimum unchanged."""
     from teleop_drake.maths.passivity import passivity_observer_update

@@ -594,11 +594,10 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     results["calls_from_drake_per_step"] = sum(block_calls.values())
     results["evals_per_step"] = evals_per_step
     results["block_us"] = block_us
-    if in_loop_qp is not None:
-        print(
-            f"foot-wrench QP inside the balancer loop ({len(in_loop_qp)} solves): "
-            f"median {np.median(in_loop_qp):.1f} us, 99th percentile {np.percentile(in_loop_qp, 99):.1f} us"
-        )
+    print(
+        f"foot-wrench QP inside the balancer loop ({len(in_loop_qp)} solves): "
+        f"median {np.median(in_loop_qp):.1f} us, 99th percentile {np.percentile(in_loop_qp, 99):.1f} us"
+    )
     print("foot-wrench QP on 2000 random demands around standing, per solver (same problems):")
     for solver, (median, p99) in qp_solve_times().items():
         print(f"  {solver:10s} median {median:7.1f} us   99th percentile {p99:7.1f} us")

@@ -185,10 +185,8 @@ def passivity_observer_update(
     """PassivityObserver's whole update, on its state and inputs: (E_k, the least E so far, the force
     to hold for the next step). E_k is passivity_observer_step(E_prev, previous_force, velocity, dt)
     (the held pairing); the force held is ``force``, or zeros where an entry is not finite (what the
-    master applies). The arrays are float (n,) of one size, as the block's ports give them: this is
-    the per-step form, without port_power's conversions and checks (the same dot product)."""
-    power = float(previous_force @ velocity)
-    E = float(E_prev) if not math.isfinite(power) else float(E_prev) + dt * power
+    master applies). The block runs its compiled twin, passivity_observer_kernel."""
+    E = passivity_observer_step(E_prev, previous_force, velocity, dt)
     if not all_finite(force):
         force = np.zeros(force.shape[0])
     return E, min(E, float(E_min)), force

@@ -25,8 +25,7 @@ def warm_up_step(diagram: Diagram, context) -> None:
     except RuntimeError:
         pass
     # And every output of the project's blocks, which the logs and overlays read (the integrator's
-    # com_velocity_command, for one, computes its step only for them).
-    # Best effort: an output that cannot be evaluated here (an input left unconnected in this
+    # com_velocity_command, for one, computes its step only for them). Best effort: an output that cannot be evaluated here (an input left unconnected in this
     # diagram, a reference path's UserError) is skipped; if the run reads it, the run says so.
     for system, system_context in project_blocks(diagram, clone):
         for i in range(system.num_output_ports()):
@@ -39,8 +38,7 @@ def warm_up_step(diagram: Diagram, context) -> None:
 def project_blocks(diagram: Diagram, context) -> Iterator[tuple[object, object]]:
     """(system, its context) for every teleop_drake LeafSystem in ``diagram`` and its sub-diagrams."""
     for system in diagram.GetSystems():
-        subcontext = system.GetMyContextFromRoot(context)
         if isinstance(system, Diagram):
             yield from project_blocks(system, context)
         elif type(system).__module__.startswith("teleop_drake"):
-            yield system, subcontext
+            yield system, system.GetMyContextFromRoot(context)
