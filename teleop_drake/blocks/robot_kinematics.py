@@ -9,7 +9,12 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from teleop_drake.maths.kernels import com_jacobian_from_mass_matrix_kernel, kinematics_stack_kernel
+from teleop_drake.maths.kernels import (
+    com_jacobian_from_mass_matrix_kernel,
+    kinematic_tree_kernel,
+    kinematics_stack_kernel,
+)
+from teleop_drake.robot.kinematic_tree import UnsupportedTree, kinematic_tree_arrays, kinematics_from_tree
 from teleop_drake.robot.kinematics import (
     END_EFFECTOR_FRAMES,
     KinematicsResults,
@@ -40,11 +45,14 @@ class RobotKinematics(LeafSystem):
             right hand point and left hand point.
         com_position_W: 3, p_WCm, m.
 
-    The plant context used for the computation is a scratch value in a cache
-    entry; the output is cached and depends only on ``robot_state``.
+    The output is cached and depends only on ``robot_state``. For a floating base with revolute
+    joints (TORO) it is one compiled call on the plant's tree read into arrays once
+    (teleop_drake.robot.kinematic_tree: Drake's poses, Jacobians and mass matrix, tested equal to
+    them); for any other plant, Drake's functions on a scratch plant context in a cache entry.
+    ``use_compiled_tree=False`` takes Drake's functions for TORO too.
     """
 
-    def __init__(self, plant: MultibodyPlant):
+    def __init__(self, plant: MultibodyPlant, use_compiled_tree: bool = True):
         super().__init__()
         self._plant = plant
         self._frames = {name: plant.GetFrameByName(f) for name, f in END_EFFECTOR_FRAMES.items()}
@@ -66,6 +74,12 @@ class RobotKinematics(LeafSystem):
         # Structural facts of the model, checked once here: the CoM Jacobian's base block is the
         # identity (Drake's floating base), and whether the mass matrix gives the CoM Jacobian.
         self._com_from_mass_matrix = mass_matrix_gives_com_jacobian(plant)
+        self._tree_arguments = None
+        if use_compiled_tree:
+            try:
+                self._tree_arguments = kinematic_tree_arrays(plant, self._frame_list).arguments
+            except UnsupportedTree:
+                pass
         state_ticket = {self.input_port_ticket(self.robot_state_input.get_index())}
         # The output port's own cache holds the kinematics (no separate cache entry: one
         # Python call per step fewer); the other outputs evaluate this port.
@@ -93,6 +107,15 @@ class RobotKinematics(LeafSystem):
         )
 
     def _calc_kinematics(self, context, value):
+        if self._tree_arguments is not None:
+            # A copy of the input (value() is a view of it), so q and v may be views of this.
+            x = self.robot_state_input.EvalBasicVector(context).value().copy()
+            q, v = x[: self._nq], x[self._nq :]
+            outputs = kinematic_tree_kernel(q, v, *self._tree_arguments)
+            value.set_value(
+                kinematics_from_tree(self._names, context.get_time(), q, v, self._mass_kg, outputs)
+            )
+            return
         plant = self._plant
         plant_context = self._scratch_plant_context.get_mutable_cache_entry_value(
             context

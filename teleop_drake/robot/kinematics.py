@@ -22,7 +22,7 @@ End-effector names: ``right_foot``, ``left_foot`` (sole centres S),
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -42,7 +42,6 @@ HANDS = ("right_hand", "left_hand")
 assert tuple(END_EFFECTOR_FRAMES) == FEET + HANDS
 
 
-@dataclass
 class EndEffectorState:
     """One end-effector frame E.
 
@@ -50,12 +49,27 @@ class EndEffectorState:
     (rad/s, m/s). J_v: 6 x 31 Jacobian of V_WE w.r.t. Drake's v.
     J_nu: 6 x 31 Jacobian w.r.t. the paper's nu; its first six columns are the
     adjoint Ad (CoM-frame motion to E motion), the rest Jbar (joint rates).
+
+    X_WE may be given as a RigidTransform or as its 4 x 4 matrix; from a matrix the RigidTransform
+    is made on first use (the compiled kinematics give matrices, and most steps read none).
     """
 
-    X_WE: RigidTransform
-    V_WE: np.ndarray
-    J_v: np.ndarray
-    J_nu: np.ndarray
+    __slots__ = ("_X_WE", "V_WE", "J_v", "J_nu")
+
+    def __init__(
+        self, X_WE: RigidTransform | np.ndarray, V_WE: np.ndarray, J_v: np.ndarray, J_nu: np.ndarray
+    ):
+        self._X_WE = X_WE
+        self.V_WE = V_WE
+        self.J_v = J_v
+        self.J_nu = J_nu
+
+    @property
+    def X_WE(self) -> RigidTransform:
+        X = self._X_WE
+        if not isinstance(X, RigidTransform):
+            X = self._X_WE = RigidTransform(X)
+        return X
 
     @property
     def Ad(self) -> np.ndarray:
@@ -64,6 +78,9 @@ class EndEffectorState:
     @property
     def Jbar(self) -> np.ndarray:
         return self.J_nu[:, 6:]
+
+    def __repr__(self) -> str:
+        return f"EndEffectorState(X_WE={self.X_WE!r}, V_WE={self.V_WE!r})"
 
 
 @dataclass
@@ -78,7 +95,6 @@ class EndEffectorStack:
     V_WE: np.ndarray
 
 
-@dataclass
 class KinematicsResults:
     """The robot's kinematics at one instant (see the module docstring for frames).
 
@@ -87,28 +103,58 @@ class KinematicsResults:
     by name; S, S_inv (31 x 31, nu = S v) computed on request; mass_matrix_v (31 x 31, Drake's
     M(q) in v, kg and kg m^2) when the producer computed it, else None; mass_matrix_nu, M in the
     paper's nu (S^-T M S^-1), on request; stack, the end effectors' Jacobians and velocities as
-    one EndEffectorStack when the producer made them so (None otherwise).
+    one EndEffectorStack when the producer made them so (None otherwise); pose_stack, X_WC and
+    the end effectors' poses as matrices (pose_stack, given by the producer or made on first use).
+
+    X_WC may be given as a RigidTransform or as its 4 x 4 matrix (made a RigidTransform on first
+    use, as EndEffectorState.X_WE). A KinematicsResults is one instant's: nothing changes it after.
     """
 
-    time_s: float
-    q: np.ndarray
-    v: np.ndarray
-    nu: np.ndarray
-    mass_kg: float
-    p_WCm: np.ndarray
-    v_WCm: np.ndarray
-    J_Cm_v: np.ndarray
-    X_WC: RigidTransform
-    V_WC: np.ndarray
-    end_effectors: dict[str, EndEffectorState] = field(default_factory=dict)
-    mass_matrix_v: np.ndarray | None = None
-    stack: EndEffectorStack | None = None
+    def __init__(
+        self,
+        time_s: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        nu: np.ndarray,
+        mass_kg: float,
+        p_WCm: np.ndarray,
+        v_WCm: np.ndarray,
+        J_Cm_v: np.ndarray,
+        X_WC: RigidTransform | np.ndarray,
+        V_WC: np.ndarray,
+        end_effectors: dict[str, EndEffectorState] | None = None,
+        mass_matrix_v: np.ndarray | None = None,
+        stack: EndEffectorStack | None = None,
+        pose_stack: np.ndarray | None = None,
+    ):
+        self.time_s = time_s
+        self.q = q
+        self.v = v
+        self.nu = nu
+        self.mass_kg = mass_kg
+        self.p_WCm = p_WCm
+        self.v_WCm = v_WCm
+        self.J_Cm_v = J_Cm_v
+        self._X_WC = X_WC
+        self.V_WC = V_WC
+        self.end_effectors = {} if end_effectors is None else end_effectors
+        self.mass_matrix_v = mass_matrix_v
+        self.stack = stack
+        if pose_stack is not None:
+            self._pose_stack = pose_stack
+
+    @property
+    def X_WC(self) -> RigidTransform:
+        X = self._X_WC
+        if not isinstance(X, RigidTransform):
+            X = self._X_WC = RigidTransform(X)
+        return X
 
     @property
     def pose_stack(self) -> np.ndarray:
         """(5, 4, 4): X_WC, then the right foot's, left foot's, right hand's and left hand's X_WE,
         as homogeneous matrices (the compiled kernels' layout, teleop_drake.maths.kernels),
-        computed on first use and kept: a KinematicsResults is one instant's, not changed after."""
+        computed on first use and kept when the producer did not give it."""
         stack = self.__dict__.get("_pose_stack")
         if stack is None:
             ees = self.end_effectors

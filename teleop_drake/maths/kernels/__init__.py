@@ -96,6 +96,7 @@ from teleop_drake.maths.kernels.balancer import (  # noqa: E402
 )
 from teleop_drake.maths.kernels.kinematics import (  # noqa: E402
     com_jacobian_from_mass_matrix_kernel,
+    kinematic_tree_kernel,
     kinematics_stack_kernel,
 )
 from teleop_drake.maths.kernels.limits import (  # noqa: E402
@@ -177,6 +178,7 @@ __all__ = [
     "integrate_desired_poses_kernel",
     "integrator_command_kernel",
     "integrator_update_kernel",
+    "kinematic_tree_kernel",
     "kinematics_stack_kernel",
     "limit_desired_poses_kernel",
     "limit_hand_velocity_kernel",
@@ -290,6 +292,15 @@ def warm_up() -> None:
     J = zeros((6, 31))
     kinematics_stack_kernel(zeros((3, 31)), J, J, J, J, zeros(31))
     com_jacobian_from_mass_matrix_kernel(np.asfortranarray(np.eye(31)), 1.0)
+    # A floating base and one revolute joint, one end effector on each (the arrays'
+    # layout: teleop_drake.robot.kinematic_tree).
+    parameters = zeros((2, 16))
+    parameters[:, 2] = parameters[:, 3] = 1.0
+    parameters[:, 7::4] = 1.0
+    kinematic_tree_kernel(
+        np.array([1.0, 0, 0, 0, 0, 0, 0, 0]), zeros(7), np.array([[-1, 0, 0], [0, 7, 6]]),
+        np.stack([np.stack([eye, eye])] * 2), parameters, np.array([0, 1]), stack2, zeros(7),
+    )  # fmt: skip
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     support_polygon_kernel(stack2, np.array([[-0.1, 0.1, -0.05, 0.05]] * 2), 0.01)
     polygon_geometry_kernel(square)
