@@ -213,7 +213,7 @@ class NullSpaceIntegrator(LeafSystem):
         )
         limits = self._pose_limits
         discrete = context.get_discrete_state()
-        state = np.concatenate([discrete.get_value(g) for g in self._groups])
+        state = np.concatenate([discrete.get_vector(g).get_value() for g in self._groups])
         settings = self._kernel_settings
         stack = kin.stack
         polygon_arguments = (
@@ -274,7 +274,11 @@ class NullSpaceIntegrator(LeafSystem):
         """The desired CoM's and hands' positions (9, world, m) of the pose groups in ``discrete``."""
         com, right, left = self._pose_groups
         return np.concatenate(
-            (discrete.get_value(com)[:3], discrete.get_value(right)[:3], discrete.get_value(left)[:3])
+            (
+                discrete.get_vector(com).get_value()[:3],
+                discrete.get_vector(right).get_value()[:3],
+                discrete.get_vector(left).get_value()[:3],
+            )
         )
 
 

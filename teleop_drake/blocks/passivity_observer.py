@@ -105,16 +105,16 @@ class PassivityObserver(LeafSystem):
         # velocity), so its work is dt F_k-1 . v_k.
         state = context.get_discrete_state()
         E, E_min, force = passivity_observer_kernel(
-            state.get_value(self.energy_state_index)[0],
-            state.get_value(self.min_energy_state_index)[0],
-            state.get_value(self.previous_force_state_index),
+            state.get_vector(self.energy_state_index).GetAtIndex(0),
+            state.get_vector(self.min_energy_state_index).GetAtIndex(0),
+            state.get_vector(self.previous_force_state_index).get_value(),
             self.port_velocity_input.EvalBasicVector(context).value(),
             self.port_force_input.EvalBasicVector(context).value(),
             self._time_step_s,
         )
         discrete_state.set_value(self.previous_force_state_index, force)
-        discrete_state.set_value(self.energy_state_index, [E])
-        discrete_state.set_value(self.min_energy_state_index, [E_min])
+        discrete_state.get_mutable_vector(self.energy_state_index).SetAtIndex(0, E)
+        discrete_state.get_mutable_vector(self.min_energy_state_index).SetAtIndex(0, E_min)
 
     def _calc_port_active(self, context, out):
         out.SetAtIndex(0, 1.0 if self.observed_energy(context) < -self._tolerance_J else 0.0)
