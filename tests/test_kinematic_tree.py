@@ -117,7 +117,8 @@ def test_kernel_equals_drakes_functions(tree, toro):
     Drake's CalcRelativeTransform, CalcCenterOfMassPositionInWorld, CalcMassMatrix,
     CalcJacobianCenterOfMassTranslationalVelocity and CalcJacobianSpatialVelocity, and its V_all,
     nu and J_nu are stack_jacobians' of Drake's Jacobians, at 20 random states with unnormalised
-    quaternions (TORO, and a tree whose joint frames are offset and turned on both bodies)."""
+    quaternions (TORO, and a tree whose joint frames are offset and turned on both bodies); without
+    the mass matrix (with_mass_matrix False) every other output is the same bit for bit."""
     plant, frames = toro if tree == "toro" else _turned_tree()
     arrays = kinematic_tree_arrays(plant, frames)
     assert arrays.mass_kg == pytest.approx(plant.CalcTotalMass(plant.CreateDefaultContext()), rel=1e-12)
@@ -125,12 +126,18 @@ def test_kernel_equals_drakes_functions(tree, toro):
         assert np.count_nonzero(arrays.reflected_inertia) == 2
     for context in _random_states(plant, np.random.default_rng(3), 20):
         q, v = plant.GetPositions(context), plant.GetVelocities(context)
-        poses, p_WCm, M, J_all, V_all, nu, J_nu = kinematic_tree_kernel(q, v, *arrays.arguments)
+        poses, p_WCm, M, J_all, V_all, nu, J_nu = kinematic_tree_kernel(q, v, *arrays.arguments, True)
         expected = _drakes(plant, context, frames)
         for name, got, want in zip(
             ("poses", "p_WCm", "M", "J_all"), (poses, p_WCm, M, J_all), expected, strict=True
         ):
             _assert_close(got, want, name)
+        # Without the mass matrix: the same numbers, bit for bit (J_Cm_v from the same rows).
+        without = kinematic_tree_kernel(q, v, *arrays.arguments, False)
+        assert without[2].shape == (0, 0)
+        for got, full in zip(without, (poses, p_WCm, M, J_all, V_all, nu, J_nu), strict=True):
+            if got.size:
+                np.testing.assert_array_equal(got, full)
         J_Cm, jacobians = expected[3][:3], np.split(expected[3][3:], len(frames))
         _, V_ref, nu_ref, J_nu_ref = stack_jacobians(J_Cm, jacobians, v)
         for name, got, want in (("V_all", V_all, V_ref), ("nu", nu, nu_ref), ("J_nu", J_nu, J_nu_ref)):
@@ -145,7 +152,7 @@ def test_mass_matrix_gives_the_kinetic_energy():
     arrays = kinematic_tree_arrays(plant, frames).arguments
     for context in _random_states(plant, np.random.default_rng(4), 20):
         q, v = plant.GetPositions(context), plant.GetVelocities(context)
-        M = kinematic_tree_kernel(q, v, *arrays)[2]
+        M = kinematic_tree_kernel(q, v, *arrays, True)[2]
         np.testing.assert_array_equal(M, M.T)
         assert np.linalg.eigvalsh(M).min() > 0.0
         assert 0.5 * v @ M @ v == pytest.approx(plant.CalcKineticEnergy(context), rel=1e-9)
@@ -202,7 +209,12 @@ def test_results_from_the_tree_for_other_end_effectors(toro):
     context = next(_random_states(plant, np.random.default_rng(6), 1))
     q, v = plant.GetPositions(context), plant.GetVelocities(context)
     kin = kinematics_from_tree(
-        ("right_hand", "left_hand"), 0.0, q, v, arrays.mass_kg, kinematic_tree_kernel(q, v, *arrays.arguments)
+        ("right_hand", "left_hand"),
+        0.0,
+        q,
+        v,
+        arrays.mass_kg,
+        kinematic_tree_kernel(q, v, *arrays.arguments, False),
     )
     reference = compute_robot_kinematics(plant, context)
     for name in ("right_hand", "left_hand"):

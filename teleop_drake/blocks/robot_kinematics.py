@@ -111,9 +111,19 @@ class RobotKinematics(LeafSystem):
             # A copy of the input (value() is a view of it), so q and v may be views of this.
             x = self.robot_state_input.EvalBasicVector(context).value().copy()
             q, v = x[: self._nq], x[self._nq :]
-            outputs = kinematic_tree_kernel(q, v, *self._tree_arguments)
+            arguments = self._tree_arguments
+            # No consumer in the loop reads the mass matrix: it is computed if and when one asks.
+            outputs = kinematic_tree_kernel(q, v, *arguments, False)
             value.set_value(
-                kinematics_from_tree(self._names, context.get_time(), q, v, self._mass_kg, outputs)
+                kinematics_from_tree(
+                    self._names,
+                    context.get_time(),
+                    q,
+                    v,
+                    self._mass_kg,
+                    outputs,
+                    lambda: kinematic_tree_kernel(q, v, *arguments, True)[2],
+                )
             )
             return
         plant = self._plant

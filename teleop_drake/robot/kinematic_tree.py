@@ -149,13 +149,22 @@ def _is_identity(X: np.ndarray) -> bool:
 
 
 def kinematics_from_tree(
-    names: tuple[str, ...], time_s: float, q: np.ndarray, v: np.ndarray, mass_kg: float, tree_outputs: tuple
+    names: tuple[str, ...],
+    time_s: float,
+    q: np.ndarray,
+    v: np.ndarray,
+    mass_kg: float,
+    tree_outputs: tuple,
+    mass_matrix=None,
 ) -> KinematicsResults:
     """The KinematicsResults of kinematic_tree_kernel's outputs (poses, p_WCm, M, J_all, V_all, nu,
     J_nu) for the end effectors ``names`` (the order of the tree's end-effector frames): the same
     fields as robot.kinematics.compute_robot_kinematics, the poses as matrices (made
-    RigidTransforms on first use)."""
+    RigidTransforms on first use). The mass matrix is the outputs' M when the kernel computed it,
+    else ``mass_matrix`` (an array, or a function computing it on first use)."""
     poses, p_WCm, M, J_all, V_all, nu, J_nu = tree_outputs
+    if M.size == 0:
+        M = mass_matrix
     J_v = J_all[3:]
     V = V_all[3:]
     end_effectors = {

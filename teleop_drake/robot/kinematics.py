@@ -101,7 +101,8 @@ class KinematicsResults:
     Fields: time_s; q (32), v (31), nu (31); mass_kg; p_WCm, v_WCm (m, m/s);
     J_Cm_v (3 x 31); X_WC (CoM frame pose), V_WC (6, [w; v] at Cm); end_effectors
     by name; S, S_inv (31 x 31, nu = S v) computed on request; mass_matrix_v (31 x 31, Drake's
-    M(q) in v, kg and kg m^2) when the producer computed it, else None; mass_matrix_nu, M in the
+    M(q) in v, kg and kg m^2) when the producer gives it (computed on first use when it gives a
+    function for it), else None; mass_matrix_nu, M in the
     paper's nu (S^-T M S^-1), on request; stack, the end effectors' Jacobians and velocities as
     one EndEffectorStack when the producer made them so (None otherwise); pose_stack, X_WC and
     the end effectors' poses as matrices (pose_stack, given by the producer or made on first use).
@@ -138,10 +139,23 @@ class KinematicsResults:
         self._X_WC = X_WC
         self.V_WC = V_WC
         self.end_effectors = {} if end_effectors is None else end_effectors
-        self.mass_matrix_v = mass_matrix_v
+        self._mass_matrix_v = mass_matrix_v
         self.stack = stack
         if pose_stack is not None:
             self._pose_stack = pose_stack
+
+    @property
+    def mass_matrix_v(self) -> np.ndarray | None:
+        """M(q) in Drake's v (31 x 31), or None; a producer may give a function that computes it,
+        called on first use (the per-step consumers need none)."""
+        M = self._mass_matrix_v
+        if callable(M):
+            M = self._mass_matrix_v = M()
+        return M
+
+    @mass_matrix_v.setter
+    def mass_matrix_v(self, M: np.ndarray | None) -> None:
+        self._mass_matrix_v = M
 
     @property
     def X_WC(self) -> RigidTransform:

@@ -299,7 +299,7 @@ def warm_up() -> None:
     parameters[:, 7::4] = 1.0
     kinematic_tree_kernel(
         np.array([1.0, 0, 0, 0, 0, 0, 0, 0]), zeros(7), np.array([[-1, 0, 0], [0, 7, 6]]),
-        np.stack([np.stack([eye, eye])] * 2), parameters, np.array([0, 1]), stack2, zeros(7),
+        np.stack([np.stack([eye, eye])] * 2), parameters, np.array([0, 1]), stack2, zeros(7), True,
     )  # fmt: skip
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     support_polygon_kernel(stack2, np.array([[-0.1, 0.1, -0.05, 0.05]] * 2), 0.01)

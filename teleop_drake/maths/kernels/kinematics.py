@@ -51,8 +51,9 @@ def kinematics_stack_kernel(J_Cm_v, J_0, J_1, J_2, J_3, v):
 
 @njit(cache=True, error_model="numpy")
 def kinematic_tree_kernel(
-    q, v, bodies, joint_frames, body_parameters, end_effector_bodies, end_effector_frames, reflected_inertia
-):
+    q, v, bodies, joint_frames, body_parameters, end_effector_bodies, end_effector_frames, reflected_inertia,
+    with_mass_matrix,
+):  # fmt: skip
     """Drake's kinematics of a floating base with revolute joints (teleop_drake.robot.kinematic_tree,
     whose arrays these are), in one call: (poses (1 + k, 4, 4), X_WC (the base's rotation at the
     CoM) then each end effector's X_WE; p_WCm (3); M (nv, nv), CalcMassMatrix's, reflected inertia
@@ -139,6 +140,8 @@ def kinematic_tree_kernel(
             )
             first_moment[b, i] = m * c[i]
             p_WCm[i] += m * c[i]
+        if not with_mass_matrix:
+            continue
         # R I_B R^T + m (|c|^2 I - c c^T)
         RI = np.empty((3, 3))
         for i in range(3):
@@ -166,10 +169,12 @@ def kinematic_tree_kernel(
         mass[a] += mass[b]
         for i in range(3):
             first_moment[a, i] += first_moment[b, i]
-            for j in range(3):
-                rotational[a, i, j] += rotational[b, i, j]
-    # The mass matrix.
-    M = np.zeros((nv, nv))
+            if with_mass_matrix:
+                for j in range(3):
+                    rotational[a, i, j] += rotational[b, i, j]
+    # The mass matrix, or only its rows 3-5 (m J_Cm_v).
+    M = np.zeros((nv, nv)) if with_mass_matrix else np.zeros((0, 0))
+    M_com = np.zeros((3, nv))
     S = np.empty(6)
     F = np.empty(6)
     base_S = np.zeros((6, 6))
@@ -187,6 +192,35 @@ def kinematic_tree_kernel(
         A = rotational[b]
         columns = 6 if b == 0 else 1
         for col in range(columns):
+            if not with_mass_matrix:
+                # Rows 3-5 only: the base's columns 3-5 (S = e_col, so F = [h x e; m e]) and each
+                # joint's F[3:6], as the full matrix's code below computes them.
+                if b == 0 and col < 3:
+                    continue
+                if b == 0:
+                    for i in range(6):
+                        S[i] = base_S[i, col]
+                    F[0] = h[1] * S[5] - h[2] * S[4]
+                    F[1] = h[2] * S[3] - h[0] * S[5]
+                    F[2] = h[0] * S[4] - h[1] * S[3]
+                    F[3] = m * S[3] - (h[1] * S[2] - h[2] * S[1])
+                    F[4] = m * S[4] - (h[2] * S[0] - h[0] * S[2])
+                    F[5] = m * S[5] - (h[0] * S[1] - h[1] * S[0])
+                    for other in range(6):
+                        total = 0.0
+                        for i in range(6):
+                            total += base_S[i, other] * F[i]
+                        M_com[col - 3, other] = total
+                    continue
+                a0, a1, a2 = axis_W[b, 0], axis_W[b, 1], axis_W[b, 2]
+                o0, o1, o2 = origin_W[b, 0], origin_W[b, 1], origin_W[b, 2]
+                S[0], S[1], S[2] = a0, a1, a2
+                S[3], S[4], S[5] = o1 * a2 - o2 * a1, o2 * a0 - o0 * a2, o0 * a1 - o1 * a0
+                vi = bodies[b, 2]
+                M_com[0, vi] = m * S[3] - (h[1] * S[2] - h[2] * S[1])
+                M_com[1, vi] = m * S[4] - (h[2] * S[0] - h[0] * S[2])
+                M_com[2, vi] = m * S[5] - (h[0] * S[1] - h[1] * S[0])
+                continue
             if b == 0:
                 for i in range(6):
                     S[i] = base_S[i, col]
@@ -244,7 +278,7 @@ def kinematic_tree_kernel(
     J_all = np.zeros((3 + 6 * k, nv))
     for i in range(3):
         for j in range(nv):
-            J_all[i, j] = M[3 + i, j] / mass_kg
+            J_all[i, j] = (M[3 + i, j] if with_mass_matrix else M_com[i, j]) / mass_kg
     for e in range(k):
         b = end_effector_bodies[e]
         X_BE = end_effector_frames[e]
