@@ -167,12 +167,6 @@ def kinematics_from_tree(
         M = mass_matrix
     J_v = J_all[3:]
     V = V_all[3:]
-    end_effectors = {
-        name: EndEffectorState(
-            poses[1 + k], V[6 * k : 6 * k + 6], J_v[6 * k : 6 * k + 6], J_nu[6 * k : 6 * k + 6]
-        )
-        for k, name in enumerate(names)
-    }
     return KinematicsResults(
         time_s,
         q,
@@ -184,8 +178,18 @@ def kinematics_from_tree(
         J_all[:3],
         poses[0],
         nu[:6].copy(),
-        end_effectors,
+        None if names == FEET + HANDS else _end_effectors(names, poses, V, J_v, J_nu),
         M,
         EndEffectorStack(names, J_v, J_nu, V),
+        # For the feet and hands, the end effectors are made from the stacks on first use.
         pose_stack=poses if names == FEET + HANDS else None,
     )
+
+
+def _end_effectors(names, poses, V, J_v, J_nu) -> dict[str, EndEffectorState]:
+    return {
+        name: EndEffectorState(
+            poses[1 + k], V[6 * k : 6 * k + 6], J_v[6 * k : 6 * k + 6], J_nu[6 * k : 6 * k + 6]
+        )
+        for k, name in enumerate(names)
+    }

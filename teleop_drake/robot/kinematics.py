@@ -138,11 +138,34 @@ class KinematicsResults:
         self.J_Cm_v = J_Cm_v
         self._X_WC = X_WC
         self.V_WC = V_WC
-        self.end_effectors = {} if end_effectors is None else end_effectors
+        self._end_effectors = end_effectors
         self._mass_matrix_v = mass_matrix_v
         self.stack = stack
         if pose_stack is not None:
             self._pose_stack = pose_stack
+
+    @property
+    def end_effectors(self) -> dict[str, EndEffectorState]:
+        """The end effectors by name. Where the producer gave none but the stack and the pose
+        stack, they are made from those on first use (views of the stack, the poses as matrices):
+        the per-step consumers read the stacks."""
+        ees = self._end_effectors
+        if ees is None:
+            ees = {}
+            stack = self.stack
+            poses = self.__dict__.get("_pose_stack")
+            if stack is not None and poses is not None:
+                for k, name in enumerate(stack.names):
+                    rows = slice(6 * k, 6 * k + 6)
+                    ees[name] = EndEffectorState(
+                        poses[1 + k], stack.V_WE[rows], stack.J_v[rows], stack.J_nu[rows]
+                    )
+            self._end_effectors = ees
+        return ees
+
+    @end_effectors.setter
+    def end_effectors(self, ees: dict[str, EndEffectorState]) -> None:
+        self._end_effectors = ees
 
     @property
     def mass_matrix_v(self) -> np.ndarray | None:
