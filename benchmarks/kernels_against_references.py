@@ -31,6 +31,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.calls < 1 or args.repeats < 1:
         parser.error(f"--calls and --repeats must be at least 1, got {args.calls} and {args.repeats}")
+    from teleop_drake.blocks.robot_kinematics import RobotKinematics
     from teleop_drake.blocks.support_polygon import foot_contacts_from_kinematics
     from teleop_drake.builders.scenario import load_scenario
     from teleop_drake.builders.teleop import build_teleop_diagram
@@ -167,6 +168,18 @@ def main(argv: list[str] | None = None) -> None:
             lambda: haptics.compute_from_polygon(kin, polygon, twists, twists, None, None),
         ),
     ]
+    # The kinematics block's step: Drake's functions on its scratch plant context against the
+    # compiled tree (teleop_drake.robot.kinematic_tree), on the standing state.
+    plant = systems.balancing.plant
+    x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root))
+    steps = []
+    for compiled in (False, True):
+        block = RobotKinematics(plant, use_compiled_tree=compiled)
+        block_context = block.CreateDefaultContext()
+        block.robot_state_input.FixValue(block_context, x)
+        value = block.robot_kinematics_output.Allocate()
+        steps.append(lambda b=block, c=block_context, v=value: b._calc_kinematics(c, v))
+    rows.append(("kinematics block's step (Drake's calls)", *steps))
     polygon_geometry_kernel = kernels.polygon_geometry_kernel
     print(f"{'function':38s} {'reference us':>13s} {'kernel us':>10s} {'ratio':>7s}")
     for name, reference, compiled in rows:
