@@ -94,7 +94,7 @@ def test_kernels_benchmark_times_every_row(capsys):
     lines = capsys.readouterr().out.splitlines()
     header = next(i for i, line in enumerate(lines) if line.startswith("function"))
     rows = [line for line in lines[header + 1 :] if line.strip()]
-    assert len(rows) == 9
+    assert len(rows) == 10
     for row in rows:
         reference_us, kernel_us, ratio = (float(x) for x in row.split()[-3:])
         assert 0 < reference_us < np.inf and 0 < kernel_us < np.inf and ratio >= 0, row
