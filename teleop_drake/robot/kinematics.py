@@ -66,10 +66,8 @@ class EndEffectorState:
 
     @property
     def X_WE(self) -> RigidTransform:
-        X = self._X_WE
-        if not isinstance(X, RigidTransform):
-            X = self._X_WE = RigidTransform(X)
-        return X
+        self._X_WE = _rigid_transform(self._X_WE)
+        return self._X_WE
 
     @property
     def Ad(self) -> np.ndarray:
@@ -81,6 +79,11 @@ class EndEffectorState:
 
     def __repr__(self) -> str:
         return f"EndEffectorState(X_WE={self.X_WE!r}, V_WE={self.V_WE!r})"
+
+
+def _rigid_transform(X: RigidTransform | np.ndarray) -> RigidTransform:
+    """X itself, or the RigidTransform of the 4 x 4 matrix X."""
+    return X if isinstance(X, RigidTransform) else RigidTransform(X)
 
 
 @dataclass
@@ -182,10 +185,8 @@ class KinematicsResults:
 
     @property
     def X_WC(self) -> RigidTransform:
-        X = self._X_WC
-        if not isinstance(X, RigidTransform):
-            X = self._X_WC = RigidTransform(X)
-        return X
+        self._X_WC = _rigid_transform(self._X_WC)
+        return self._X_WC
 
     @property
     def pose_stack(self) -> np.ndarray:

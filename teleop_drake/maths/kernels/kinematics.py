@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from teleop_drake.maths.kernels.linear_algebra import mat_vec
+
 
 @njit(cache=True, error_model="numpy")
 def com_jacobian_from_mass_matrix_kernel(M, mass_kg):
@@ -31,22 +33,27 @@ def kinematics_stack_kernel(J_Cm_v, J_0, J_1, J_2, J_3, v):
     J_all[9:15] = J_1
     J_all[15:21] = J_2
     J_all[21:27] = J_3
-    V_all = np.zeros(27)
-    for i in range(27):
-        total = 0.0
-        for j in range(nv):
-            total += J_all[i, j] * v[j]
-        V_all[i] = total
+    V_all, nu, J_nu = _velocities_and_paper_jacobians(J_all, v)
+    return J_all, V_all, nu, J_nu
+
+
+@njit(cache=True, error_model="numpy")
+def _velocities_and_paper_jacobians(J_all, v):
+    """(V_all = J_all v; nu, v with its translational base velocity replaced by the CoM's; J_nu
+    (rows - 3, nv), the end effectors' Jacobians in the paper's coordinates) of a stack J_all =
+    [J_Cm_v; the end effectors' J_v]."""
+    nv = v.shape[0]
+    V_all = mat_vec(J_all, v)
     nu = v.copy()
     nu[3:6] = V_all[:3]
     # J_nu = J_v - J_lin J_Cm (J_lin: J_v's translational base columns), those columns then J_lin.
-    J_nu = np.empty((24, nv))
-    for i in range(24):
+    J_nu = np.empty((J_all.shape[0] - 3, nv))
+    for i in range(J_all.shape[0] - 3):
         a0, a1, a2 = J_all[3 + i, 3], J_all[3 + i, 4], J_all[3 + i, 5]
         for j in range(nv):
-            J_nu[i, j] = J_all[3 + i, j] - (a0 * J_Cm_v[0, j] + a1 * J_Cm_v[1, j] + a2 * J_Cm_v[2, j])
+            J_nu[i, j] = J_all[3 + i, j] - (a0 * J_all[0, j] + a1 * J_all[1, j] + a2 * J_all[2, j])
         J_nu[i, 3], J_nu[i, 4], J_nu[i, 5] = a0, a1, a2
-    return J_all, V_all, nu, J_nu
+    return V_all, nu, J_nu
 
 
 @njit(cache=True, error_model="numpy")
@@ -310,20 +317,6 @@ def kinematic_tree_kernel(
             J_all[row + 4, vj] = a2 * d0 - a0 * d2
             J_all[row + 5, vj] = a0 * d1 - a1 * d0
             b = bodies[b, 0]
-    # The velocities and the paper's coordinates, as kinematics_stack_kernel (for any k).
-    rows = 3 + 6 * k
-    V_all = np.zeros(rows)
-    for i in range(rows):
-        total = 0.0
-        for j in range(nv):
-            total += J_all[i, j] * v[j]
-        V_all[i] = total
-    nu = v.copy()
-    nu[3:6] = V_all[:3]
-    J_nu = np.empty((6 * k, nv))
-    for i in range(6 * k):
-        a0, a1, a2 = J_all[3 + i, 3], J_all[3 + i, 4], J_all[3 + i, 5]
-        for j in range(nv):
-            J_nu[i, j] = J_all[3 + i, j] - (a0 * J_all[0, j] + a1 * J_all[1, j] + a2 * J_all[2, j])
-        J_nu[i, 3], J_nu[i, 4], J_nu[i, 5] = a0, a1, a2
+    # The velocities and the paper's coordinates, as kinematics_stack_kernel's (for any k).
+    V_all, nu, J_nu = _velocities_and_paper_jacobians(J_all, v)
     return poses, p_WCm, M, J_all, V_all, nu, J_nu
