@@ -4,6 +4,8 @@ at random states: equal to 1e-9 of the values' size."""
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
@@ -159,26 +161,35 @@ def test_mass_matrix_gives_the_kinetic_energy():
 
 
 def test_trees_outside_its_scope_are_refused():
-    """A prismatic joint, or a base welded to the world, is refused with UnsupportedTree, and the
-    kinematics block then takes Drake's functions (its output still Drake's kinematics)."""
+    """A prismatic joint, a base welded to the world, or an end-effector frame on the world is
+    refused with UnsupportedTree; the kinematics block on the welded plant then takes Drake's
+    functions (uses_compiled_tree False) and its output is Drake's kinematics."""
     plant, frames = _turned_tree(prismatic=True)
     with pytest.raises(UnsupportedTree, match="prismatic"):
         kinematic_tree_arrays(plant, frames)
+    plant, frames = _turned_tree()
+    with pytest.raises(UnsupportedTree, match="world"):
+        kinematic_tree_arrays(plant, [*frames, plant.world_frame()])
     welded = MultibodyPlant(0.0)
     add_toro(welded)
     welded.WeldFrames(welded.world_frame(), welded.GetFrameByName("pelvis"))
     welded.Finalize()
     with pytest.raises(UnsupportedTree):
         kinematic_tree_arrays(welded, [welded.GetFrameByName(f) for f in END_EFFECTOR_FRAMES.values()])
+    with pytest.raises(ValueError):
+        # Welded, the CoM Jacobian's base block is no identity: the block refuses the plant as
+        # before, whichever kinematics it would take.
+        RobotKinematics(welded)
 
 
 def test_block_takes_the_compiled_tree_for_toro_and_matches_drakes_path(toro):
     """RobotKinematics uses the compiled tree for TORO, and its output equals the one from Drake's
     functions (use_compiled_tree=False) in every field at 5 random states; the poses are the same
-    RigidTransforms when read (made from the matrices on first use)."""
+    RigidTransforms when read (made from the matrices on first use); a result pickles before its
+    mass matrix is computed and gives the same one after."""
     plant, _ = toro
     fast, drakes = RobotKinematics(plant), RobotKinematics(plant, use_compiled_tree=False)
-    assert fast._tree_arguments is not None and drakes._tree_arguments is None
+    assert fast.uses_compiled_tree and not drakes.uses_compiled_tree
     fast_context, drakes_context = fast.CreateDefaultContext(), drakes.CreateDefaultContext()
     for context in _random_states(plant, np.random.default_rng(5), 5):
         x = plant.GetPositionsAndVelocities(context)
@@ -187,6 +198,8 @@ def test_block_takes_the_compiled_tree_for_toro_and_matches_drakes_path(toro):
         a = fast.robot_kinematics_output.Eval(fast_context)
         b = drakes.robot_kinematics_output.Eval(drakes_context)
         reference = compute_robot_kinematics(plant, context)
+        copy = pickle.loads(pickle.dumps(a))
+        _assert_close(copy.mass_matrix_v, reference.mass_matrix_v, "pickled mass matrix")
         for other in (b, reference):
             for name in ("q", "v", "nu", "p_WCm", "v_WCm", "J_Cm_v", "V_WC", "mass_matrix_v", "pose_stack"):
                 _assert_close(getattr(a, name), getattr(other, name), name)

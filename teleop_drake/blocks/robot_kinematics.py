@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -14,7 +16,12 @@ from teleop_drake.maths.kernels import (
     kinematic_tree_kernel,
     kinematics_stack_kernel,
 )
-from teleop_drake.robot.kinematic_tree import UnsupportedTree, kinematic_tree_arrays, kinematics_from_tree
+from teleop_drake.robot.kinematic_tree import (
+    UnsupportedTree,
+    kinematic_tree_arrays,
+    kinematics_from_tree,
+    tree_mass_matrix,
+)
 from teleop_drake.robot.kinematics import (
     END_EFFECTOR_FRAMES,
     KinematicsResults,
@@ -106,6 +113,12 @@ class RobotKinematics(LeafSystem):
             prerequisites_of_calc=after,
         )
 
+    @property
+    def uses_compiled_tree(self) -> bool:
+        """Whether the kinematics are the compiled tree's (else Drake's functions: a plant outside
+        its scope, or use_compiled_tree=False)."""
+        return self._tree_arguments is not None
+
     def _calc_kinematics(self, context, value):
         if self._tree_arguments is not None:
             # A copy of the input (value() is a view of it), so q and v may be views of this.
@@ -122,7 +135,7 @@ class RobotKinematics(LeafSystem):
                     v,
                     self._mass_kg,
                     outputs,
-                    lambda: kinematic_tree_kernel(q, v, *arguments, True)[2],
+                    functools.partial(tree_mass_matrix, q, v, arguments),
                 )
             )
             return

@@ -137,6 +137,8 @@ def kinematic_tree_arrays(plant: MultibodyPlant, frames) -> KinematicTreeArrays:
     for i in plant.GetJointActuatorIndices():
         actuator = plant.get_joint_actuator(i)
         reflected[actuator.joint().velocity_start()] += actuator.default_reflected_inertia()
+    if any(f.body().index() not in row for f in frames):
+        raise UnsupportedTree("an end-effector frame is on the world, not on one of the robot's bodies")
     ee_bodies = np.array([row[f.body().index()] for f in frames], np.int64)
     ee_frames = np.array([f.GetFixedPoseInBodyFrame().GetAsMatrix4() for f in frames]).reshape(-1, 4, 4)
     return KinematicTreeArrays(
@@ -146,6 +148,14 @@ def kinematic_tree_arrays(plant: MultibodyPlant, frames) -> KinematicTreeArrays:
 
 def _is_identity(X: np.ndarray) -> bool:
     return bool(np.abs(X - np.eye(4)).max() < 1e-15)
+
+
+def tree_mass_matrix(q: np.ndarray, v: np.ndarray, arguments: tuple) -> np.ndarray:
+    """The mass matrix at q (kinematic_tree_kernel with it), for KinematicsResults.mass_matrix_v
+    on first use (a module function, so that a result waiting for it still pickles)."""
+    from teleop_drake.maths.kernels import kinematic_tree_kernel
+
+    return kinematic_tree_kernel(q, v, *arguments, True)[2]
 
 
 def kinematics_from_tree(

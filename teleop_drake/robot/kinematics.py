@@ -69,6 +69,10 @@ class EndEffectorState:
         self._X_WE = _rigid_transform(self._X_WE)
         return self._X_WE
 
+    @X_WE.setter
+    def X_WE(self, X: RigidTransform | np.ndarray) -> None:
+        self._X_WE = X
+
     @property
     def Ad(self) -> np.ndarray:
         return self.J_nu[:, :6]
@@ -111,7 +115,10 @@ class KinematicsResults:
     the end effectors' poses as matrices (pose_stack, given by the producer or made on first use).
 
     X_WC may be given as a RigidTransform or as its 4 x 4 matrix (made a RigidTransform on first
-    use, as EndEffectorState.X_WE). A KinematicsResults is one instant's: nothing changes it after.
+    use, as EndEffectorState.X_WE). A KinematicsResults is one instant's: nothing changes it after,
+    and its arrays are read-only by contract (not by flag: the compiled kinematics give writable
+    ones, shared by the fields made on first use, X_WC a view of pose_stack[0] and the mass matrix
+    computed from q and v).
     """
 
     def __init__(
@@ -187,6 +194,10 @@ class KinematicsResults:
     def X_WC(self) -> RigidTransform:
         self._X_WC = _rigid_transform(self._X_WC)
         return self._X_WC
+
+    @X_WC.setter
+    def X_WC(self, X: RigidTransform | np.ndarray) -> None:
+        self._X_WC = X
 
     @property
     def pose_stack(self) -> np.ndarray:
