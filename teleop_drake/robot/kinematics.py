@@ -42,6 +42,26 @@ HANDS = ("right_hand", "left_hand")
 assert tuple(END_EFFECTOR_FRAMES) == FEET + HANDS
 
 
+class _LazyTransform:
+    """A pose attribute that may be set as a RigidTransform or as its 4 x 4 matrix, and reads as a
+    RigidTransform (made from the matrix on first read and kept); stored as "_" + its name."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self._stored = "_" + name
+
+    def __get__(self, instance, owner=None):
+        if instance is None:
+            return self
+        X = getattr(instance, self._stored)
+        if not isinstance(X, RigidTransform):
+            X = RigidTransform(X)
+            setattr(instance, self._stored, X)
+        return X
+
+    def __set__(self, instance, X: RigidTransform | np.ndarray) -> None:
+        setattr(instance, self._stored, X)
+
+
 class EndEffectorState:
     """One end-effector frame E.
 
@@ -64,14 +84,7 @@ class EndEffectorState:
         self.J_v = J_v
         self.J_nu = J_nu
 
-    @property
-    def X_WE(self) -> RigidTransform:
-        self._X_WE = _rigid_transform(self._X_WE)
-        return self._X_WE
-
-    @X_WE.setter
-    def X_WE(self, X: RigidTransform | np.ndarray) -> None:
-        self._X_WE = X
+    X_WE = _LazyTransform()
 
     @property
     def Ad(self) -> np.ndarray:
@@ -83,11 +96,6 @@ class EndEffectorState:
 
     def __repr__(self) -> str:
         return f"EndEffectorState(X_WE={self.X_WE!r}, V_WE={self.V_WE!r})"
-
-
-def _rigid_transform(X: RigidTransform | np.ndarray) -> RigidTransform:
-    """X itself, or the RigidTransform of the 4 x 4 matrix X."""
-    return X if isinstance(X, RigidTransform) else RigidTransform(X)
 
 
 @dataclass
@@ -190,14 +198,7 @@ class KinematicsResults:
     def mass_matrix_v(self, M: np.ndarray | None) -> None:
         self._mass_matrix_v = M
 
-    @property
-    def X_WC(self) -> RigidTransform:
-        self._X_WC = _rigid_transform(self._X_WC)
-        return self._X_WC
-
-    @X_WC.setter
-    def X_WC(self, X: RigidTransform | np.ndarray) -> None:
-        self._X_WC = X
+    X_WC = _LazyTransform()
 
     @property
     def pose_stack(self) -> np.ndarray:
