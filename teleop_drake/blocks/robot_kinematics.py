@@ -16,12 +16,7 @@ from teleop_drake.maths.kernels import (
     kinematic_tree_kernel,
     kinematics_stack_kernel,
 )
-from teleop_drake.robot.kinematic_tree import (
-    UnsupportedTree,
-    kinematic_tree_arrays,
-    kinematics_from_tree,
-    tree_mass_matrix,
-)
+from teleop_drake.robot.kinematic_tree import UnsupportedTree, kinematic_tree_arrays, kinematics_from_tree
 from teleop_drake.robot.kinematics import (
     END_EFFECTOR_FRAMES,
     KinematicsResults,
@@ -135,7 +130,7 @@ class RobotKinematics(LeafSystem):
                     v,
                     self._mass_kg,
                     outputs,
-                    functools.partial(tree_mass_matrix, q, v, arguments),
+                    functools.partial(_tree_mass_matrix, q, v, arguments),
                 )
             )
             return
@@ -172,6 +167,12 @@ class RobotKinematics(LeafSystem):
         )
         kin.mass_matrix_v = M
         value.set_value(kin)
+
+
+def _tree_mass_matrix(q: np.ndarray, v: np.ndarray, arguments: tuple) -> np.ndarray:
+    """The mass matrix at q (kinematic_tree_kernel with it), for KinematicsResults.mass_matrix_v
+    on first use (a module function, so that a result waiting for it still pickles)."""
+    return kinematic_tree_kernel(q, v, *arguments, True)[2]
 
 
 def _stack_jacobians_compiled(J_Cm_v, jacobians, v):

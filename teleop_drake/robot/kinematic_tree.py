@@ -150,14 +150,6 @@ def _is_identity(X: np.ndarray) -> bool:
     return bool(np.abs(X - np.eye(4)).max() < 1e-15)
 
 
-def tree_mass_matrix(q: np.ndarray, v: np.ndarray, arguments: tuple) -> np.ndarray:
-    """The mass matrix at q (kinematic_tree_kernel with it), for KinematicsResults.mass_matrix_v
-    on first use (a module function, so that a result waiting for it still pickles)."""
-    from teleop_drake.maths.kernels import kinematic_tree_kernel
-
-    return kinematic_tree_kernel(q, v, *arguments, True)[2]
-
-
 def kinematics_from_tree(
     names: tuple[str, ...],
     time_s: float,
