@@ -25,8 +25,8 @@ from teleop_drake.robot.kinematics import (
     FEET,
     HANDS,
     EndEffectorStack,
-    EndEffectorState,
     KinematicsResults,
+    end_effector_states,
 )
 
 #: Columns of KinematicTreeArrays.bodies: the parent's row (-1: the floating base), the joint's
@@ -167,8 +167,7 @@ def kinematics_from_tree(
     poses, p_WCm, M, J_all, V_all, nu, J_nu = tree_outputs
     if M.size == 0:
         M = mass_matrix
-    J_v = J_all[3:]
-    V = V_all[3:]
+    stack = EndEffectorStack(names, J_all[3:], J_nu, V_all[3:])
     return KinematicsResults(
         time_s,
         q,
@@ -180,18 +179,9 @@ def kinematics_from_tree(
         J_all[:3],
         poses[0],
         nu[:6].copy(),
-        None if names == FEET + HANDS else _end_effectors(names, poses, V, J_v, J_nu),
+        None if names == FEET + HANDS else end_effector_states(stack, poses),
         M,
-        EndEffectorStack(names, J_v, J_nu, V),
+        stack,
         # For the feet and hands, the end effectors are made from the stacks on first use.
         pose_stack=poses if names == FEET + HANDS else None,
     )
-
-
-def _end_effectors(names, poses, V, J_v, J_nu) -> dict[str, EndEffectorState]:
-    return {
-        name: EndEffectorState(
-            poses[1 + k], V[6 * k : 6 * k + 6], J_v[6 * k : 6 * k + 6], J_nu[6 * k : 6 * k + 6]
-        )
-        for k, name in enumerate(names)
-    }

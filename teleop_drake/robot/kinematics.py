@@ -110,6 +110,16 @@ class EndEffectorStack:
     V_WE: np.ndarray
 
 
+def end_effector_states(stack: EndEffectorStack, poses: np.ndarray) -> dict[str, EndEffectorState]:
+    """Each end effector's state from the stack (views of its rows) and poses (1 + n, 4, 4: X_WC,
+    then the end effectors' X_WE in the stack's order, as matrices)."""
+    states = {}
+    for k, name in enumerate(stack.names):
+        rows = slice(6 * k, 6 * k + 6)
+        states[name] = EndEffectorState(poses[1 + k], stack.V_WE[rows], stack.J_v[rows], stack.J_nu[rows])
+    return states
+
+
 class KinematicsResults:
     """The robot's kinematics at one instant (see the module docstring for frames).
 
@@ -169,15 +179,9 @@ class KinematicsResults:
         the per-step consumers read the stacks."""
         ees = self._end_effectors
         if ees is None:
-            ees = {}
             stack = self.stack
             poses = self.__dict__.get("_pose_stack")
-            if stack is not None and poses is not None:
-                for k, name in enumerate(stack.names):
-                    rows = slice(6 * k, 6 * k + 6)
-                    ees[name] = EndEffectorState(
-                        poses[1 + k], stack.V_WE[rows], stack.J_v[rows], stack.J_nu[rows]
-                    )
+            ees = {} if stack is None or poses is None else end_effector_states(stack, poses)
             self._end_effectors = ees
         return ees
 
