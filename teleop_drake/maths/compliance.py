@@ -42,6 +42,7 @@ from teleop_drake.maths.kernels import (
     balancer_before_qp_kernel,
     balancer_demand_kernel,
     balancer_torques_kernel,
+    command_layout,
     hand_share_kernel,
     pose_vectors_kernel,
 )
@@ -214,7 +215,28 @@ def null_space_direction(Jbar_stack: np.ndarray, pivot: int = 0) -> np.ndarray:
     return Q[:, rows:]
 
 
-@dataclass
+class _PackedArray:
+    """An array field of BalancerCommand: set as an array, or, in a command made by
+    BalancerCommand.packed, read from the packed result (a view of its slice, made on first read
+    and kept: the loop reads only the torques every step, the logs the rest at their rate)."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self._name, self._stored = name, "_" + name
+
+    def __get__(self, instance, owner=None):
+        if instance is None:
+            return self
+        values = instance.__dict__
+        try:
+            return values[self._stored]
+        except KeyError:
+            view = values[self._stored] = instance._packed[instance._layout[self._name]]
+            return view
+
+    def __set__(self, instance, value: np.ndarray) -> None:
+        instance.__dict__[self._stored] = value
+
+
 class BalancerCommand:
     """What one balancer evaluation produces (world frame unless said).
 
@@ -224,20 +246,67 @@ class BalancerCommand:
     the share the feet carry, in [0, 1]: balance before the hands); F_feet_S: (12,) QP foot wrenches in the sole
     frames; F_feet_W: the same in the world; residual: (6,) the unmet part of eq. (5);
     qp_status, qp_iterations, qp_solve_us.
+
+    The array fields are read-only by contract: a command made by :meth:`packed` shares one
+    array among them.
     """
 
-    joint_torques: np.ndarray
-    joint_torques_unclipped: np.ndarray
-    saturated: int
-    F_c: np.ndarray
-    W_hands: np.ndarray
-    F_feet_S: np.ndarray
-    F_feet_W: np.ndarray
-    residual: np.ndarray
-    qp_status: int
-    qp_iterations: int
-    qp_solve_us: float
-    hand_wrench_scale: float = 1.0
+    joint_torques = _PackedArray()
+    joint_torques_unclipped = _PackedArray()
+    F_c = _PackedArray()
+    W_hands = _PackedArray()
+    F_feet_S = _PackedArray()
+    F_feet_W = _PackedArray()
+    residual = _PackedArray()
+
+    def __init__(
+        self,
+        joint_torques: np.ndarray,
+        joint_torques_unclipped: np.ndarray,
+        saturated: int,
+        F_c: np.ndarray,
+        W_hands: np.ndarray,
+        F_feet_S: np.ndarray,
+        F_feet_W: np.ndarray,
+        residual: np.ndarray,
+        qp_status: int,
+        qp_iterations: int,
+        qp_solve_us: float,
+        hand_wrench_scale: float = 1.0,
+    ):
+        self.joint_torques, self.joint_torques_unclipped, self.saturated = (
+            joint_torques, joint_torques_unclipped, saturated,
+        )  # fmt: skip
+        self.F_c, self.W_hands, self.F_feet_S, self.F_feet_W, self.residual = (
+            F_c, W_hands, F_feet_S, F_feet_W, residual,
+        )  # fmt: skip
+        self.qp_status, self.qp_iterations, self.qp_solve_us = qp_status, qp_iterations, qp_solve_us
+        self.hand_wrench_scale = hand_wrench_scale
+
+    @classmethod
+    def packed(
+        cls,
+        packed: np.ndarray,
+        layout: dict[str, slice],
+        saturated: int,
+        qp_status: int,
+        qp_iterations: int,
+        qp_solve_us: float,
+        hand_wrench_scale: float,
+    ) -> "BalancerCommand":
+        """The command whose array fields are the slices ``layout`` gives (field name to slice;
+        kernels.command_layout) of one array: they are made on first read."""
+        command = cls.__new__(cls)
+        command._packed, command._layout, command.saturated = packed, layout, saturated
+        command.qp_status, command.qp_iterations, command.qp_solve_us = qp_status, qp_iterations, qp_solve_us
+        command.hand_wrench_scale = hand_wrench_scale
+        return command
+
+    def __repr__(self) -> str:
+        return (
+            f"BalancerCommand(joint_torques={self.joint_torques!r}, saturated={self.saturated}, "
+            f"qp_status={self.qp_status}, hand_wrench_scale={self.hand_wrench_scale})"
+        )
 
 
 def hand_share_limit(p_WCm_xy: np.ndarray, polygon_W: np.ndarray, com_margin_m: float) -> float:
@@ -356,6 +425,8 @@ def reference_balancer_command(
 
 #: The end effectors' order in the stacks the law works on: the feet, then the hands.
 _EE_ORDER = FEET + HANDS
+#: balancer_after_qp_kernel's x where the QP did not solve (not read).
+_NO_SOLUTION = np.zeros(13)
 
 
 class BalancerLaw:
@@ -396,6 +467,9 @@ class BalancerLaw:
         self.joint_index = np.asarray(actuator_v_indices, np.int64) - 6
         mask = np.zeros(len(self.joint_index), bool) if arm_joints is None else np.asarray(arm_joints, bool)
         self.joint_damping = config.arm_joint_damping_N_m_s_per_rad * mask.astype(float)
+        # Where balancer_after_qp_kernel's packed result holds each array (command_layout).
+        self.layout = command_layout(len(self.joint_index))
+        self.held_poses = self.layout["held_poses"]
 
     def command(
         self,
@@ -494,11 +568,12 @@ class BalancerLaw:
         ):
             E = kin.pose_stack
             H, g = qp.cost_arrays
-            limited_D, limited, share, W, A, b, h, F_def, ok = balancer_before_qp_kernel(
+            limited, share, work, ok = balancer_before_qp_kernel(
                 desired_M,
                 E,
                 kin.p_WCm,
-                np.concatenate((kin.V_WC, stack.V_WE[12:24])),
+                kin.V_WC,
+                stack.V_WE,
                 NO_POLYGON if polygon_W is None else polygon_W,
                 limits.keep_com_in_polygon,
                 limits.com_margin_m,
@@ -515,47 +590,34 @@ class BalancerLaw:
             )
             if ok:
                 x, status, iterations, solve_us, _, s_max = qp.solve_cost(share)
-                F, scale, residual, clipped, u, saturated, F_W, W_hands, held, fast = (
-                    balancer_after_qp_kernel(
-                        x if status == 0 else F_def,
-                        status == 0,
-                        s_max,
-                        F_def,
-                        A,
-                        b,
-                        h,
-                        W,
-                        E,
-                        stack.J_nu,
-                        self.kp,
-                        self.kd,
-                        np.asarray(q_posture, float),
-                        kin.q[7:],
-                        kin.v[6:],
-                        self.joint_index,
-                        self.joint_damping,
-                        self.limits,
-                        limited_D,
-                    )
+                out, scale, saturated, fast = balancer_after_qp_kernel(
+                    x if status == 0 else _NO_SOLUTION,
+                    status == 0,
+                    s_max,
+                    work,
+                    E,
+                    stack.J_nu,
+                    self.kp,
+                    self.kd,
+                    q_posture,
+                    kin.q,
+                    kin.v,
+                    self.joint_index,
+                    self.joint_damping,
+                    self.limits,
                 )
+                layout = self.layout
                 if not fast:
+                    n = len(self.joint_index)
                     clipped, u, saturated = self._torques_by_qr(
-                        F_W, W_hands, stack.J_nu, q_posture, kin.q[7:], kin.v[6:]
-                    )
-                command = BalancerCommand(
-                    clipped,
-                    u,
-                    int(saturated),
-                    W[:6],
-                    W_hands,
-                    F,
-                    F_W,
-                    residual,
-                    status,
-                    iterations,
-                    solve_us,
-                    scale,
+                        out[layout["F_feet_W"]], out[layout["W_hands"]], stack.J_nu, q_posture,
+                        kin.q[7:], kin.v[6:],
+                    )  # fmt: skip
+                    out[:n], out[n : 2 * n] = clipped, u
+                command = BalancerCommand.packed(
+                    out, layout, int(saturated), status, iterations, solve_us, scale
                 )
+                held = out[self.held_poses]
                 return command, limited, held
         limited_D, limited = pose_limits.apply(desired_M, kin.pose_stack, kin.p_WCm, polygon_W)
         share = 1.0

@@ -92,6 +92,7 @@ from teleop_drake.maths.kernels.balancer import (  # noqa: E402
     balancer_before_qp_kernel,
     balancer_demand_kernel,
     balancer_torques_kernel,
+    command_layout,
     wrench_qp_cost_kernel,
 )
 from teleop_drake.maths.kernels.kinematics import (  # noqa: E402
@@ -164,6 +165,7 @@ __all__ = [
     "balancer_before_qp_kernel",
     "balancer_demand_kernel",
     "balancer_torques_kernel",
+    "command_layout",
     "cholesky_factor_kernel",
     "cholesky_solve_factored_kernel",
     "cholesky_solve_kernel",
@@ -238,12 +240,22 @@ def warm_up() -> None:
     balancer_torques_kernel(zeros(12), 1.0, W, stack5, J, 1.0, 1.0, *joints)
     weights = (np.ones(12), 1.0, 1.0, 0.01, 1.0)
     bounds_and_mass = (eye, stack2, bounds, 1.0, 9.81, np.ones(18), np.ones(18))
-    parts = balancer_before_qp_kernel(
-        stack3, stack5, zeros(3), zeros(18), no_polygon, True, 0.02, *bounds_and_mass, *weights, H, g
+    _, _, work, _ = balancer_before_qp_kernel(
+        stack3,
+        stack5,
+        zeros(3),
+        zeros(6),
+        zeros(24),
+        no_polygon,
+        True,
+        0.02,
+        *bounds_and_mass,
+        *weights,
+        H,
+        g,
     )
-    balancer_after_qp_kernel(
-        zeros(13), True, 1.0, zeros(12), A, zeros(6), zeros(6), W, stack5, J, 1.0, 1.0, *joints, parts[0]
-    )
+    state = (zeros(25), zeros(32), zeros(31), np.arange(25), zeros(25), np.ones(25))
+    balancer_after_qp_kernel(zeros(13), True, 1.0, work, stack5, J, 1.0, 1.0, *state)
     limit_hand_velocity_kernel(zeros(12), zeros(12), np.ones(4), 0.001)
     J = zeros((24, 31))
     J[:, :24] = np.eye(24)

@@ -195,13 +195,39 @@ def balancer_torques_kernel(
 
 # --- the balancer's step, fused: one call before the QP and one after it ------------------------------
 
+#: The work array balancer_before_qp_kernel hands to balancer_after_qp_kernel (162): the limited
+#: desired poses (3 x 4 x 4), W (18), A (6 x 12), b (6), h (6) and F_def (12), in this order.
+WORK_LIMITED_D, WORK_W, WORK_A, WORK_B, WORK_H, WORK_F_DEF, WORK_SIZE = 0, 48, 66, 138, 144, 150, 162
+
+
+def command_layout(num_joints: int) -> dict[str, slice]:
+    """Where balancer_after_qp_kernel writes each array of its packed result (one 1-D array,
+    2 n + 69 for n joints): the torques (clipped, n), unclipped (n), F (12), the residual (6), F_W
+    (12), the hands' applied wrenches (12), F_c (6) and the held-pose vector (21), in this order."""
+    sizes = (
+        ("joint_torques", num_joints),
+        ("joint_torques_unclipped", num_joints),
+        ("F_feet_S", 12),
+        ("residual", 6),
+        ("F_feet_W", 12),
+        ("W_hands", 12),
+        ("F_c", 6),
+        ("held_poses", 21),
+    )
+    layout, start = {}, 0
+    for name, size in sizes:
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
+
 
 @njit(cache=True, error_model="numpy")
 def balancer_before_qp_kernel(
     D,
     E,
     p_WCm,
-    V,
+    V_WC,
+    V_WE,
     polygon,
     keep_com_in_polygon,
     com_margin_m,
@@ -226,13 +252,15 @@ def balancer_before_qp_kernel(
     (WrenchDistributionQP.default_wrenches) and wrench_qp_cost_kernel (written into H and g), in
     the order and with the arguments the parts take one by one.
 
-    Returns (the limited desired poses (3, 4, 4), the limited flags (3), the hands' share, W (18),
-    A (6 x 12), b (6), h (6), F_def (12), ok). ok is False where a part would hand over to its
-    reference (a polygon neither shrinks nor has a centroid, an edge without length, A A^T
-    singular): the caller then takes the parts one by one, and nothing returned is meaningful.
+    Returns (the limited flags (3), the hands' share, the work array (WORK_SIZE: the limited
+    desired poses, W, A, b, h and F_def, at the WORK_ offsets), ok). ok is False where a part would
+    hand over to its reference (a polygon neither shrinks nor has a centroid, an edge without
+    length, A A^T singular): the caller then takes the parts one by one, and nothing returned is
+    meaningful.
 
-    polygon: the support polygon (N, 2), N = 0 for none; keep_com_in_polygon, com_margin_m: as
-    CommandLimitsConfig's; the rest as the parts' arguments."""
+    V_WC (6) and V_WE (24: the feet's, then the hands' twists): balancer_demand_kernel's V is V_WC
+    and the hands' rows; polygon: the support polygon (N, 2), N = 0 for none;
+    keep_com_in_polygon, com_margin_m: as CommandLimitsConfig's; the rest as the parts' arguments."""
     mode, inner, centroid, ok = polygon_limit_arguments_kernel(polygon, keep_com_in_polygon, com_margin_m)
     share = 1.0
     if ok and keep_com_in_polygon and polygon.shape[0] >= 3:
@@ -240,14 +268,24 @@ def balancer_before_qp_kernel(
     limited_D, limited = limit_desired_poses_kernel(
         D, E[0], p_WCm, E[3:5], mode, inner, centroid, M_C0, M_C0H, bounds
     )
+    V = np.empty(18)
+    V[:6] = V_WC
+    V[6:] = V_WE[12:24]
     W, A, b, h = balancer_demand_kernel(limited_D, E, p_WCm, V, mass_kg, gravity, stiffness, damping)
-    F_def = np.zeros(12)
+    work = np.empty(WORK_SIZE)
+    F_def = work[WORK_F_DEF:WORK_SIZE]
+    F_def[:] = 0.0
     F_def[5] = F_def[11] = mass_kg * gravity / 2.0
     if ok:
         ok = wrench_qp_cost_kernel(
             A, b, h, F_def, q_diagonal, roll_weight, pitch_weight, hand_yield_weight, eps, H, g
         )
-    return limited_D, limited, share, W, A, b, h, F_def, ok
+    work[WORK_LIMITED_D:WORK_W] = limited_D.reshape(48)
+    work[WORK_W:WORK_A] = W
+    work[WORK_A:WORK_B] = A.reshape(72)
+    work[WORK_B:WORK_H] = b
+    work[WORK_H:WORK_F_DEF] = h
+    return limited, share, work, ok
 
 
 @njit(cache=True, error_model="numpy")
@@ -255,51 +293,60 @@ def balancer_after_qp_kernel(
     x,
     solved,
     s_max,
-    F_def,
-    A,
-    b,
-    h,
-    W,
+    work,
     E,
     J_nu,
     kp,
     kd,
     q_posture,
-    q_joints,
-    v_joints,
+    q,
+    v,
     joint_index,
     joint_damping,
     limits,
-    limited_D,
 ):
     """The balancer's step after the QP in one call: the QP's solution as
     WrenchDistributionQP.solve takes it (F and s clamped to [0, s_max] where it solved, else F_def
     and s_max), its residual A F - (b + s h), balancer_torques_kernel, the hands' applied wrenches
     s W[6:] and the held-pose vector (pose_vectors_kernel of the limited poses, 21).
 
-    Returns (F (12), s, the residual (6), the torques (clipped), unclipped, the number at a limit,
-    F_W (12), s W_hands (12), the held-pose vector (21), fast: as balancer_torques_kernel's; where
+    Returns (the packed result (command_layout(n) for the n joints of joint_index: the torques
+    (clipped), unclipped, F (12), the residual (6), F_W (12), s W_hands (12), F_c (6), the
+    held-pose vector (21)), s, the number at a limit, fast: as balancer_torques_kernel's; where
     it is False the torques are not meaningful and the caller takes the reference's QR path).
-    x: the QP's (F, s) (13), read only where solved."""
+    x: the QP's (F, s) (13), read only where solved; work: balancer_before_qp_kernel's; q (32)
+    and v (31): the plant's positions and velocities (the joints' are q[7:] and v[6:])."""
+    W = work[WORK_W:WORK_A]
+    A = work[WORK_A:WORK_B].reshape((6, 12))
+    b = work[WORK_B:WORK_H]
+    h = work[WORK_H:WORK_F_DEF]
+    n = len(joint_index)
+    out = np.empty(2 * n + 69)
+    F = out[2 * n : 2 * n + 12]
     if solved:
-        F = x[:12].copy()
+        F[:] = x[:12]
         scale = x[12]
         scale = 0.0 if 0.0 > scale else scale  # max(s, 0.0) and min(s, s_max) as Python's
         scale = s_max if s_max < scale else scale
     else:
-        F = F_def.copy()
+        F[:] = work[WORK_F_DEF:WORK_SIZE]
         scale = s_max
-    residual = np.empty(6)
+    residual = out[2 * n + 12 : 2 * n + 18]
     for i in range(6):
         total = 0.0
         for j in range(12):
             total += A[i, j] * F[j]
         residual[i] = total - b[i] - scale * h[i]
     clipped, u, saturated, F_W, fast = balancer_torques_kernel(
-        F, scale, W, E, J_nu, kp, kd, q_posture, q_joints, v_joints, joint_index, joint_damping, limits
+        F, scale, W, E, J_nu, kp, kd, q_posture, q[7:], v[6:], joint_index, joint_damping, limits
     )
-    W_hands = np.empty(12)
+    out[:n] = clipped
+    out[n : 2 * n] = u
+    out[2 * n + 18 : 2 * n + 30] = F_W
     for i in range(12):
-        W_hands[i] = scale * W[6 + i]
-    held = pose_vectors_kernel(limited_D).reshape(21)
-    return F, scale, residual, clipped, u, saturated, F_W, W_hands, held, fast
+        out[2 * n + 30 + i] = scale * W[6 + i]
+    out[2 * n + 42 : 2 * n + 48] = W[:6]
+    out[2 * n + 48 : 2 * n + 69] = pose_vectors_kernel(
+        work[WORK_LIMITED_D:WORK_W].reshape((3, 4, 4))
+    ).reshape(21)
+    return out, scale, saturated, fast
