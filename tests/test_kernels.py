@@ -518,9 +518,7 @@ def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled)
     not, finite or not), with the damping printed and corrected; and compute_from_polygon (the
     geometry in the same call, haptics_step_kernel) gives compute's, bit for bit, without calling
     the geometry function it is handed."""
-    import dataclasses
-
-    from teleop_drake.maths.haptics import HapticConfig, compute_haptics, polygon_geometry
+    from teleop_drake.maths.haptics import HapticConfig, HapticResult, compute_haptics, polygon_geometry
     from teleop_drake.maths.haptics_law import HapticsLaw
 
     rng = np.random.default_rng(14)
@@ -545,15 +543,14 @@ def test_haptics_law_equals_compute_haptics(random_kinematics, guidance_enabled)
                 desired = np.full(9, np.nan)
             expected = compute_haptics(kin, vertices, twists, coupled, config, desired, geometry)
             got = HapticsLaw(config).compute(kin, vertices, twists, coupled, desired, geometry)
-            for field in dataclasses.fields(expected):
-                a, b = getattr(got, field.name), getattr(expected, field.name)
+            for name in HapticResult.FIELDS:
+                a, b = getattr(got, name), getattr(expected, name)
+                assert np.shape(a) == np.shape(b), name
                 scale = max(1.0, float(np.abs(b).max()))
-                np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field.name)
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=name)
             fused = HapticsLaw(config).compute_from_polygon(kin, vertices, twists, coupled, desired, None)
-            for field in dataclasses.fields(expected):
-                np.testing.assert_array_equal(
-                    getattr(fused, field.name), getattr(got, field.name), field.name
-                )
+            for name in HapticResult.FIELDS:
+                np.testing.assert_array_equal(getattr(fused, name), getattr(got, name), name)
             alphas.append(expected.alpha)
     assert min(alphas) == 0.0 and max(alphas) > 0.5
 

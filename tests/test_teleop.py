@@ -56,6 +56,29 @@ def test_external_operator_exports_an_input():
     assert diagram.GetInputPort("operator_force").size() == 12
 
 
+def test_desired_positions_selector_gives_the_integrators_port():
+    """The haptics' desired positions come from a Drake Selector of the integrator's pose ports
+    (no call into Python a step): on random desired poses in the integrator's state it gives,
+    entry for entry, what the integrator's own desired_positions_W port gives, and the haptics read
+    that selector."""
+    diagram, systems = build_teleop_diagram(load_scenario("experiment3"))
+    integrator = systems.integrator
+    selector = diagram.GetSubsystemByName("desired_positions")
+    haptics = diagram.GetSubsystemByName("haptic_feedback")
+    rng = np.random.default_rng(5)
+    context = diagram.CreateDefaultContext()
+    integrator_context = integrator.GetMyMutableContextFromRoot(context)
+    for _ in range(3):
+        for group in integrator._pose_groups:
+            x = rng.normal(size=7)
+            integrator_context.SetDiscreteState(int(group), x)
+        expected = integrator.desired_positions_output.Eval(integrator_context)
+        got = selector.get_output_port(0).Eval(selector.GetMyContextFromRoot(context))
+        np.testing.assert_array_equal(got, expected)
+        read = haptics.GetInputPort("desired_positions_W").Eval(haptics.GetMyContextFromRoot(context))
+        np.testing.assert_array_equal(read, expected)
+
+
 @pytest.fixture(scope="module")
 def reach_20s(tmp_path_factory):
     return _run(tmp_path_factory, load_scenario("teleop_reach"), "reach")

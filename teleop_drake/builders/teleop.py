@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, OutputPort
-from pydrake.systems.primitives import Adder, ConstantVectorSource
+from pydrake.systems.primitives import Adder, ConstantVectorSource, Selector, SelectorParams
 
 from teleop_drake.blocks.hand_command_offset import HandCommandOffset
 from teleop_drake.blocks.haptic_feedback import HapticFeedback
@@ -70,6 +70,32 @@ class TeleopSystems:
     passivity_controller: PassivityController | None = None
     hand_command_offset: HandCommandOffset | None = None
     pelvis_push: PelvisPush | None = None
+
+
+def add_desired_positions_selector(builder: DiagramBuilder, integrator: NullSpaceIntegrator) -> OutputPort:
+    """The desired CoM's and hands' positions (9, world, m) as a Drake Selector of the integrator's
+    three pose ports (each (p, quaternion wxyz): its first three entries), named
+    "desired_positions": what the integrator's desired_positions_W port gives, without a call
+    into Python each step. Returns the selector's output port, "desired_positions_W"."""
+    params = SelectorParams()
+    params.inputs = [
+        SelectorParams.InputPortParams(name=port.get_name(), size=7)
+        for port in integrator.pose_outputs.values()
+    ]
+    params.outputs = [
+        SelectorParams.OutputPortParams(
+            name="desired_positions_W",
+            selections=[
+                SelectorParams.OutputSelection(input_port_index=k, input_offset=i)
+                for k in range(len(params.inputs))
+                for i in range(3)
+            ],
+        )
+    ]
+    selector = builder.AddNamedSystem("desired_positions", Selector(params))
+    for k, port in enumerate(integrator.pose_outputs.values()):
+        builder.Connect(port, selector.get_input_port(k))
+    return selector.get_output_port(0)
 
 
 def add_teleop_systems(
@@ -141,7 +167,8 @@ def add_teleop_systems(
     builder.Connect(balancing.support_polygon.support_polygon_output, integrator.support_polygon_input)
     builder.Connect(haptics.GetOutputPort("hand_velocity_command"), integrator.hand_velocity_command_input)
     builder.Connect(haptics.GetOutputPort("desired_state_velocity"), integrator.desired_state_velocity_input)
-    builder.Connect(integrator.desired_positions_output, haptics.GetInputPort("desired_positions_W"))
+    desired_positions = add_desired_positions_selector(builder, integrator)
+    builder.Connect(desired_positions, haptics.GetInputPort("desired_positions_W"))
     balancer = balancing.balancer
     builder.Connect(integrator.pose_outputs["com"], balancer.desired_com_pose_input)
     hand_command_offset = pelvis_push = None
@@ -215,7 +242,7 @@ def add_teleop_systems(
                 haptics.GetOutputPort("alpha"), balancing.balance_visualizer.GetInputPort("alpha")
             )
         visualizer = builder.AddNamedSystem("teleop_visualizer", TeleopVisualizer(meshcat))
-        builder.Connect(integrator.desired_positions_output, visualizer.desired_positions_input)
+        builder.Connect(desired_positions, visualizer.desired_positions_input)
         builder.Connect(master.GetOutputPort("handle_positions"), visualizer.handle_positions_input)
         builder.Connect(master.GetOutputPort("handle_quaternions"), visualizer.handle_quaternions_input)
         builder.Connect(haptics.GetOutputPort("feedback_force"), visualizer.feedback_force_input)

@@ -47,6 +47,7 @@ from teleop_drake.maths.kernels import (
     pose_vectors_kernel,
 )
 from teleop_drake.maths.polygon import signed_distance_to_edges
+from teleop_drake.maths.results import BalancerCommand
 from teleop_drake.maths.wrench_distribution import (
     PITCH_MOMENT_WEIGHT,
     ROLL_MOMENT_WEIGHT,
@@ -215,100 +216,6 @@ def null_space_direction(Jbar_stack: np.ndarray, pivot: int = 0) -> np.ndarray:
     return Q[:, rows:]
 
 
-class _PackedArray:
-    """An array field of BalancerCommand: set as an array, or, in a command made by
-    BalancerCommand.packed, read from the packed result (a view of its slice, made on first read
-    and kept: the loop reads only the torques every step, the logs the rest at their rate)."""
-
-    def __set_name__(self, owner, name: str) -> None:
-        self._name, self._stored = name, "_" + name
-
-    def __get__(self, instance, owner=None):
-        if instance is None:
-            return self
-        values = instance.__dict__
-        try:
-            return values[self._stored]
-        except KeyError:
-            view = values[self._stored] = instance._packed[instance._layout[self._name]]
-            return view
-
-    def __set__(self, instance, value: np.ndarray) -> None:
-        instance.__dict__[self._stored] = value
-
-
-class BalancerCommand:
-    """What one balancer evaluation produces (world frame unless said).
-
-    joint_torques: (25,) actuator order, N m, after the torque limits; joint_torques_unclipped.
-    saturated: number of joints at their limit. F_c: CoM compliance wrench; W_hands: (12,)
-    right and left hand compliance wrenches as applied (the springs' times hand_wrench_scale,
-    the share the feet carry, in [0, 1]: balance before the hands); F_feet_S: (12,) QP foot wrenches in the sole
-    frames; F_feet_W: the same in the world; residual: (6,) the unmet part of eq. (5);
-    qp_status, qp_iterations, qp_solve_us.
-
-    The array fields are read-only by contract: a command made by :meth:`packed` shares one
-    array among them.
-    """
-
-    joint_torques = _PackedArray()
-    joint_torques_unclipped = _PackedArray()
-    F_c = _PackedArray()
-    W_hands = _PackedArray()
-    F_feet_S = _PackedArray()
-    F_feet_W = _PackedArray()
-    residual = _PackedArray()
-
-    def __init__(
-        self,
-        joint_torques: np.ndarray,
-        joint_torques_unclipped: np.ndarray,
-        saturated: int,
-        F_c: np.ndarray,
-        W_hands: np.ndarray,
-        F_feet_S: np.ndarray,
-        F_feet_W: np.ndarray,
-        residual: np.ndarray,
-        qp_status: int,
-        qp_iterations: int,
-        qp_solve_us: float,
-        hand_wrench_scale: float = 1.0,
-    ):
-        self.joint_torques, self.joint_torques_unclipped, self.saturated = (
-            joint_torques, joint_torques_unclipped, saturated,
-        )  # fmt: skip
-        self.F_c, self.W_hands, self.F_feet_S, self.F_feet_W, self.residual = (
-            F_c, W_hands, F_feet_S, F_feet_W, residual,
-        )  # fmt: skip
-        self.qp_status, self.qp_iterations, self.qp_solve_us = qp_status, qp_iterations, qp_solve_us
-        self.hand_wrench_scale = hand_wrench_scale
-
-    @classmethod
-    def packed(
-        cls,
-        packed: np.ndarray,
-        layout: dict[str, slice],
-        saturated: int,
-        qp_status: int,
-        qp_iterations: int,
-        qp_solve_us: float,
-        hand_wrench_scale: float,
-    ) -> "BalancerCommand":
-        """The command whose array fields are the slices ``layout`` gives (field name to slice;
-        kernels.command_layout) of one array: they are made on first read."""
-        command = cls.__new__(cls)
-        command._packed, command._layout, command.saturated = packed, layout, saturated
-        command.qp_status, command.qp_iterations, command.qp_solve_us = qp_status, qp_iterations, qp_solve_us
-        command.hand_wrench_scale = hand_wrench_scale
-        return command
-
-    def __repr__(self) -> str:
-        return (
-            f"BalancerCommand(joint_torques={self.joint_torques!r}, saturated={self.saturated}, "
-            f"qp_status={self.qp_status}, hand_wrench_scale={self.hand_wrench_scale})"
-        )
-
-
 def hand_share_limit(p_WCm_xy: np.ndarray, polygon_W: np.ndarray, com_margin_m: float) -> float:
     """The most of the hands' wrenches the feet may carry, in [0, 1]: 1 while the CoM is at least
     com_margin_m inside every polygon edge, falling linearly to 0 at the edge. The hands' springs
@@ -469,7 +376,7 @@ class BalancerLaw:
         self.joint_damping = config.arm_joint_damping_N_m_s_per_rad * mask.astype(float)
         # Where balancer_after_qp_kernel's packed result holds each array (command_layout).
         self.layout = command_layout(len(self.joint_index))
-        self.held_poses = self.layout["held_poses"]
+        self.held_poses = self.layout["held_poses"][0]
 
     def command(
         self,
@@ -610,7 +517,7 @@ class BalancerLaw:
                 if not fast:
                     n = len(self.joint_index)
                     clipped, u, saturated = self._torques_by_qr(
-                        out[layout["F_feet_W"]], out[layout["W_hands"]], stack.J_nu, q_posture,
+                        out[layout["F_feet_W"][0]], out[layout["W_hands"][0]], stack.J_nu, q_posture,
                         kin.q[7:], kin.v[6:],
                     )  # fmt: skip
                     out[:n], out[n : 2 * n] = clipped, u

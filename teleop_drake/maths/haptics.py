@@ -42,6 +42,7 @@ import numpy as np
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import all_finite, is_number
 from teleop_drake.maths.polygon import polygon_area, polygon_centroid, polygon_edges, simplify_convex_polygon
+from teleop_drake.maths.results import HapticResult
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 DAMPING_SIGNS = ("corrected", "printed")
@@ -539,32 +540,6 @@ def cue_forces(v_tilde: np.ndarray, alpha: float, v_m: np.ndarray, config: Hapti
             scale = bound / norm
             F[k], F[k + 1], F[k + 2] = F[k] * scale, F[k + 1] * scale, F[k + 2] * scale
     return np.array(F)
-
-
-@dataclass
-class HapticResult:
-    """One evaluation of the haptic shared control (world frame unless said).
-
-    Fields: H_b, H_d (sum of both hands), h_hands (2,); dHb_dp_xy (2,); dHd_dpH (2, 3);
-    edge_distances_m (N,); hand_distances_m (2,); alpha, alpha_polygon, alpha_hands (2,);
-    nu_des (31,); v_tilde (12,); hand_velocity_command (12, robot frame); feedback_force
-    (12, master frame).
-    """
-
-    H_b: float
-    H_d: float
-    h_hands: np.ndarray
-    dHb_dp_xy: np.ndarray
-    dHd_dpH: np.ndarray
-    edge_distances_m: np.ndarray
-    hand_distances_m: np.ndarray
-    alpha: float
-    alpha_polygon: float
-    alpha_hands: np.ndarray
-    nu_des: np.ndarray
-    v_tilde: np.ndarray
-    hand_velocity_command: np.ndarray
-    feedback_force: np.ndarray
 
 
 def compute_haptics(

@@ -9,7 +9,7 @@ import numpy as np
 from teleop_drake.common.validation import all_finite
 from teleop_drake.maths.command_limits import is_float_polygon
 from teleop_drake.maths.haptics import HapticConfig, HapticResult, compute_haptics
-from teleop_drake.maths.kernels import HAPTIC_SETTINGS, haptics_kernel, haptics_step_kernel
+from teleop_drake.maths.kernels import HAPTIC_SETTINGS, haptics_kernel, haptics_layout, haptics_step_kernel
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 _NO_DESIRED_POSITIONS = np.zeros(9)
@@ -27,8 +27,26 @@ class HapticsLaw:
         self.config = config
         self.settings = np.array([float(getattr(config, name)) for name in HAPTIC_SETTINGS])
         sign = -1.0 if config.damping_sign == "corrected" else 1.0
+        # haptics_layout of each (packed length, nu_des length) met so far (the length: the polygon's edges).
+        self._layouts: dict[tuple[int, int], dict] = {}
         self.damping = sign * np.array(
             [config.damping_rotational_N_m_s_per_rad, config.damping_translational_N_s_per_m], float
+        )
+
+    def _result(self, values: tuple, num_velocities: int) -> HapticResult | None:
+        """The HapticResult of haptics_kernel's (or haptics_step_kernel's) tuple, its arrays views
+        of the packed one (haptics_layout, nu_des of num_velocities); None where it is not ok (the
+        caller then takes the references)."""
+        H_b, packed, alpha, alpha_polygon, ok = values
+        if not ok:
+            return None
+        key = (len(packed), num_velocities)
+        layout = self._layouts.get(key)
+        if layout is None:
+            layout = self._layouts[key] = haptics_layout(key[0] - 50 - num_velocities, num_velocities)
+        # The two hands' terms added as floats: np.sum of two is the same sum, 4 us more in the loop.
+        return HapticResult.packed(
+            packed, layout, H_b, float(packed[0]) + float(packed[1]), alpha, alpha_polygon
         )
 
     def compute(
@@ -46,7 +64,7 @@ class HapticsLaw:
         stack = kin.stack
         if stack is not None and stack.names == FEET + HANDS:
             use_desired = desired_positions_W is not None and all_finite(desired_positions_W)
-            result = _result(haptics_kernel(
+            result = self._result(haptics_kernel(
                 kin.p_WCm,
                 np.ascontiguousarray(kin.pose_stack[3:5, :3, 3]),
                 stack.J_nu,
@@ -58,7 +76,7 @@ class HapticsLaw:
                 self.settings,
                 config.guidance_enabled,
                 self.damping,
-            ))  # fmt: skip
+            ), stack.J_nu.shape[1])  # fmt: skip
             if result is not None:
                 return result
         return compute_haptics(
@@ -80,7 +98,7 @@ class HapticsLaw:
         cannot take the polygon or the kinematics (then :meth:`compute`, and the references)."""
         stack = kin.stack
         if stack is not None and stack.names == FEET + HANDS and is_float_polygon(vertices):
-            result = _result(haptics_step_kernel(
+            result = self._result(haptics_step_kernel(
                 kin.p_WCm,
                 kin.pose_stack,
                 stack.J_nu,
@@ -92,23 +110,9 @@ class HapticsLaw:
                 self.settings,
                 self.config.guidance_enabled,
                 self.damping,
-            ))  # fmt: skip
+            ), stack.J_nu.shape[1])  # fmt: skip
             if result is not None:
                 return result
         return self.compute(
             kin, vertices, handle_twists, coupled_handle_twists, desired_positions_W, geometry(vertices)
         )
-
-
-def _result(values: tuple) -> HapticResult | None:
-    """The HapticResult of haptics_kernel's (or haptics_step_kernel's) tuple, None where it is
-    not ok (the caller then takes the references)."""
-    (H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands, nu_des, v_tilde,
-     command, force, ok) = values  # fmt: skip
-    if not ok:
-        return None
-    # The two hands' terms added as floats: np.sum of two is the same sum, 4 us more in the loop.
-    return HapticResult(
-        H_b, float(h_hands[0]) + float(h_hands[1]), h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon,
-        alpha_hands, nu_des, v_tilde, command, force,
-    )  # fmt: skip

@@ -145,6 +145,7 @@ from teleop_drake.maths.kernels.rotations import (  # noqa: E402
 from teleop_drake.maths.kernels.teleop import (  # noqa: E402
     HAPTIC_SETTINGS,
     haptics_kernel,
+    haptics_layout,
     haptics_step_kernel,
     human_arm_force_kernel,
     master_update_kernel,
@@ -174,6 +175,7 @@ __all__ = [
     "edge_margin_kernel",
     "hand_share_kernel",
     "haptics_kernel",
+    "haptics_layout",
     "haptics_step_kernel",
     "human_arm_force_kernel",
     "integrate_desired_poses_in_polygon_kernel",

@@ -7,6 +7,7 @@ import math
 import numpy as np
 from numba import njit
 
+from teleop_drake.common.packed import packed_layout
 from teleop_drake.maths.kernels.limits import (
     hand_share_kernel,
     limit_desired_poses_kernel,
@@ -200,25 +201,23 @@ def balancer_torques_kernel(
 WORK_LIMITED_D, WORK_W, WORK_A, WORK_B, WORK_H, WORK_F_DEF, WORK_SIZE = 0, 48, 66, 138, 144, 150, 162
 
 
-def command_layout(num_joints: int) -> dict[str, slice]:
+def command_layout(num_joints: int) -> dict[str, tuple[slice, tuple]]:
     """Where balancer_after_qp_kernel writes each array of its packed result (one 1-D array,
-    2 n + 69 for n joints): the torques (clipped, n), unclipped (n), F (12), the residual (6), F_W
-    (12), the hands' applied wrenches (12), F_c (6) and the held-pose vector (21), in this order."""
-    sizes = (
-        ("joint_torques", num_joints),
-        ("joint_torques_unclipped", num_joints),
-        ("F_feet_S", 12),
-        ("residual", 6),
-        ("F_feet_W", 12),
-        ("W_hands", 12),
-        ("F_c", 6),
-        ("held_poses", 21),
+    2 n + 69 for n joints; common.packed.packed_layout): the torques (clipped, n), unclipped (n),
+    F (12), the residual (6), F_W (12), the hands' applied wrenches (12), F_c (6) and the held-pose
+    vector (21), in this order."""
+    return packed_layout(
+        (
+            ("joint_torques", num_joints),
+            ("joint_torques_unclipped", num_joints),
+            ("F_feet_S", 12),
+            ("residual", 6),
+            ("F_feet_W", 12),
+            ("W_hands", 12),
+            ("F_c", 6),
+            ("held_poses", 21),
+        )
     )
-    layout, start = {}, 0
-    for name, size in sizes:
-        layout[name] = slice(start, start + size)
-        start += size
-    return layout
 
 
 @njit(cache=True, error_model="numpy")

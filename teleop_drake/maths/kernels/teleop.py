@@ -8,6 +8,7 @@ import math
 import numpy as np
 from numba import njit
 
+from teleop_drake.common.packed import packed_layout
 from teleop_drake.maths.kernels.linear_algebra import (
     dot,
     lu_solve_vector_kernel,
@@ -77,16 +78,36 @@ def _workspace_terms(c, P, d_s, d_th, rho, clamp, h, grad, d):
         d[k] = di
 
 
+def haptics_layout(num_edges: int, num_velocities: int = 31) -> dict[str, tuple[slice, tuple]]:
+    """Where haptics_kernel writes each array of its packed result (common.packed.packed_layout;
+    50 + num_velocities + num_edges entries): HapticResult's array fields, the edge distances last."""
+    return packed_layout(
+        (
+            ("h_hands", 2),
+            ("dHb_dp_xy", 2),
+            ("dHd_dpH", (2, 3)),
+            ("hand_distances_m", 2),
+            ("alpha_hands", 2),
+            ("nu_des", num_velocities),
+            ("v_tilde", 12),
+            ("hand_velocity_command", 12),
+            ("feedback_force", 12),
+            ("edge_distances_m", num_edges),
+        )
+    )
+
+
 @njit(cache=True, error_model="numpy")
 def haptics_kernel(
     p_WCm, P_WH, J_nu, normals, offsets, d_l, desired_positions, use_desired,
     handle_twists, coupled_handle_twists, settings, guidance_enabled, damping,
 ):  # fmt: skip
     """haptics.compute_haptics with the kinematics' stack J_nu (24 x 31: feet, then hands): (H_b,
-    h_hands (2), dH_b/dp_xy (2), dH_d/dp_H (2, 3), edge distances (N), hand distances (2), alpha,
-    alpha_polygon, alpha_hands (2), nu_des (31), v_tilde (12), the hands' command (12, robot
-    frame), the feedback force (12, master frame), whether the feet's 12 x 12 solve was
-    non-singular (else the caller takes the reference's least squares)).
+    the packed arrays (haptics_layout(N, 31): h_hands (2), dH_b/dp_xy (2), dH_d/dp_H (2, 3),
+    hand distances (2), alpha_hands (2), nu_des (31), v_tilde (12), the hands' command (12, robot
+    frame), the feedback force (12, master frame), the edge distances (N)), alpha, alpha_polygon,
+    whether the feet's 12 x 12 solve was non-singular (else the caller takes the reference's least
+    squares)).
 
     P_WH: the hand points (2, 3); normals, offsets, d_l: polygon_geometry; desired_positions (9)
     used for the gradients when use_desired; settings: HAPTIC_SETTINGS; damping (2): the handles'
@@ -101,13 +122,21 @@ def haptics_kernel(
         settings[9],
         settings[10],
     )
-    edge_d = np.empty(normals.shape[0])
+    cols = J_nu.shape[1]
+    out = np.empty(50 + cols + normals.shape[0])  # haptics_layout(N, cols)
+    h_hands, dHb, dHd, hand_d, alpha_hands = (
+        out[0:2],
+        out[2:4],
+        out[4:10].reshape((2, 3)),
+        out[10:12],
+        out[12:14],
+    )
+    nu_des, v_tilde = out[14 : 14 + cols], out[14 + cols : 26 + cols]
+    command, force, edge_d = out[26 + cols : 38 + cols], out[38 + cols : 50 + cols], out[50 + cols :]
     H_b, gx, gy = _balance_terms(p_WCm[0], p_WCm[1], normals, offsets, d_l, mu, clamp, edge_d)
-    h_hands, dHd, hand_d = np.empty(2), np.empty((2, 3)), np.empty(2)
     _workspace_terms(p_WCm, P_WH, d_s, d_th, rho, clamp, h_hands, dHd, hand_d)
     # Eq. (20): alpha.
     alpha_polygon = min(max((d_p - edge_d.min()) / (d_p - d_lim), 0.0), 1.0)
-    alpha_hands = np.empty(2)
     for k in range(2):
         alpha_hands[k] = min(max((hand_d[k] - d_act) / (d_th - d_act), 0.0), 1.0)
     alpha = max(alpha_polygon, alpha_hands.max())
@@ -119,8 +148,7 @@ def haptics_kernel(
         hands = np.ascontiguousarray(desired_positions[3:]).reshape(2, 3)
         _workspace_terms(desired_positions[:3], hands, d_s, d_th, rho, clamp, scratch_h, dHd, scratch_hd)
     # nu_des (eq. 16): minus the gradient through the hands' translational rows.
-    cols = J_nu.shape[1]
-    nu_des = np.zeros(cols)
+    nu_des[:] = 0.0
     for k in range(2):
         r = 15 + 6 * k
         for j in range(cols):
@@ -133,10 +161,9 @@ def haptics_kernel(
     J_bal = np.ascontiguousarray(J_nu[:12])
     lam, ok = lu_solve_vector_kernel(mat_mul(J_bal, J_bal.T.copy()), mat_vec(J_bal, nu_des))
     n = nu_des - mat_t_vec(J_bal, lam)
-    v_tilde = mat_vec(np.ascontiguousarray(J_nu[12:24]), n)
+    v_tilde[:] = mat_vec(np.ascontiguousarray(J_nu[12:24]), n)
     # The command (eq. 22), robot frame: R_k v_m, scaled where it opposes v_tilde.
     c, s = math.cos(yaw), math.sin(yaw)
-    command = np.empty(12)
     for k in range(4):
         o = 3 * k
         x, y = coupled_handle_twists[o], coupled_handle_twists[o + 1]
@@ -152,7 +179,6 @@ def haptics_kernel(
                 for j in range(6):
                     command[o + j] *= 1.0 - alpha
     # The feedback force (eq. 23 corrected): damping, the cue along v_tilde's translation, capped.
-    force = np.empty(12)
     for k in range(2):
         o = 6 * k
         for j in range(3):
@@ -179,12 +205,8 @@ def haptics_kernel(
                 force[o + 1] * scale,
                 force[o + 2] * scale,
             )
-    dHb = np.empty(2)
     dHb[0], dHb[1] = gx, gy
-    return (
-        H_b, h_hands, dHb, dHd, edge_d, hand_d, alpha, alpha_polygon, alpha_hands,
-        nu_des, v_tilde, command, force, ok,
-    )  # fmt: skip
+    return H_b, out, alpha, alpha_polygon, ok
 
 
 @njit(cache=True, error_model="numpy")
@@ -223,10 +245,7 @@ def haptics_step_kernel(
         p_WCm, P_WH, J_nu, normals, offsets, distances, desired_positions, use_desired,
         handle_twists, coupled_handle_twists, settings, guidance_enabled, damping,
     )  # fmt: skip
-    return (
-        result[0], result[1], result[2], result[3], result[4], result[5], result[6], result[7],
-        result[8], result[9], result[10], result[11], result[12], result[13] and ok,
-    )  # fmt: skip
+    return result[0], result[1], result[2], result[3], result[4] and ok
 
 
 # --- the HUG master ---------------------------------------------------------------------------------

@@ -1,0 +1,52 @@
+"""Results packed in one array: a compiled kernel returns one array, not one per field (each array
+it returns costs a Python object and numba's boxing, about 1 us a step in the loop), and the
+result's array fields are views of it, made when first read (the loop reads a few of them every
+step; the logs read the rest at their rate)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def packed_layout(sizes: tuple[tuple[str, int | tuple[int, ...]], ...]) -> dict[str, tuple[slice, tuple]]:
+    """Field name to (its slice of the packed array, its shape) for fields of these sizes (an
+    entry count, or a shape) laid out one after the other in this order."""
+    layout, start = {}, 0
+    for name, size in sizes:
+        shape = (size,) if isinstance(size, int) else tuple(size)
+        count = int(np.prod(shape))
+        layout[name] = (slice(start, start + count), shape)
+        start += count
+    return layout
+
+
+def packed_size(layout: dict[str, tuple[slice, tuple]]) -> int:
+    """The packed array's length for ``layout`` (its last field's end)."""
+    return max((part.stop for part, _ in layout.values()), default=0)
+
+
+class PackedArray:
+    """An array field of a result class whose instances either hold each field (set as an array)
+    or share one packed array: then the field is the view of its slice in the instance's
+    ``_layout`` (packed_layout), reshaped, made on first read and kept. The instance's ``_packed``
+    holds the array; a result made so is read-only by contract (its fields share memory)."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self._name, self._stored = name, "_" + name
+
+    def __get__(self, instance, owner=None):
+        if instance is None:
+            return self
+        values = instance.__dict__
+        try:
+            return values[self._stored]
+        except KeyError:
+            part, shape = instance._layout[self._name]
+            view = instance._packed[part]
+            if len(shape) > 1:
+                view = view.reshape(shape)
+            values[self._stored] = view
+            return view
+
+    def __set__(self, instance, value: np.ndarray) -> None:
+        instance.__dict__[self._stored] = value
