@@ -1,6 +1,7 @@
 """ComplianceBalancer: the passivity-based compliance balancer block (the law in teleop_drake.maths.compliance)."""
 
 import math
+from operator import attrgetter
 from typing import NamedTuple
 
 import numpy as np
@@ -171,8 +172,9 @@ class ComplianceBalancer(LeafSystem):
                 prerequisites_of_calc=after,
             )
 
+        # attrgetter for the port read every step: no second Python frame per call.
         self.joint_torques_output = vector_output(
-            "joint_torques", len(self._limits), lambda step: step.command.joint_torques
+            "joint_torques", len(self._limits), attrgetter("command.joint_torques")
         )
         self.foot_wrenches_output = vector_output("foot_wrenches", 12, lambda step: step.command.F_feet_S)
         self.wrench_residual_output = vector_output("wrench_residual", 6, lambda step: step.command.residual)

@@ -1,5 +1,7 @@
 """HapticFeedback: the task-relevant haptic feedback block (the maths in teleop_drake.maths.haptics)."""
 
+from operator import attrgetter
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
@@ -99,15 +101,16 @@ class HapticFeedback(LeafSystem):
                 prerequisites_of_calc=after,
             )
 
+        # attrgetter for the ports read every step: no second Python frame per call.
         self.hand_velocity_command_output = vector_output(
-            "hand_velocity_command", 12, lambda r: r.hand_velocity_command
+            "hand_velocity_command", 12, attrgetter("hand_velocity_command")
         )
-        self.feedback_force_output = vector_output("feedback_force", 12, lambda r: r.feedback_force)
+        self.feedback_force_output = vector_output("feedback_force", 12, attrgetter("feedback_force"))
         self.alpha_output = vector_output("alpha", 1, lambda r: [r.alpha])
         self.balance_potential_output = vector_output("balance_potential", 1, lambda r: [r.H_b])
         self.workspace_potential_output = vector_output("workspace_potential", 1, lambda r: [r.H_d])
         self.guidance_direction_output = vector_output("guidance_direction", 12, lambda r: r.v_tilde)
-        self.desired_state_velocity_output = vector_output("desired_state_velocity", 31, lambda r: r.nu_des)
+        self.desired_state_velocity_output = vector_output("desired_state_velocity", 31, attrgetter("nu_des"))
 
     @property
     def config(self) -> HapticConfig:

@@ -34,6 +34,7 @@ from teleop_drake.maths.rotations import pose_to_vector
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 POSES = ("com", "right_hand", "left_hand")
+_FEET_THEN_HANDS = FEET + HANDS
 
 
 class NullSpaceIntegrator(LeafSystem):
@@ -95,7 +96,22 @@ class NullSpaceIntegrator(LeafSystem):
         self._config = config
         self._limits = limits if limits is not None else CommandLimitsConfig()
         self._pose_limits = DesiredPoseLimits(initial_pose_references(initial_poses), self._limits)
-        self._kernel_settings = null_space_kernel_settings(config)
+        self._kernel_settings = settings = null_space_kernel_settings(config)
+        # The update's constant arguments, gathered once: the hand command's and the CoM law's
+        # settings, then the limits' (after the polygon). The fused update needs the CoM law's
+        # kernel (a first term other than mass_weighted).
+        self._command_constants = (
+            settings.hand_speeds, settings.first_term, settings.gain, settings.com_speeds,
+            config.integrate_com_orientation, self.time_step_s,
+        )  # fmt: skip
+        self._fused_update = settings.first_term is not None
+        self._polygon_constants = (
+            self._pose_limits.config.keep_com_in_polygon,
+            self._pose_limits.config.com_margin_m,
+            self._pose_limits.M_C0,
+            self._pose_limits.M_C0H,
+            self._pose_limits.bounds,
+        )
         self.robot_kinematics_input = self.DeclareAbstractInputPort(
             "robot_kinematics", AbstractValue.Make(KinematicsResults.__new__(KinematicsResults))
         )
@@ -213,34 +229,25 @@ class NullSpaceIntegrator(LeafSystem):
         )
         limits = self._pose_limits
         discrete = context.get_discrete_state()
-        state = np.concatenate([discrete.get_vector(g).get_value() for g in self._groups])
-        settings = self._kernel_settings
         stack = kin.stack
-        polygon_arguments = (
-            NO_POLYGON if polygon is None else polygon,
-            limits.config.keep_com_in_polygon,
-            limits.config.com_margin_m,
-            limits.M_C0,
-            limits.M_C0H,
-            limits.bounds,
-        )
+        polygon_arguments = (NO_POLYGON if polygon is None else polygon, *self._polygon_constants)
         if (
-            stack is not None
-            and stack.names == FEET + HANDS
-            and settings.first_term is not None
+            self._fused_update
+            and stack is not None
+            and stack.names == _FEET_THEN_HANDS
             and (polygon is None or is_float_polygon(polygon))
         ):
+            # The four groups' read-only views, as the kernel takes the state (no copy here).
+            com, right, left, command = self._groups
             x, ok = integrator_update_kernel(
-                state,
+                discrete.get_vector(com).get_value(),
+                discrete.get_vector(right).get_value(),
+                discrete.get_vector(left).get_value(),
+                discrete.get_vector(command).get_value(),
                 self.hand_velocity_command_input.EvalBasicVector(context).value(),
                 self.desired_state_velocity_input.EvalBasicVector(context).value(),
                 stack.J_nu,
-                settings.hand_speeds,
-                settings.first_term,
-                settings.gain,
-                settings.com_speeds,
-                self._config.integrate_com_orientation,
-                self.time_step_s,
+                *self._command_constants,
                 kin.pose_stack,
                 kin.p_WCm,
                 *polygon_arguments,
@@ -248,6 +255,7 @@ class NullSpaceIntegrator(LeafSystem):
             if ok:
                 self._set_state(discrete_state, x)
                 return
+        state = np.concatenate([discrete.get_vector(g).get_value() for g in self._groups])
         v_h, hands_limited, v_c, v_null = self._step_cache.Eval(context)
         integrate = (
             state, v_c, v_null, v_h, hands_limited, self._config.integrate_com_orientation, self.time_step_s,

@@ -278,7 +278,7 @@ def warm_up() -> None:
         zeros(12), zeros(12), np.ones(4), 0.001, zeros(31), J, FIRST_TERM_ADJOINT, 1.0, np.ones(4)
     )
     integrator_update_kernel(
-        x, zeros(12), zeros(31), J, np.ones(4), FIRST_TERM_ADJOINT, 1.0, np.ones(4), True, 0.001,
+        x[:7], x[7:14], x[14:21], x[21:], zeros(12), zeros(31), J, np.ones(4), FIRST_TERM_ADJOINT, 1.0, np.ones(4), True, 0.001,
         stack5, zeros(3), *polygon,
     )  # fmt: skip
     geometry = (np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]]), np.ones(3), np.ones(3))

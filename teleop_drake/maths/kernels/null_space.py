@@ -239,13 +239,16 @@ def integrate_desired_poses_in_polygon_kernel(
 
 @njit(cache=True, error_model="numpy")
 def integrator_update_kernel(
-    x, v_h, nu_des, J_nu, hand_speeds, first_term, gain, com_speeds, integrate_com_orientation, dt,
-    E, p_WCm, polygon, keep_com_in_polygon, com_margin_m, M_C0, M_C0H, bounds,
+    x_com, x_right, x_left, x_command, v_h, nu_des, J_nu, hand_speeds, first_term, gain, com_speeds,
+    integrate_com_orientation, dt, E, p_WCm, polygon, keep_com_in_polygon, com_margin_m, M_C0, M_C0H,
+    bounds,
 ):  # fmt: skip
     """NullSpaceIntegrator's update in one call: integrator_command_kernel (the last limited hand
-    command from the state x (37)), then integrate_desired_poses_in_polygon_kernel. Returns (the
-    next state (37), ok; where ok is False, either part would hand over to the references and the
-    state is not meaningful)."""
+    command from the state), then integrate_desired_poses_in_polygon_kernel. The state x (37) comes
+    as the integrator's four groups: the desired CoM, right and left hand poses (7 each) and the
+    last hand command with the limit flags (16). Returns (the next state (37), ok; where ok is
+    False, either part would hand over to the references and the state is not meaningful)."""
+    x = np.concatenate((x_com, x_right, x_left, x_command))
     v_h_limited, hands_limited, v_c, v_null, ok = integrator_command_kernel(
         v_h, x[21:33], hand_speeds, dt, nu_des, J_nu, first_term, gain, com_speeds
     )
