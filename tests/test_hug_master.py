@@ -246,6 +246,27 @@ def test_stale_operator_sample_is_fault_3():
     assert device.handle_twists_output.Eval(context)[3] > 0  # the device itself still moves
 
 
+def test_unconnected_sample_time_is_a_fresh_sample_every_step():
+    """Without an operator_sample_time input every step's sample is the current time's: past the
+    timeout no fault, and the handles' states equal, bit for bit, those of a device whose input is
+    set to the time at every step."""
+    config = MasterConfig()
+    F = arm_wrench([0, 0, 0, 5.0, 0, 0])
+    t_end = 2.0 * config.operator_timeout_s
+    fresh, fresh_simulator, fresh_context = fixed_device(operator_force=F)
+    advance_with_fresh_samples(fresh, fresh_simulator, fresh_context, t_end)
+    device = HugMaster(config, POSES)
+    simulator = Simulator(device)
+    context = simulator.get_mutable_context()
+    device.operator_force_input.FixValue(context, F)
+    device.haptic_force_input.FixValue(context, np.zeros(12))
+    device.clutch_input.FixValue(context, np.zeros(2))
+    simulator.AdvanceTo(t_end)
+    assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
+    np.testing.assert_array_equal(device.device_state(context), fresh.device_state(fresh_context))
+    assert device.handle_twists_output.Eval(context)[3] > 0  # the force moved the handle
+
+
 def test_pose_jump_is_fault_2():
     """A force that would move a handle faster than max_speed_m_s in one step: fault 2; a force
     just below that: no fault."""

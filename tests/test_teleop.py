@@ -79,6 +79,21 @@ def test_desired_positions_selector_gives_the_integrators_port():
         np.testing.assert_array_equal(read, expected)
 
 
+def test_only_a_replayed_operator_connects_its_sample_time():
+    """A live operator samples every step: the master's operator_sample_time input is left
+    unconnected (the current time, HugMaster's docstring); a replayed log's sample times are wired."""
+    diagram, systems = build_teleop_diagram(load_scenario("experiment3"))
+    context = diagram.CreateDefaultContext()
+    master_context = systems.master.GetMyContextFromRoot(context)
+    assert systems.operator.SAMPLES_EVERY_STEP
+    assert not systems.master.operator_sample_time_input.HasValue(master_context)
+    scenario = load_scenario("operator_disturbance")
+    diagram, systems = build_teleop_diagram(scenario)
+    context = diagram.CreateDefaultContext()
+    assert not systems.operator.SAMPLES_EVERY_STEP
+    assert systems.master.operator_sample_time_input.HasValue(systems.master.GetMyContextFromRoot(context))
+
+
 @pytest.fixture(scope="module")
 def reach_20s(tmp_path_factory):
     return _run(tmp_path_factory, load_scenario("teleop_reach"), "reach")

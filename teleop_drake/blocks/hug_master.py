@@ -55,7 +55,9 @@ class HugMaster(LeafSystem):
             one is fault 1 and the step uses zero operator force.
         clutch: 2, 1.0 = clutched (right, left): the arm's handle moves freely but is not
             coupled to the robot.
-        operator_sample_time: 1, s, when the operator source produced its current sample.
+        operator_sample_time: 1, s, when the operator source produced its current sample;
+            optional: unconnected, every step's sample is the current time's (a source that
+            samples every step, as the scripted, human and interactive operators do).
         handle_positions: 6, m. handle_quaternions: 8, wxyz per arm.
         handle_twists: 12, [w; v] per arm (rad/s, m/s).
         coupled_handle_twists: 12, the twists, zero for a clutched arm and for both arms
@@ -194,7 +196,9 @@ class HugMaster(LeafSystem):
             self.haptic_force_input.EvalBasicVector(context).value(),
             self.time_step_s,
             context.get_time(),
-            float(self.operator_sample_time_input.EvalBasicVector(context).value()[0]),
+            float(self.operator_sample_time_input.EvalBasicVector(context).value()[0])
+            if self.operator_sample_time_input.HasValue(context)
+            else context.get_time(),
             *state.get_vector(self.fault_state_index).get_value(),
         )
         discrete_state.set_value(positions_index, positions)

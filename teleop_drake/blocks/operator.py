@@ -4,7 +4,10 @@ Every source has the outputs the master reads:
 
     operator_force        12, F_h, world, [tau; f] per arm (N m, N), right then left
     clutch                2, 1.0 = clutched (right, left)
-    operator_sample_time  1, s, when the current sample was produced
+    operator_sample_time  1, s, when the current sample was produced (a source whose
+                          SAMPLES_EVERY_STEP is True gives the current time, and the teleop
+                          builder leaves the master's input unconnected: the same, without a
+                          call into Python a step)
 
 ScriptedOperator and MeshcatOperator are a compliant human arm: a spring-damper from
 each handle toward a goal pose the human has in mind, with a limited force,
@@ -67,6 +70,9 @@ def _initial_goals(poses: dict[str, RigidTransform]) -> tuple[np.ndarray, np.nda
 class _CompliantHumanArm(LeafSystem):
     """The shared part of ScriptedOperator and MeshcatOperator: inputs, goal state,
     arm gains and the operator_force / goal_positions / operator_sample_time outputs."""
+
+    #: A live human samples every step: operator_sample_time is always the current time.
+    SAMPLES_EVERY_STEP = True
 
     def __init__(
         self, config: HumanArmConfig, initial_handle_poses: dict[str, RigidTransform], time_step_s: float
@@ -422,6 +428,9 @@ class ReplayOperator(LeafSystem):
     and operator_sample_time stays at its time, so the master's timeout fires. The
     outputs depend on time only (no state).
     """
+
+    #: A log's samples have their own times (a gap in the log is a timeout).
+    SAMPLES_EVERY_STEP = False
 
     def __init__(self, log):
         """log: an OperatorLog, or the path of an operator log file."""

@@ -226,8 +226,14 @@ def add_teleop_systems(
                 balancing.kinematics.end_effector_positions_output,
                 operator.GetInputPort("end_effector_positions_W"),
             )
-        for name in ("operator_force", "clutch", "operator_sample_time"):
+        for name in ("operator_force", "clutch"):
             builder.Connect(operator.GetOutputPort(name), master.GetInputPort(name))
+        if not getattr(operator, "SAMPLES_EVERY_STEP", False):
+            # A source sampling every step gives the current time: the master's input unconnected
+            # means the same (HugMaster's docstring), without a call into Python a step.
+            builder.Connect(
+                operator.GetOutputPort("operator_sample_time"), master.GetInputPort("operator_sample_time")
+            )
         builder.Connect(operator.GetOutputPort("operator_force"), observer.port_force_input)
         builder.ExportOutput(operator.GetOutputPort("operator_force"), "operator_force")
     builder.ExportOutput(master.GetOutputPort("handle_twists"), "master_twist")
