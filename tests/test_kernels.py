@@ -68,6 +68,16 @@ def test_pose_vectors_and_matrices_equal_drakes():
     np.testing.assert_allclose(kernels.pose_matrices_kernel(x), drakes, atol=1e-12)
     np.testing.assert_allclose([kernels.pose_matrix_kernel(v) for v in x], drakes, atol=1e-12)
     np.testing.assert_allclose([vector_to_pose(v).GetAsMatrix4() for v in x], drakes, atol=1e-12)
+    # Three at a time (the balancer's desired poses), with whether every entry is finite.
+    for k in range(0, 99, 3):
+        D, finite = kernels.three_pose_matrices_kernel(x[k], x[k + 1], x[k + 2])
+        np.testing.assert_array_equal(D, kernels.pose_matrices_kernel(x[k : k + 3]))
+        assert finite
+    for bad in (np.nan, np.inf):
+        y = x[:3].copy()
+        y[1, k % 7] = bad
+        D, finite = kernels.three_pose_matrices_kernel(*y)
+        assert not finite and not np.isfinite(D[1]).all() and np.isfinite(D[[0, 2]]).all()
 
 
 def test_lu_solve_equals_numpy():

@@ -1,6 +1,5 @@
 """ComplianceBalancer: the passivity-based compliance balancer block (the law in teleop_drake.maths.compliance)."""
 
-import math
 from operator import attrgetter
 from typing import NamedTuple
 
@@ -19,7 +18,7 @@ from teleop_drake.maths.compliance import (
     make_wrench_qp,
     validate_balancer_config,
 )
-from teleop_drake.maths.kernels import pose_matrices_kernel
+from teleop_drake.maths.kernels import pose_matrices_kernel, three_pose_matrices_kernel
 from teleop_drake.maths.rotations import pose_to_vector
 from teleop_drake.maths.wrench_distribution import (
     CopRectangle,
@@ -211,14 +210,14 @@ class ComplianceBalancer(LeafSystem):
         Value: a _BalancerStep (the command, the invalid flags (3), the held-pose vector (21) for
         the next state, the limited flags (3)).
         """
-        x = np.empty((3, 7))
-        for i, port in enumerate(self._pose_inputs):
-            x[i] = port.EvalBasicVector(context).value()
-        D = pose_matrices_kernel(x)
+        com, right, left = self._pose_inputs
+        D, all_finite = three_pose_matrices_kernel(
+            com.EvalBasicVector(context).value(),
+            right.EvalBasicVector(context).value(),
+            left.EvalBasicVector(context).value(),
+        )
         invalid = _ALL_VALID
-        # A sum is finite when every entry is (the exact test only where it is not); np.add.reduce
-        # is ndarray.sum without its Python wrapper.
-        if not math.isfinite(np.add.reduce(D, axis=None)):
+        if not all_finite:
             finite = np.isfinite(D).all(axis=(1, 2))
             if not finite.all():
                 held = pose_matrices_kernel(

@@ -140,6 +140,7 @@ from teleop_drake.maths.kernels.rotations import (  # noqa: E402
     quaternion_error_kernel,
     quaternion_matrix_kernel,
     rotation_error_kernel,
+    three_pose_matrices_kernel,
     turn_quaternion_kernel,
 )
 from teleop_drake.maths.kernels.teleop import (  # noqa: E402
@@ -195,6 +196,7 @@ __all__ = [
     "polygon_limit_arguments_kernel",
     "passivity_observer_kernel",
     "pose_matrices_kernel",
+    "three_pose_matrices_kernel",
     "pose_matrix_kernel",
     "pose_vectors_kernel",
     "quaternion_error_kernel",
@@ -221,6 +223,7 @@ def warm_up() -> None:
     limit_desired_poses_kernel(stack3, eye, zeros(3), stack2, 0, no_polygon, zeros(2), eye, stack2, bounds)
     pose_vectors_kernel(stack3)
     pose_matrices_kernel(np.array([[0.0, 0, 0, 1, 0, 0, 0]]))
+    three_pose_matrices_kernel(*np.array([[0.0, 0, 0, 1, 0, 0, 0]] * 3))
     pose_matrix_kernel(np.array([0.0, 0, 0, 1, 0, 0, 0]))
     rotation_error_kernel(eye, eye)
     quaternion_matrix_kernel(np.array([1.0, 0, 0, 0]), np.eye(4))

@@ -178,6 +178,22 @@ def pose_matrices_kernel(x):
 
 
 @njit(cache=True, error_model="numpy")
+def three_pose_matrices_kernel(x0, x1, x2):
+    """pose_matrices_kernel of the three 7-vectors x0, x1, x2 stacked (the balancer's desired CoM,
+    right and left hand poses), and whether every entry of the result is finite: (D (3, 4, 4),
+    finite)."""
+    x = np.empty((3, 7))
+    x[0], x[1], x[2] = x0, x1, x2
+    D = pose_matrices_kernel(x)
+    finite = True
+    for value in D.flat:
+        if not np.isfinite(value):
+            finite = False
+            break
+    return D, finite
+
+
+@njit(cache=True, error_model="numpy")
 def quaternion_error_kernel(q_goal, q):
     """rotations.rotation_error_floats: the rotation vector (rad) that turns the orientation q into
     q_goal (both w, x, y, z, any length but zero): the vector part of q_goal q^-1, taken with
