@@ -18,6 +18,7 @@ from teleop_drake.maths.master import (
     FAULT_OPERATOR_TIMEOUT,
     FAULT_POSE_JUMP,
     MasterConfig,
+    coupled_twists,
     handle_positions,
     handle_quaternions,
     handle_twists,
@@ -244,6 +245,27 @@ def test_stale_operator_sample_is_fault_3():
     assert device.operator_fault_output.Eval(context)[0] == FAULT_OPERATOR_TIMEOUT
     np.testing.assert_array_equal(device.coupled_handle_twists_output.Eval(context), 0.0)
     assert device.handle_twists_output.Eval(context)[3] > 0  # the device itself still moves
+
+
+def test_coupled_twists_zero_a_clutched_arm_and_both_under_a_fault():
+    """coupled_twists: an arm whose clutch is >= 0.5 or not finite (NaN, +-inf) gets zero twists,
+    the other keeps its own; a fault zeroes both; no clutch and no fault leaves the twists as they
+    are."""
+    twists = np.random.default_rng(8).normal(size=12)
+    np.testing.assert_array_equal(coupled_twists(twists, np.zeros(2), FAULT_NONE), twists)
+    np.testing.assert_array_equal(coupled_twists(twists, np.array([0.49, -3.0]), FAULT_NONE), twists)
+    for held in (0.5, 1.0, np.nan, np.inf, -np.inf):
+        for arm in range(2):
+            clutch = np.zeros(2)
+            clutch[arm] = held
+            out = coupled_twists(twists, clutch, FAULT_NONE)
+            np.testing.assert_array_equal(out[6 * arm : 6 * arm + 6], 0.0)
+            np.testing.assert_array_equal(
+                out[6 * (1 - arm) : 6 * (1 - arm) + 6], twists[6 * (1 - arm) : 6 * (1 - arm) + 6]
+            )
+    for code in (FAULT_NON_FINITE_FORCE, FAULT_POSE_JUMP, FAULT_OPERATOR_TIMEOUT):
+        np.testing.assert_array_equal(coupled_twists(twists, np.zeros(2), code), 0.0)
+    assert np.all(twists != 0.0)  # the input is not changed
 
 
 def test_unconnected_sample_time_is_a_fresh_sample_every_step():
