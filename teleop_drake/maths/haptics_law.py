@@ -13,6 +13,7 @@ from teleop_drake.maths.kernels import HAPTIC_SETTINGS, haptics_kernel, haptics_
 from teleop_drake.robot.kinematics import FEET, HANDS, KinematicsResults
 
 _NO_DESIRED_POSITIONS = np.zeros(9)
+_FEET_THEN_HANDS = FEET + HANDS
 
 
 class HapticsLaw:
@@ -62,7 +63,7 @@ class HapticsLaw:
         desired_positions_W, geometry)."""
         config = self.config
         stack = kin.stack
-        if stack is not None and stack.names == FEET + HANDS:
+        if stack is not None and stack.names == _FEET_THEN_HANDS:
             use_desired = desired_positions_W is not None and all_finite(desired_positions_W)
             result = self._result(haptics_kernel(
                 kin.p_WCm,
@@ -97,7 +98,7 @@ class HapticsLaw:
         the (normals, offsets, distances) :meth:`compute` takes, called only where the kernel
         cannot take the polygon or the kinematics (then :meth:`compute`, and the references)."""
         stack = kin.stack
-        if stack is not None and stack.names == FEET + HANDS and is_float_polygon(vertices):
+        if stack is not None and stack.names == _FEET_THEN_HANDS and is_float_polygon(vertices):
             result = self._result(haptics_step_kernel(
                 kin.p_WCm,
                 kin.pose_stack,

@@ -165,6 +165,7 @@ def kinematics_from_tree(
     RigidTransforms on first use). The mass matrix is the outputs' M when the kernel computed it,
     else ``mass_matrix`` (an array, or a function computing it on first use)."""
     poses, p_WCm, M, J_all, V_all, nu, J_nu = tree_outputs
+    feet_then_hands = names == FEET + HANDS
     if M.size == 0:
         M = mass_matrix
     stack = EndEffectorStack(names, J_all[3:], J_nu, V_all[3:])
@@ -179,9 +180,9 @@ def kinematics_from_tree(
         J_all[:3],
         poses[0],
         nu[:6].copy(),
-        None if names == FEET + HANDS else end_effector_states(stack, poses),
+        None if feet_then_hands else end_effector_states(stack, poses),
         M,
         stack,
         # For the feet and hands, the end effectors are made from the stacks on first use.
-        pose_stack=poses if names == FEET + HANDS else None,
+        pose_stack=poses if feet_then_hands else None,
     )

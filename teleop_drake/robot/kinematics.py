@@ -22,6 +22,7 @@ End-effector names: ``right_foot``, ``left_foot`` (sole centres S),
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,7 +171,9 @@ class KinematicsResults:
         self._mass_matrix_v = mass_matrix_v
         self.stack = stack
         if pose_stack is not None:
-            self._pose_stack = pose_stack
+            # In the instance's dict, the attribute reads without a call (pose_stack is a
+            # cached_property: a non-data descriptor, which the instance's dict shadows).
+            self.__dict__["pose_stack"] = pose_stack
 
     @property
     def end_effectors(self) -> dict[str, EndEffectorState]:
@@ -180,7 +183,7 @@ class KinematicsResults:
         ees = self._end_effectors
         if ees is None:
             stack = self.stack
-            poses = self.__dict__.get("_pose_stack")
+            poses = self.__dict__.get("pose_stack")
             ees = {} if stack is None or poses is None else end_effector_states(stack, poses)
             self._end_effectors = ees
         return ees
@@ -204,19 +207,16 @@ class KinematicsResults:
 
     X_WC = _LazyTransform()
 
-    @property
+    @functools.cached_property
     def pose_stack(self) -> np.ndarray:
         """(5, 4, 4): X_WC, then the right foot's, left foot's, right hand's and left hand's X_WE,
         as homogeneous matrices (the compiled kernels' layout, teleop_drake.maths.kernels),
         computed on first use and kept when the producer did not give it."""
-        stack = self.__dict__.get("_pose_stack")
-        if stack is None:
-            ees = self.end_effectors
-            stack = np.empty((5, 4, 4))  # filled in place: 2 us less than np.stack of five
-            stack[0] = self.X_WC.GetAsMatrix4()
-            for k, name in enumerate(FEET + HANDS):
-                stack[k + 1] = ees[name].X_WE.GetAsMatrix4()
-            self.__dict__["_pose_stack"] = stack
+        ees = self.end_effectors
+        stack = np.empty((5, 4, 4))  # filled in place: 2 us less than np.stack of five
+        stack[0] = self.X_WC.GetAsMatrix4()
+        for k, name in enumerate(FEET + HANDS):
+            stack[k + 1] = ees[name].X_WE.GetAsMatrix4()
         return stack
 
     @property
