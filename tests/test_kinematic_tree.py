@@ -20,14 +20,8 @@ from pydrake.multibody.tree import (
 )
 
 from teleop_drake.blocks.robot_kinematics import RobotKinematics
-from teleop_drake.maths.kernels import kinematic_tree_kernel, kinematic_tree_packed_kernel
-from teleop_drake.robot.kinematic_tree import (
-    UnsupportedTree,
-    kinematic_tree_arrays,
-    kinematics_from_tree,
-    packed_kinematics_layout,
-    unpack_kinematics,
-)
+from teleop_drake.maths.kernels import kinematic_tree_kernel
+from teleop_drake.robot.kinematic_tree import UnsupportedTree, kinematic_tree_arrays, kinematics_from_tree
 from teleop_drake.robot.kinematics import END_EFFECTOR_FRAMES, compute_robot_kinematics, stack_jacobians
 from teleop_drake.robot.model import add_toro
 
@@ -126,8 +120,7 @@ def test_kernel_equals_drakes_functions(tree, toro):
     CalcJacobianCenterOfMassTranslationalVelocity and CalcJacobianSpatialVelocity, and its V_all,
     nu and J_nu are stack_jacobians' of Drake's Jacobians, at 20 random states with unnormalised
     quaternions (TORO, and a tree whose joint frames are offset and turned on both bodies); without
-    the mass matrix (with_mass_matrix False) every other output is the same bit for bit, and so is
-    every output packed in one array (kinematic_tree_packed_kernel, unpacked by its layout)."""
+    the mass matrix (with_mass_matrix False) every other output is the same bit for bit."""
     plant, frames = toro if tree == "toro" else _turned_tree()
     arrays = kinematic_tree_arrays(plant, frames)
     assert arrays.mass_kg == pytest.approx(plant.CalcTotalMass(plant.CreateDefaultContext()), rel=1e-12)
@@ -147,13 +140,6 @@ def test_kernel_equals_drakes_functions(tree, toro):
         for got, full in zip(without, (poses, p_WCm, M, J_all, V_all, nu, J_nu), strict=True):
             if got.size:
                 np.testing.assert_array_equal(got, full)
-        # Packed in one array (the block's step): the same outputs, bit for bit, by the layout.
-        layout = packed_kinematics_layout(len(frames), plant.num_velocities())
-        packed = kinematic_tree_packed_kernel(q, v, *arrays.arguments)
-        assert packed.shape == (max(stop for _, stop, _ in layout.values()),)
-        for got, full in zip(unpack_kinematics(packed, layout), without, strict=True):
-            assert got.shape == full.shape
-            np.testing.assert_array_equal(got, full)
         J_Cm, jacobians = expected[3][:3], np.split(expected[3][3:], len(frames))
         _, V_ref, nu_ref, J_nu_ref = stack_jacobians(J_Cm, jacobians, v)
         for name, got, want in (("V_all", V_all, V_ref), ("nu", nu, nu_ref), ("J_nu", J_nu, J_nu_ref)):

@@ -14,16 +14,9 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 from teleop_drake.maths.kernels import (
     com_jacobian_from_mass_matrix_kernel,
     kinematic_tree_kernel,
-    kinematic_tree_packed_kernel,
     kinematics_stack_kernel,
 )
-from teleop_drake.robot.kinematic_tree import (
-    UnsupportedTree,
-    kinematic_tree_arrays,
-    kinematics_from_tree,
-    packed_kinematics_layout,
-    unpack_kinematics,
-)
+from teleop_drake.robot.kinematic_tree import UnsupportedTree, kinematic_tree_arrays, kinematics_from_tree
 from teleop_drake.robot.kinematics import (
     END_EFFECTOR_FRAMES,
     KinematicsResults,
@@ -87,7 +80,6 @@ class RobotKinematics(LeafSystem):
         if use_compiled_tree:
             try:
                 self._tree_arguments = kinematic_tree_arrays(plant, self._frame_list).arguments
-                self._packed_layout = packed_kinematics_layout(len(self._frame_list), plant.num_velocities())
             except UnsupportedTree:
                 pass
         state_ticket = {self.input_port_ticket(self.robot_state_input.get_index())}
@@ -129,8 +121,7 @@ class RobotKinematics(LeafSystem):
             q, v = x[: self._nq], x[self._nq :]
             arguments = self._tree_arguments
             # No consumer in the loop reads the mass matrix: it is computed if and when one asks.
-            # The outputs come packed in one array (one object from the kernel, not seven).
-            outputs = unpack_kinematics(kinematic_tree_packed_kernel(q, v, *arguments), self._packed_layout)
+            outputs = kinematic_tree_kernel(q, v, *arguments, False)
             value.set_value(
                 kinematics_from_tree(
                     self._names,

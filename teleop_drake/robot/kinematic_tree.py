@@ -150,52 +150,6 @@ def _is_identity(X: np.ndarray) -> bool:
     return bool(np.abs(X - np.eye(4)).max() < 1e-15)
 
 
-def packed_kinematics_layout(
-    num_end_effectors: int, num_velocities: int
-) -> dict[str, tuple[int, int, tuple]]:
-    """Where kinematic_tree_packed_kernel puts each of kinematic_tree_kernel's outputs in its one
-    array, for k end effectors and nv velocities: name to (start, stop, shape), in the order poses
-    (1 + k, 4, 4), p_WCm (3), V_all (3 + 6 k), nu (nv), J_all (3 + 6 k, nv), J_nu (6 k, nv)."""
-    k, nv = num_end_effectors, num_velocities
-    shapes = (
-        ("poses", (1 + k, 4, 4)),
-        ("p_WCm", (3,)),
-        ("V_all", (3 + 6 * k,)),
-        ("nu", (nv,)),
-        ("J_all", (3 + 6 * k, nv)),
-        ("J_nu", (6 * k, nv)),
-    )
-    layout, start = {}, 0
-    for name, shape in shapes:
-        size = int(np.prod(shape))
-        layout[name] = (start, start + size, shape)
-        start += size
-    return layout
-
-
-def unpack_kinematics(packed: np.ndarray, layout: dict[str, tuple[int, int, tuple]]) -> tuple:
-    """kinematic_tree_kernel's outputs (poses, p_WCm, M, J_all, V_all, nu, J_nu; M empty) as views
-    of kinematic_tree_packed_kernel's one array (packed_kinematics_layout)."""
-
-    def part(name):
-        start, stop, shape = layout[name]
-        view = packed[start:stop]
-        return view.reshape(shape) if len(shape) > 1 else view
-
-    return (
-        part("poses"),
-        part("p_WCm"),
-        _NO_MASS_MATRIX,
-        part("J_all"),
-        part("V_all"),
-        part("nu"),
-        part("J_nu"),
-    )
-
-
-_NO_MASS_MATRIX = np.zeros((0, 0))
-
-
 def kinematics_from_tree(
     names: tuple[str, ...],
     time_s: float,

@@ -98,7 +98,6 @@ from teleop_drake.maths.kernels.balancer import (  # noqa: E402
 from teleop_drake.maths.kernels.kinematics import (  # noqa: E402
     com_jacobian_from_mass_matrix_kernel,
     kinematic_tree_kernel,
-    kinematic_tree_packed_kernel,
     kinematics_stack_kernel,
 )
 from teleop_drake.maths.kernels.limits import (  # noqa: E402
@@ -185,7 +184,6 @@ __all__ = [
     "integrator_command_kernel",
     "integrator_update_kernel",
     "kinematic_tree_kernel",
-    "kinematic_tree_packed_kernel",
     "kinematics_stack_kernel",
     "limit_desired_poses_kernel",
     "limit_hand_velocity_kernel",
@@ -316,12 +314,10 @@ def warm_up() -> None:
     parameters = zeros((2, 16))
     parameters[:, 2] = parameters[:, 3] = 1.0
     parameters[:, 7::4] = 1.0
-    tree = (
-        np.array([[-1, 0, 0], [0, 7, 6]]), np.stack([np.stack([eye, eye])] * 2), parameters,
-        np.array([0, 1]), stack2, zeros(7),
+    kinematic_tree_kernel(
+        np.array([1.0, 0, 0, 0, 0, 0, 0, 0]), zeros(7), np.array([[-1, 0, 0], [0, 7, 6]]),
+        np.stack([np.stack([eye, eye])] * 2), parameters, np.array([0, 1]), stack2, zeros(7), True,
     )  # fmt: skip
-    kinematic_tree_kernel(np.array([1.0, 0, 0, 0, 0, 0, 0, 0]), zeros(7), *tree, True)
-    kinematic_tree_packed_kernel(np.array([1.0, 0, 0, 0, 0, 0, 0, 0]), zeros(7), *tree)
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     support_polygon_kernel(stack2, np.array([[-0.1, 0.1, -0.05, 0.05]] * 2), 0.01)
     polygon_geometry_kernel(square)

@@ -320,33 +320,3 @@ def kinematic_tree_kernel(
     # The velocities and the paper's coordinates, as kinematics_stack_kernel's (for any k).
     V_all, nu, J_nu = _velocities_and_paper_jacobians(J_all, v)
     return poses, p_WCm, M, J_all, V_all, nu, J_nu
-
-
-@njit(cache=True, error_model="numpy")
-def kinematic_tree_packed_kernel(
-    q, v, bodies, joint_frames, body_parameters, end_effector_bodies, end_effector_frames, reflected_inertia
-):
-    """kinematic_tree_kernel without the mass matrix, its outputs packed in one array (one Python
-    object a step instead of seven): the poses (1 + k, 4, 4), p_WCm (3), V_all (3 + 6 k), nu (nv),
-    J_all (3 + 6 k, nv) and J_nu (6 k, nv), each C-ordered, in this order
-    (robot.kinematic_tree.packed_kinematics_layout gives the slices)."""
-    poses, p_WCm, _, J_all, V_all, nu, J_nu = kinematic_tree_kernel(
-        q, v, bodies, joint_frames, body_parameters, end_effector_bodies, end_effector_frames,
-        reflected_inertia, False,
-    )  # fmt: skip
-    out = np.empty(poses.size + 3 + V_all.size + nu.size + J_all.size + J_nu.size)
-    start = _put(out, 0, poses.ravel())
-    start = _put(out, start, p_WCm)
-    start = _put(out, start, V_all)
-    start = _put(out, start, nu)
-    start = _put(out, start, J_all.ravel())
-    _put(out, start, J_nu.ravel())
-    return out
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _put(out, start, part):
-    """Copies the 1-D part into out from start; returns where it ends."""
-    stop = start + part.size
-    out[start:stop] = part
-    return stop
