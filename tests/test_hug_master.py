@@ -152,6 +152,28 @@ def test_quaternions_stay_unit_and_follow_exact_exponential():
     np.testing.assert_allclose(RotationMatrix(Quaternion(state[3:7])).matrix(), expected.matrix(), atol=1e-9)
 
 
+def test_coupled_twists_latch_the_clutch_at_the_update():
+    """The coupled twists are the state the update latched: a clutch pressed between two updates
+    zeroes its arm's coupled twist from the next update on, not before; released, that arm follows
+    its twist again after one more update."""
+    F = arm_wrench([0, 0, 0, 5.0, 0, 0], [0, 0, 0, 0, 5.0, 0])
+    device, simulator, context = fixed_device(operator_force=F)
+    advance_with_fresh_samples(device, simulator, context, 0.02)
+    before = device.coupled_handle_twists_output.Eval(context).copy()
+    assert before[3] > 0.0
+    device.clutch_input.FixValue(context, [1.0, 0.0])
+    np.testing.assert_array_equal(device.coupled_handle_twists_output.Eval(context), before)
+    advance_with_fresh_samples(device, simulator, context, 0.021)
+    coupled = device.coupled_handle_twists_output.Eval(context)
+    np.testing.assert_array_equal(coupled[:6], 0.0)
+    np.testing.assert_array_equal(coupled[6:], device.handle_twists_output.Eval(context)[6:])
+    device.clutch_input.FixValue(context, [0.0, 0.0])
+    advance_with_fresh_samples(device, simulator, context, 0.022)
+    np.testing.assert_array_equal(
+        device.coupled_handle_twists_output.Eval(context), device.handle_twists_output.Eval(context)
+    )
+
+
 def test_clutched_arm_is_not_coupled_but_moves():
     """A clutched arm's coupled twist is zero while its handle still moves; the unclutched
     arm's coupled twist is its twist."""
@@ -337,9 +359,11 @@ def test_system_in_simulator_matches_master_step():
 
 
 def test_no_direct_feedthrough_from_forces():
-    """The handle outputs depend on the state only: no algebraic loop through the forces."""
+    """The outputs depend on the state only: no algebraic loop through the forces or the clutch
+    (the coupled twists are latched at the update)."""
     device = HugMaster(MasterConfig(), POSES)
-    for port in (device.haptic_force_input, device.operator_force_input, device.operator_sample_time_input):
+    inputs = (device.haptic_force_input, device.operator_force_input, device.operator_sample_time_input)
+    for port in (*inputs, device.clutch_input):
         for out in range(device.num_output_ports()):
             assert not device.HasDirectFeedthrough(port.get_index(), out)
 

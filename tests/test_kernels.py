@@ -593,11 +593,14 @@ def test_haptics_fused_call_hands_a_polygon_it_cannot_take_to_the_references(ran
 
 def test_master_update_equals_the_reference():
     """MasterLaw.update (master_update_kernel) gives master_update's next state, fault code and
-    event time (and update_parts, on the state's three parts, the same bit for bit), on random states and forces with every fault (non-finite forces, a pose jump, a
-    timeout), a fault held, cleared at rest, kept while a handle moves, and latched with "stop"."""
+    event time (and update_parts, on the state's three parts, the same bit for bit, with
+    coupled_twists of the next twists, a random clutch and the next fault code), on random states
+    and forces with every fault (non-finite forces, a pose jump, a timeout), a fault held, cleared
+    at rest, kept while a handle moves, and latched with "stop"."""
     from teleop_drake.maths.master import (
         MasterConfig,
         MasterLaw,
+        coupled_twists,
         handle_positions,
         handle_quaternions,
         handle_twists,
@@ -628,11 +631,13 @@ def test_master_update_equals_the_reference():
         np.testing.assert_allclose(got[0], expected[0], rtol=1e-12, atol=1e-12)
         assert (got[1], got[2]) == (expected[1], expected[2])
         parts = (handle_positions(state), handle_quaternions(state), handle_twists(state))
-        p, q, w, *fault = MasterLaw(config).update_parts(
-            *parts, F_h, F_m, 0.001, t, sample_time, code, last_event
+        clutch = rng.choice([0.0, 0.4, 0.5, 1.0, np.nan], size=2)
+        p, q, w, coupled, *fault = MasterLaw(config).update_parts(
+            *parts, F_h, F_m, 0.001, t, sample_time, code, last_event, clutch
         )
         np.testing.assert_array_equal(master_state(p, q, w), got[0])
         assert tuple(fault) == (got[1], got[2])
+        np.testing.assert_array_equal(coupled, coupled_twists(w, clutch, got[1]))
         codes.add((code, expected[1]))
     # Each fault detected, and a held fault both cleared and kept.
     assert {1, 2, 3} <= {new for _, new in codes}

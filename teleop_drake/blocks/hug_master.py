@@ -13,7 +13,6 @@ from teleop_drake.maths.master import (
     ARMS,
     MasterConfig,
     MasterLaw,
-    coupled_twists,
     handle_positions,
     handle_quaternions,
     handle_twists,
@@ -61,20 +60,23 @@ class HugMaster(LeafSystem):
         handle_positions: 6, m. handle_quaternions: 8, wxyz per arm.
         handle_twists: 12, [w; v] per arm (rad/s, m/s).
         coupled_handle_twists: 12, the twists, zero for a clutched arm and for both arms
-            while a fault is active (the robot's hands then hold their pose).
+            while a fault is active (the robot's hands then hold their pose): what the device
+            passes to the robot, latched at each update from the new twists, the clutch read
+            then and the new fault code (a state group, as a device's controller holds the
+            command it sends for a period).
         operator_fault: 1, the active fault: 0 none, 1 non-finite operator force, 2 a pose
             jump larger than max_speed_m_s * time_step_s, 3 operator timeout.
 
-    Outputs depend on the state only (clutch aside), so the device has no direct
-    feedthrough from its force inputs. A fault detected in the update at t shows from
+    Outputs depend on the state only, so the device has no direct feedthrough from its
+    inputs. A fault detected in the update at t shows from
     t + dt on. The device model always follows master_step (a fault changes only the
     coupling).
 
     State (discrete, period time_step_s): the device, master_step's 26-vector (per arm p,
     quaternion wxyz, w, v), held as three groups, the handle positions (6), quaternions (8)
     and twists (12) (the three outputs of the same names are those groups; device_state()
-    gives the 26-vector); and the fault state [active code, time of the last fault event
-    (s)]. Parameters: device_parameters (4): translational_mass_kg,
+    gives the 26-vector); the coupled twists (12, the output of that name); and the fault
+    state [active code, time of the last fault event (s)]. Parameters: device_parameters (4): translational_mass_kg,
     rotational_inertia_kg_m2, translational_friction_N_s_per_m,
     rotational_friction_N_m_s_per_rad (see MasterConfig for the model and where the
     defaults come from).
@@ -114,6 +116,9 @@ class HugMaster(LeafSystem):
             self.handle_quaternions_state_index,
             self.handle_twists_state_index,
         )
+        # The twists the robot follows (coupled_twists of the twists, the clutch and the fault
+        # code), latched at each update: a state output port, no call into Python a step.
+        self.coupled_twists_state_index = self.DeclareDiscreteState(np.zeros(12))
         self.fault_state_index = self.DeclareDiscreteState(np.zeros(2))
         self.DeclarePeriodicDiscreteUpdateEvent(self.time_step_s, 0.0, self._update)
         # The MasterConfig with the context's device parameters, rebuilt only when they change.
@@ -137,15 +142,8 @@ class HugMaster(LeafSystem):
         self.handle_twists_output = self.DeclareStateOutputPort(
             "handle_twists", self.handle_twists_state_index
         )
-        self.coupled_handle_twists_output = self.DeclareVectorOutputPort(
-            "coupled_handle_twists",
-            12,
-            self._calc_coupled_twists,
-            prerequisites_of_calc={
-                self.discrete_state_ticket(self.handle_twists_state_index),
-                self.discrete_state_ticket(self.fault_state_index),
-                self.input_port_ticket(self.clutch_input.get_index()),
-            },
+        self.coupled_handle_twists_output = self.DeclareStateOutputPort(
+            "coupled_handle_twists", self.coupled_twists_state_index
         )
         self.operator_fault_output = self.DeclareVectorOutputPort(
             "operator_fault",
@@ -169,6 +167,7 @@ class HugMaster(LeafSystem):
             self._device_groups, (handle_positions(x), handle_quaternions(x), handle_twists(x)), strict=True
         ):
             context.SetDiscreteState(int(index), part)
+        context.SetDiscreteState(int(self.coupled_twists_state_index), np.zeros(12))  # at rest
 
     def model_config(self, context) -> MasterConfig:
         """The MasterConfig with the device parameters in ``context`` (cached while they do not
@@ -186,7 +185,7 @@ class HugMaster(LeafSystem):
     def _update(self, context, discrete_state):
         state = context.get_discrete_state()
         positions_index, quaternions_index, twists_index = self._device_groups
-        positions, quaternions, twists, code, last_event_s = self._model_config_cache.Eval(context)[
+        positions, quaternions, twists, coupled, code, last_event_s = self._model_config_cache.Eval(context)[
             1
         ].update_parts(
             state.get_vector(positions_index).get_value(),
@@ -200,23 +199,15 @@ class HugMaster(LeafSystem):
             if self.operator_sample_time_input.HasValue(context)
             else context.get_time(),
             *state.get_vector(self.fault_state_index).get_value(),
+            self.clutch_input.EvalBasicVector(context).value(),
         )
         discrete_state.set_value(positions_index, positions)
         discrete_state.set_value(quaternions_index, quaternions)
         discrete_state.set_value(twists_index, twists)
+        discrete_state.set_value(self.coupled_twists_state_index, coupled)
         # Binding costs, measured alone: a Python list given to set_value is
         # converted entry by entry (about 5 us, an array 0.3), so the two entries are set one by
         # one; get_vector(i).get_value() is the read-only view get_value(i) gives, at half its cost.
         fault = discrete_state.get_mutable_vector(self.fault_state_index)
         fault.SetAtIndex(0, float(code))
         fault.SetAtIndex(1, float(last_event_s))
-
-    def _calc_coupled_twists(self, context, out):
-        state = context.get_discrete_state()
-        out.SetFromVector(
-            coupled_twists(
-                state.get_vector(self.handle_twists_state_index).get_value(),
-                self.clutch_input.EvalBasicVector(context).value(),
-                int(state.get_vector(self.fault_state_index).GetAtIndex(0)),
-            )
-        )

@@ -351,9 +351,22 @@ class MasterLaw:
         )
 
     def update_parts(
-        self, positions, quaternions, twists, F_h, F_m, time_step_s, t, sample_time, code, last_event_s
+        self,
+        positions,
+        quaternions,
+        twists,
+        F_h,
+        F_m,
+        time_step_s,
+        t,
+        sample_time,
+        code,
+        last_event_s,
+        clutch,
     ):
         """update on the state's parts (handle_positions, handle_quaternions and handle_twists of
-        it): (the next state's three parts, the fault code, the time of the last fault event)."""
+        it), with the clutch (2): (the next state's three parts, the coupled twists of the next
+        state (coupled_twists with the next fault code), the fault code, the time of the last fault
+        event)."""
         arguments = self._step_arguments(F_h, F_m, time_step_s, t, sample_time, code, last_event_s)
-        return master_update_parts_kernel(positions, quaternions, twists, *arguments)
+        return master_update_parts_kernel(positions, quaternions, twists, *arguments, clutch)

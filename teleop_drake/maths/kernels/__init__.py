@@ -295,7 +295,7 @@ def warm_up() -> None:
     master_update_kernel(state, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True)
     parts = (zeros(6), np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0]), zeros(12))
     master_update_parts_kernel(
-        *parts, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True
+        *parts, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True, zeros(2)
     )
     passivity_observer_kernel(0.0, 0.0, zeros(12), zeros(12), zeros(12), 0.001)
     quaternions = np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0])

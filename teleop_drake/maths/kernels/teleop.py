@@ -432,11 +432,13 @@ def scripted_operator_kernel(behaviour, goals, handles, hands, haptic_force, t, 
 
 @njit(cache=True, error_model="numpy")
 def master_update_parts_kernel(
-    positions, quaternions, twists, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold
+    positions, quaternions, twists, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold,
+    clutch,
 ):  # fmt: skip
     """master_update_kernel on the state's parts as HugMaster holds them (the handle positions (6),
-    quaternions (8) and twists (12), right then left): (the next positions, quaternions, twists, the
-    fault code, the time of the last fault event)."""
+    quaternions (8) and twists (12), right then left): (the next positions, quaternions, twists,
+    the coupled twists (master.coupled_twists of the next twists, the clutch (2) and the next fault
+    code), the fault code, the time of the last fault event)."""
     state = np.empty(26)
     for k in range(2):
         i = 13 * k
@@ -452,7 +454,12 @@ def master_update_parts_kernel(
         p[3 * k : 3 * k + 3] = out[i : i + 3]
         q[4 * k : 4 * k + 4] = out[i + 3 : i + 7]
         w[6 * k : 6 * k + 6] = out[i + 7 : i + 13]
-    return p, q, w, code, last_event_s
+    coupled = np.zeros(12)
+    if code == 0:
+        for k in range(2):
+            if math.isfinite(clutch[k]) and clutch[k] < 0.5:
+                coupled[6 * k : 6 * k + 6] = w[6 * k : 6 * k + 6]
+    return p, q, w, coupled, code, last_event_s
 
 
 # --- the passivity observer -------------------------------------------------------------------------
