@@ -50,3 +50,16 @@ class PackedArray:
 
     def __set__(self, instance, value: np.ndarray) -> None:
         instance.__dict__[self._stored] = value
+
+
+class PackedResult:
+    """A result class whose PackedArray fields may be views of one packed array:
+    :meth:`packed` makes such a result."""
+
+    @classmethod
+    def packed(cls, packed: np.ndarray, layout: dict[str, tuple[slice, tuple]], **values):
+        """The result whose PackedArray fields are the slices ``layout`` gives (packed_layout) of
+        ``packed``, made on first read, and whose other fields are ``values``."""
+        result = cls.__new__(cls)
+        result.__dict__.update(values, _packed=packed, _layout=layout)
+        return result

@@ -522,7 +522,13 @@ class BalancerLaw:
                     )  # fmt: skip
                     out[:n], out[n : 2 * n] = clipped, u
                 command = BalancerCommand.packed(
-                    out, layout, int(saturated), status, iterations, solve_us, scale
+                    out,
+                    layout,
+                    saturated=int(saturated),
+                    qp_status=status,
+                    qp_iterations=iterations,
+                    qp_solve_us=solve_us,
+                    hand_wrench_scale=scale,
                 )
                 held = out[self.held_poses]
                 return command, limited, held

@@ -47,7 +47,12 @@ class HapticsLaw:
             layout = self._layouts[key] = haptics_layout(key[0] - 50 - num_velocities, num_velocities)
         # The two hands' terms added as floats: np.sum of two is the same sum, 4 us more in the loop.
         return HapticResult.packed(
-            packed, layout, H_b, float(packed[0]) + float(packed[1]), alpha, alpha_polygon
+            packed,
+            layout,
+            H_b=H_b,
+            H_d=float(packed[0]) + float(packed[1]),
+            alpha=alpha,
+            alpha_polygon=alpha_polygon,
         )
 
     def compute(

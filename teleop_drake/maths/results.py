@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from teleop_drake.common.packed import PackedArray
+from teleop_drake.common.packed import PackedArray, PackedResult
 
 
-class BalancerCommand:
+class BalancerCommand(PackedResult):
     """What one balancer evaluation produces (world frame unless said).
 
     joint_torques: (25,) actuator order, N m, after the torque limits; joint_torques_unclipped.
@@ -22,8 +22,8 @@ class BalancerCommand:
     frames; F_feet_W: the same in the world; residual: (6,) the unmet part of eq. (5);
     qp_status, qp_iterations, qp_solve_us.
 
-    The array fields are read-only by contract: a command made by :meth:`packed` shares one
-    array among them.
+    The array fields are read-only by contract: a command made by :meth:`packed` (with
+    kernels.command_layout; its other fields by keyword) shares one array among them.
     """
 
     joint_torques = PackedArray()
@@ -58,25 +58,6 @@ class BalancerCommand:
         self.qp_status, self.qp_iterations, self.qp_solve_us = qp_status, qp_iterations, qp_solve_us
         self.hand_wrench_scale = hand_wrench_scale
 
-    @classmethod
-    def packed(
-        cls,
-        packed: np.ndarray,
-        layout: dict[str, slice],
-        saturated: int,
-        qp_status: int,
-        qp_iterations: int,
-        qp_solve_us: float,
-        hand_wrench_scale: float,
-    ) -> BalancerCommand:
-        """The command whose array fields are the slices ``layout`` gives (common.packed's
-        packed_layout; kernels.command_layout) of one array: they are made on first read."""
-        command = cls.__new__(cls)
-        command._packed, command._layout, command.saturated = packed, layout, saturated
-        command.qp_status, command.qp_iterations, command.qp_solve_us = qp_status, qp_iterations, qp_solve_us
-        command.hand_wrench_scale = hand_wrench_scale
-        return command
-
     def __repr__(self) -> str:
         return (
             f"BalancerCommand(joint_torques={self.joint_torques!r}, saturated={self.saturated}, "
@@ -84,7 +65,7 @@ class BalancerCommand:
         )
 
 
-class HapticResult:
+class HapticResult(PackedResult):
     """One evaluation of the haptic shared control (world frame unless said).
 
     Fields: H_b, H_d (sum of both hands), h_hands (2,); dHb_dp_xy (2,); dHd_dpH (2, 3);
@@ -92,8 +73,8 @@ class HapticResult:
     nu_des (31,); v_tilde (12,); hand_velocity_command (12, robot frame); feedback_force
     (12, master frame).
 
-    The array fields are read-only by contract: a result made by :meth:`packed` shares one array
-    among them.
+    The array fields are read-only by contract: a result made by :meth:`packed` (with
+    kernels.haptics_layout; its other fields by keyword) shares one array among them.
     """
 
     #: The fields, in the constructor's order.
@@ -136,23 +117,6 @@ class HapticResult:
         self.alpha, self.alpha_polygon, self.alpha_hands = alpha, alpha_polygon, alpha_hands
         self.nu_des, self.v_tilde = nu_des, v_tilde
         self.hand_velocity_command, self.feedback_force = hand_velocity_command, feedback_force
-
-    @classmethod
-    def packed(
-        cls,
-        packed: np.ndarray,
-        layout: dict[str, tuple[slice, tuple]],
-        H_b: float,
-        H_d: float,
-        alpha: float,
-        alpha_polygon: float,
-    ) -> HapticResult:
-        """The result whose array fields are the slices ``layout`` gives (common.packed's
-        packed_layout; kernels.haptics_layout) of one array: they are made on first read."""
-        result = cls.__new__(cls)
-        result._packed, result._layout = packed, layout
-        result.H_b, result.H_d, result.alpha, result.alpha_polygon = H_b, H_d, alpha, alpha_polygon
-        return result
 
     def __repr__(self) -> str:
         return f"HapticResult(H_b={self.H_b}, H_d={self.H_d}, alpha={self.alpha})"
