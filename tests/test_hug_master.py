@@ -290,25 +290,31 @@ def test_coupled_twists_zero_a_clutched_arm_and_both_under_a_fault():
     assert np.all(twists != 0.0)  # the input is not changed
 
 
-def test_unconnected_sample_time_is_a_fresh_sample_every_step():
-    """Without an operator_sample_time input every step's sample is the current time's: past the
-    timeout no fault, and the handles' states equal, bit for bit, those of a device whose input is
-    set to the time at every step."""
+def test_a_source_sampling_every_step_needs_no_sample_time():
+    """With operator_samples_every_step the operator_sample_time input is not read (here left
+    unconnected) and every step's sample is the current time's: past the timeout no fault, and the
+    handles' states equal, bit for bit, those of a device whose input is set to the time at every
+    step. Without the flag the input is required: left unconnected, the first update raises."""
     config = MasterConfig()
     F = arm_wrench([0, 0, 0, 5.0, 0, 0])
     t_end = 2.0 * config.operator_timeout_s
     fresh, fresh_simulator, fresh_context = fixed_device(operator_force=F)
     advance_with_fresh_samples(fresh, fresh_simulator, fresh_context, t_end)
-    device = HugMaster(config, POSES)
-    simulator = Simulator(device)
-    context = simulator.get_mutable_context()
-    device.operator_force_input.FixValue(context, F)
-    device.haptic_force_input.FixValue(context, np.zeros(12))
-    device.clutch_input.FixValue(context, np.zeros(2))
-    simulator.AdvanceTo(t_end)
-    assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
-    np.testing.assert_array_equal(device.device_state(context), fresh.device_state(fresh_context))
-    assert device.handle_twists_output.Eval(context)[3] > 0  # the force moved the handle
+    for every_step in (True, False):
+        device = HugMaster(config, POSES, operator_samples_every_step=every_step)
+        simulator = Simulator(device)
+        context = simulator.get_mutable_context()
+        device.operator_force_input.FixValue(context, F)
+        device.haptic_force_input.FixValue(context, np.zeros(12))
+        device.clutch_input.FixValue(context, np.zeros(2))
+        if not every_step:
+            with pytest.raises(RuntimeError, match="operator_sample_time"):
+                simulator.AdvanceTo(t_end)
+            continue
+        simulator.AdvanceTo(t_end)
+        assert device.operator_fault_output.Eval(context)[0] == FAULT_NONE
+        np.testing.assert_array_equal(device.device_state(context), fresh.device_state(fresh_context))
+        assert device.handle_twists_output.Eval(context)[3] > 0  # the force moved the handle
 
 
 def test_pose_jump_is_fault_2():

@@ -369,7 +369,7 @@ def test_fused_update_equals_the_cached_path(kin_forward_polygon, monkeypatch, p
     # The parts as before the fused calls: neither integrator_update_kernel nor
     # integrator_command_kernel (the cache entry then takes limit_hand_velocity_kernel and
     # com_velocity_command_kernel).
-    monkeypatch.setattr(module, "integrator_update_kernel", lambda x, *rest: (x.copy(), False))
+    monkeypatch.setattr(module, "integrator_update_kernel", lambda *args: (None, False))
     monkeypatch.setattr(module, "integrator_command_kernel", lambda *args: (None, False, None, None, False))
     parts, v_c_parts = run()
     np.testing.assert_array_equal(fused, parts)

@@ -80,17 +80,18 @@ def test_desired_positions_selector_gives_the_integrators_port():
 
 
 def test_only_a_replayed_operator_connects_its_sample_time():
-    """A live operator samples every step: the master's operator_sample_time input is left
-    unconnected (the current time, HugMaster's docstring); a replayed log's sample times are wired."""
+    """A live operator samples every step: the master reads no sample time and its
+    operator_sample_time input is left unconnected (HugMaster's docstring); a replayed log's sample
+    times are wired and read (its timeout guards the replay)."""
     diagram, systems = build_teleop_diagram(load_scenario("experiment3"))
     context = diagram.CreateDefaultContext()
     master_context = systems.master.GetMyContextFromRoot(context)
-    assert systems.operator.SAMPLES_EVERY_STEP
+    assert systems.operator.SAMPLES_EVERY_STEP and systems.master._operator_samples_every_step
     assert not systems.master.operator_sample_time_input.HasValue(master_context)
     scenario = load_scenario("operator_disturbance")
     diagram, systems = build_teleop_diagram(scenario)
     context = diagram.CreateDefaultContext()
-    assert not systems.operator.SAMPLES_EVERY_STEP
+    assert not systems.operator.SAMPLES_EVERY_STEP and not systems.master._operator_samples_every_step
     assert systems.master.operator_sample_time_input.HasValue(systems.master.GetMyContextFromRoot(context))
 
 

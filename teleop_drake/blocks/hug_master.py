@@ -54,9 +54,11 @@ class HugMaster(LeafSystem):
             one is fault 1 and the step uses zero operator force.
         clutch: 2, 1.0 = clutched (right, left): the arm's handle moves freely but is not
             coupled to the robot.
-        operator_sample_time: 1, s, when the operator source produced its current sample;
-            optional: unconnected, every step's sample is the current time's (a source that
-            samples every step, as the scripted, human and interactive operators do).
+        operator_sample_time: 1, s, when the operator source produced its current sample
+            (a sample older than operator_timeout_s is fault 3). With
+            operator_samples_every_step (a source that gives a sample every step, as the
+            scripted, human and interactive operators do) it is not read and may be left
+            unconnected: every step's sample is the current time's.
         handle_positions: 6, m. handle_quaternions: 8, wxyz per arm.
         handle_twists: 12, [w; v] per arm (rad/s, m/s).
         coupled_handle_twists: 12, the twists, zero for a clutched arm and for both arms
@@ -87,9 +89,15 @@ class HugMaster(LeafSystem):
         config: MasterConfig,
         initial_handle_poses: dict[str, RigidTransform],
         time_step_s: float = 0.001,
+        operator_samples_every_step: bool = False,
     ):
+        """operator_samples_every_step: the operator source gives a sample every step, so its
+        sample time is always the current time and the operator_sample_time input is not read
+        (no call into Python a step for it); False (the default) reads it, and then it must be
+        connected: the timeout guards against a source that stalls."""
         super().__init__()
         validate_master_config(config)
+        self._operator_samples_every_step = bool(operator_samples_every_step)
         require_positive(time_step_s, "time_step_s")
         self.time_step_s = float(time_step_s)
         for arm in ARMS:
@@ -195,9 +203,9 @@ class HugMaster(LeafSystem):
             self.haptic_force_input.EvalBasicVector(context).value(),
             self.time_step_s,
             context.get_time(),
-            float(self.operator_sample_time_input.EvalBasicVector(context).value()[0])
-            if self.operator_sample_time_input.HasValue(context)
-            else context.get_time(),
+            context.get_time()
+            if self._operator_samples_every_step
+            else float(self.operator_sample_time_input.EvalBasicVector(context).value()[0]),
             *state.get_vector(self.fault_state_index).get_value(),
             self.clutch_input.EvalBasicVector(context).value(),
         )

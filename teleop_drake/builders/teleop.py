@@ -72,6 +72,15 @@ class TeleopSystems:
     pelvis_push: PelvisPush | None = None
 
 
+#: The operator sources by TeleopConfig.operator, where the kind names one class.
+_OPERATOR_CLASSES = {
+    "human": HumanOperator,
+    "scripted": ScriptedOperator,
+    "interactive": MeshcatOperator,
+    "disturbance": ReplayOperator,
+}
+
+
 def add_desired_positions_selector(builder: DiagramBuilder, integrator: NullSpaceIntegrator) -> OutputPort:
     """The desired CoM's and hands' positions (9, world, m) as a Drake Selector of the integrator's
     three pose ports (each (p, quaternion wxyz): its first three entries), named
@@ -118,7 +127,12 @@ def add_teleop_systems(
     kin0 = balancing.initial_kinematics
     poses0 = initial_desired_poses(kin0)
     handles0 = {"right": poses0["right_hand"], "left": poses0["left_hand"]}
-    master = builder.AddNamedSystem("hug_master", HugMaster(config.master, handles0, dt))
+    # A live operator samples every step (its sample time is the clock): the master then reads
+    # no sample time (HugMaster's docstring), one call into Python a step fewer.
+    live = getattr(_OPERATOR_CLASSES.get(config.operator), "SAMPLES_EVERY_STEP", False)
+    master = builder.AddNamedSystem(
+        "hug_master", HugMaster(config.master, handles0, dt, operator_samples_every_step=live)
+    )
     haptics = builder.AddNamedSystem("haptic_feedback", HapticFeedback(config.haptics))
     integrator = builder.AddNamedSystem(
         "null_space_integrator", NullSpaceIntegrator(config.nullspace, poses0, scenario_limits(scenario), dt)
@@ -228,9 +242,7 @@ def add_teleop_systems(
             )
         for name in ("operator_force", "clutch"):
             builder.Connect(operator.GetOutputPort(name), master.GetInputPort(name))
-        if not getattr(operator, "SAMPLES_EVERY_STEP", False):
-            # A source sampling every step gives the current time: the master's input unconnected
-            # means the same (HugMaster's docstring), without a call into Python a step.
+        if not live:
             builder.Connect(
                 operator.GetOutputPort("operator_sample_time"), master.GetInputPort("operator_sample_time")
             )

@@ -506,7 +506,7 @@ class BalancerLaw:
                     stack.J_nu,
                     self.kp,
                     self.kd,
-                    q_posture,
+                    np.asarray(q_posture, float),
                     kin.q,
                     kin.v,
                     self.joint_index,

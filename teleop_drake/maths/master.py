@@ -255,16 +255,14 @@ def update_fault_state(
 
 def coupled_twists(twists: np.ndarray, clutch: np.ndarray, fault_code: int) -> np.ndarray:
     """The twists passed to the robot: zero for a clutched arm (clutch >= 0.5 or non-finite)
-    and for both arms while a fault is active. With neither arm clutched and no fault this is
-    ``twists`` itself (not a copy: the block's output port copies it)."""
+    and for both arms while a fault is active (the reference of master_update_parts_kernel's
+    coupled twists)."""
+    out = np.array(twists, float)
     if fault_code != FAULT_NONE:
         return np.zeros(12)
-    held = [not math.isfinite(c) or c >= 0.5 for c in clutch.tolist()]  # Python floats: no numpy scalars
-    if not any(held):
-        return twists
-    out = np.array(twists, float)
     for k in range(2):
-        if held[k]:
+        c = clutch[k]
+        if not math.isfinite(c) or c >= 0.5:
             out[6 * k : 6 * k + 6] = 0.0
     return out
 
