@@ -72,13 +72,23 @@ class TeleopSystems:
     pelvis_push: PelvisPush | None = None
 
 
-#: The operator sources by TeleopConfig.operator, where the kind names one class.
-_OPERATOR_CLASSES = {
-    "human": HumanOperator,
-    "scripted": ScriptedOperator,
-    "interactive": MeshcatOperator,
-    "disturbance": ReplayOperator,
-}
+def _make_operator(scenario: Scenario, handles0: dict, dt: float, meshcat: Meshcat | None) -> tuple:
+    """(the scenario's operator source, not yet in a Diagram, or None for operator: external;
+    the Meshcat, made here for the interactive operator when none is given)."""
+    config = scenario.teleop
+    if config.operator == "external":
+        return None, meshcat
+    if config.operator == "human":
+        return HumanOperator(config.human, handles0, dt), meshcat
+    if config.operator == "scripted":
+        return ScriptedOperator(config.scripted, handles0, dt), meshcat
+    if config.operator == "interactive":
+        meshcat = Meshcat() if meshcat is None else meshcat
+        return MeshcatOperator(meshcat, handles0, config.interactive, dt), meshcat
+    if config.operator == "disturbance":
+        return ReplayOperator(operator_disturbance_log(config.disturbance, scenario.duration_s, dt)), meshcat
+    # As given if it exists, else relative to the repository (like the model and keyframe).
+    return ReplayOperator(resolve_repo_path(config.replay_file)), meshcat
 
 
 def add_desired_positions_selector(builder: DiagramBuilder, integrator: NullSpaceIntegrator) -> OutputPort:
@@ -127,9 +137,11 @@ def add_teleop_systems(
     kin0 = balancing.initial_kinematics
     poses0 = initial_desired_poses(kin0)
     handles0 = {"right": poses0["right_hand"], "left": poses0["left_hand"]}
-    # A live operator samples every step (its sample time is the clock): the master then reads
-    # no sample time (HugMaster's docstring), one call into Python a step fewer.
-    live = getattr(_OPERATOR_CLASSES.get(config.operator), "SAMPLES_EVERY_STEP", False)
+    # The operator is made first (it is added to the Diagram below, where it is wired): a live
+    # one samples every step (its sample time is the clock), and the master then reads no sample
+    # time (HugMaster's docstring), one call into Python a step fewer.
+    operator, meshcat = _make_operator(scenario, handles0, dt, meshcat)
+    live = operator is not None and operator.SAMPLES_EVERY_STEP
     master = builder.AddNamedSystem(
         "hug_master", HugMaster(config.master, handles0, dt, operator_samples_every_step=live)
     )
@@ -204,8 +216,7 @@ def add_teleop_systems(
         builder.Connect(integrator.pose_outputs["right_hand"], balancer.desired_right_hand_pose_input)
         builder.Connect(integrator.pose_outputs["left_hand"], balancer.desired_left_hand_pose_input)
 
-    operator = None
-    if config.operator == "external":
+    if operator is None:
         builder.ExportInput(master.GetInputPort("operator_force"), "operator_force")
         builder.ConnectInput("operator_force", observer.port_force_input)
         clutch = builder.AddNamedSystem("no_clutch", ConstantVectorSource(np.zeros(2)))
@@ -213,19 +224,6 @@ def add_teleop_systems(
         builder.Connect(clutch.get_output_port(), master.GetInputPort("clutch"))
         builder.Connect(clock.time_output, master.GetInputPort("operator_sample_time"))
     else:
-        if config.operator == "human":
-            operator = HumanOperator(config.human, handles0, dt)
-        elif config.operator == "scripted":
-            operator = ScriptedOperator(config.scripted, handles0, dt)
-        elif config.operator == "interactive":
-            if meshcat is None:
-                meshcat = Meshcat()
-            operator = MeshcatOperator(meshcat, handles0, config.interactive, dt)
-        elif config.operator == "disturbance":
-            operator = ReplayOperator(operator_disturbance_log(config.disturbance, scenario.duration_s, dt))
-        else:
-            # As given if it exists, else relative to the repository (like the model and keyframe).
-            operator = ReplayOperator(resolve_repo_path(config.replay_file))
         builder.AddNamedSystem("operator", operator)
         for name in ("handle_positions", "handle_quaternions", "handle_twists"):
             if operator.HasInputPort(name):

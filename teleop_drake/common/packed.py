@@ -20,11 +20,6 @@ def packed_layout(sizes: tuple[tuple[str, int | tuple[int, ...]], ...]) -> dict[
     return layout
 
 
-def packed_size(layout: dict[str, tuple[slice, tuple]]) -> int:
-    """The packed array's length for ``layout`` (its last field's end)."""
-    return max((part.stop for part, _ in layout.values()), default=0)
-
-
 class PackedArray:
     """An array field of a result class whose instances either hold each field (set as an array)
     or share one packed array: then the field is the view of its slice in the instance's
