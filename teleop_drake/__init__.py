@@ -43,6 +43,7 @@ from teleop_drake.builders.balancing import build_balancing_diagram
 from teleop_drake.builders.scenario import Scenario, load_scenario, validate_scenario
 from teleop_drake.builders.teleop import build_teleop_diagram
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.meshcat_lifetime import hold_meshcat, new_meshcat
 from teleop_drake.maths.command_limits import CommandLimitsConfig
 from teleop_drake.maths.compliance import BalancerConfig
 from teleop_drake.maths.haptics import HapticConfig, balance_potential, workspace_potential
@@ -68,6 +69,9 @@ __all__ = [
     "RunResult",
     "run_scenario",
     "UserError",
+    # A Meshcat destroyed on its own thread only.
+    "new_meshcat",
+    "hold_meshcat",
     # Sweeps and robustness maps on Dask.
     "Vary",
     "parse_vary",

@@ -17,6 +17,7 @@ from teleop_drake.blocks.balance_visualizer import (
     balance_colour,
     fan_triangulation,
 )
+from teleop_drake.common.meshcat_lifetime import new_meshcat
 
 SQUARE_W = np.array([[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]])
 
@@ -27,7 +28,7 @@ SQUARE_W = np.array([[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]])
 @pytest.fixture(scope="module")
 def meshcat() -> Meshcat:
     """One Meshcat server for the whole module (it listens on localhost, port 7000 upward)."""
-    return Meshcat()
+    return new_meshcat()
 
 
 _prefix_counter = iter(range(1_000_000))

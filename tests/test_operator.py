@@ -4,7 +4,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -13,6 +12,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from teleop_drake.blocks.hug_master import HugMaster
 from teleop_drake.blocks.operator import HumanOperator, MeshcatOperator, ReplayOperator, ScriptedOperator
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.meshcat_lifetime import new_meshcat
 from teleop_drake.common.operator_log import load_operator_log, save_operator_log
 from teleop_drake.maths.human_arm import (
     ArmScriptSegment,
@@ -246,7 +246,7 @@ def test_operator_log_errors_name_file_and_field(tmp_path):
 def test_meshcat_operator_sliders_move_the_goal():
     """Setting a Meshcat slider moves that hand's goal by the slider value after an update,
     and the clutch slider clutches that arm."""
-    meshcat = Meshcat()
+    meshcat = new_meshcat()
     operator = MeshcatOperator(meshcat, POSES, MeshcatOperatorConfig())
     simulator = Simulator(operator)
     context = simulator.get_mutable_context()

@@ -9,11 +9,12 @@ from meshcat_scene import packed_transform, scene_property
 from pydrake.geometry import Meshcat
 
 from teleop_drake.blocks.teleop_visualizer import ARROW_M_PER_N, TeleopVisualizer, rotation_z_to
+from teleop_drake.common.meshcat_lifetime import new_meshcat
 
 
 @pytest.fixture(scope="module")
 def meshcat() -> Meshcat:
-    return Meshcat()
+    return new_meshcat()
 
 
 def drawn(meshcat, force_right, force_left=(0.0, 0.0, 0.0), prefix="teleop_test"):

@@ -8,6 +8,8 @@ from pydrake.geometry import Cylinder, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
+from teleop_drake.common.meshcat_lifetime import hold_meshcat
+
 # Heights above the ground (m) of the flat markers; distinct so they do not z-fight.
 POLYGON_FILL_Z = 0.001
 POLYGON_OUTLINE_Z = 0.002
@@ -107,7 +109,8 @@ class BalanceVisualizer(LeafSystem):
         prefix = prefix.strip("/")
         if not prefix:
             raise ValueError("prefix must be a non-empty Meshcat path name")
-        self._meshcat = meshcat
+        # Held so that it is destroyed on its own thread, never by a collection elsewhere.
+        self._meshcat = hold_meshcat(meshcat)
         self._prefix = prefix
         self.support_polygon_input = self.DeclareAbstractInputPort(
             "support_polygon_W", AbstractValue.Make(np.zeros((0, 2)))

@@ -26,6 +26,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex
 
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.meshcat_lifetime import hold_meshcat
 from teleop_drake.common.operator_log import OperatorLog, load_operator_log
 from teleop_drake.common.validation import require_positive
 from teleop_drake.maths.human_arm import (
@@ -362,7 +363,8 @@ class MeshcatOperator(_CompliantHumanArm):
     ):
         validate_meshcat_operator_config(config)
         super().__init__(config, initial_handle_poses, time_step_s)
-        self._meshcat = meshcat
+        # Held so that it is destroyed on its own thread, never by a collection elsewhere.
+        self._meshcat = hold_meshcat(meshcat)
         r = config.slider_range_m
         self.offset_slider_names = [f"HUG {arm} {axis} (m)" for arm in ARMS for axis in "xyz"]
         self.clutch_slider_names = [f"HUG {arm} clutch" for arm in ARMS]

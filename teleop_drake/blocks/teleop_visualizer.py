@@ -9,6 +9,8 @@ from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatCone, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
+from teleop_drake.common.meshcat_lifetime import hold_meshcat
+
 ARMS = ("right", "left")
 #: Length (m) of a cue arrow per newton of cue force: F_max (15 N) draws 30 cm.
 ARROW_M_PER_N = 0.02
@@ -57,7 +59,8 @@ class TeleopVisualizer(LeafSystem):
 
     def __init__(self, meshcat: Meshcat, *, publish_period_s: float = 1.0 / 30.0, prefix: str = "teleop"):
         super().__init__()
-        self._meshcat = meshcat
+        # Held so that it is destroyed on its own thread, never by a collection elsewhere.
+        self._meshcat = hold_meshcat(meshcat)
         self._prefix = f"/{prefix.strip('/')}"
         self.desired_positions_input = self.DeclareVectorInputPort("desired_positions_W", 9)
         self.handle_positions_input = self.DeclareVectorInputPort("handle_positions", 6)

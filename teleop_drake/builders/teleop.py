@@ -50,6 +50,7 @@ from teleop_drake.builders.balancing import (
 )
 from teleop_drake.builders.scenario import Scenario, validate_scenario
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.meshcat_lifetime import new_meshcat
 from teleop_drake.maths.operator_disturbance import operator_disturbance_log
 
 
@@ -83,7 +84,7 @@ def _make_operator(scenario: Scenario, handles0: dict, dt: float, meshcat: Meshc
     if config.operator == "scripted":
         return ScriptedOperator(config.scripted, handles0, dt), meshcat
     if config.operator == "interactive":
-        meshcat = Meshcat() if meshcat is None else meshcat
+        meshcat = new_meshcat() if meshcat is None else meshcat
         return MeshcatOperator(meshcat, handles0, config.interactive, dt), meshcat
     if config.operator == "disturbance":
         return ReplayOperator(operator_disturbance_log(config.disturbance, scenario.duration_s, dt)), meshcat

@@ -30,6 +30,7 @@ from teleop_drake.builders.balancing import add_balancing_systems
 from teleop_drake.builders.scenario import Scenario, scenario_to_dict, validate_scenario
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.files import prepare_output_dir
+from teleop_drake.common.meshcat_lifetime import new_meshcat
 from teleop_drake.maths.kernels import edge_margin_kernel
 from teleop_drake.maths.kernels import warm_up as warm_up_kernels
 from teleop_drake.maths.polygon import signed_distance_to_edges
@@ -400,7 +401,7 @@ def run_scenario(scenario: Scenario, options: RunOptions, *, echo: bool = True) 
 
     meshcat = None
     if options.meshcat:
-        meshcat = Meshcat()
+        meshcat = new_meshcat()
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
 
     builder = DiagramBuilder()
