@@ -53,10 +53,16 @@ def new_meshcat(params: MeshcatParams | None = None) -> Meshcat:
     return hold_meshcat(Meshcat() if params is None else Meshcat(params))
 
 
-def held_meshcat_count() -> int:
-    """How many Meshcats are held here now (on any thread)."""
+def held_meshcats() -> list[Meshcat]:
+    """The Meshcats held here now (made on any thread), oldest first."""
     with _lock:
-        return len(_held)
+        return [meshcat for _, meshcat in _held]
+
+
+def is_meshcat_held(meshcat: Meshcat) -> bool:
+    """Whether ``meshcat`` itself is held here."""
+    with _lock:
+        return any(held is meshcat for _, held in _held)
 
 
 def release_unused_meshcats(*, collect: bool = False) -> int:
