@@ -3,6 +3,7 @@ collection on another thread (teleop_drake.common.meshcat_lifetime)."""
 
 from __future__ import annotations
 
+import gc
 import subprocess
 import sys
 import textwrap
@@ -53,11 +54,11 @@ probe.close()
 class Holder:
     pass
 
+gc.disable()  # the collection runs on the thread below, not here
 holder = Holder()
 holder.cycle = holder
 holder.meshcat = {make}(MeshcatParams(port=port))
 del holder
-gc.disable()  # the collection runs on the thread below, not here
 thread = threading.Thread(target=gc.collect)
 thread.start()
 thread.join()
@@ -119,8 +120,11 @@ def test_another_thread_releases_none_of_this_threads_meshcats():
     meshcat = new_meshcat()
     alive = weakref.ref(meshcat)
     del meshcat
+    # Collected here, not on the thread below: a collection there would free, on the wrong
+    # thread, whatever cycles earlier tests in this process left (the hazard itself).
+    gc.collect()
     released: list[int] = []
-    thread = threading.Thread(target=lambda: released.append(release_unused_meshcats(collect=True)))
+    thread = threading.Thread(target=lambda: released.append(release_unused_meshcats()))
     thread.start()
     thread.join()
     assert released == [0]
@@ -156,3 +160,40 @@ def test_the_blocks_hold_the_meshcat_they_are_given():
     stand_in = StandIn()
     assert hold_meshcat(stand_in) is stand_in
     assert not any(held is stand_in for held in held_meshcats())
+
+
+def test_the_standing_builder_holds_the_meshcat_of_its_drake_visualizer():
+    """build_standing_diagram gives its Meshcat to Drake's MeshcatVisualizer only; its Diagram
+    (with the Python stand-in controller in it) is in a cycle, so the builder holds the Meshcat
+    too."""
+    from teleop_drake.builders.plant import build_standing_diagram
+
+    meshcat = Meshcat(MeshcatParams())
+    setup = build_standing_diagram(meshcat=meshcat)
+    assert setup.visualizer is not None
+    assert is_meshcat_held(meshcat)
+
+
+def test_a_meshcat_made_on_another_thread_does_not_abort_the_exit():
+    """A Meshcat made (and held) on a thread that has ended cannot be destroyed anywhere: at the
+    interpreter's exit it is left alone, and the process exits normally instead of aborting in
+    the destructor's thread check."""
+    result = _run_script(
+        """
+        import threading
+        from teleop_drake.common.meshcat_lifetime import new_meshcat
+
+        kept = []
+
+        def make():
+            meshcat = new_meshcat()
+            kept.append((meshcat, meshcat.port()))  # a Meshcat answers its own thread only
+
+        thread = threading.Thread(target=make)
+        thread.start()
+        thread.join()
+        print("made", kept[0][1], flush=True)
+        """
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "made" in result.stdout

@@ -31,6 +31,7 @@ from teleop_drake.blocks.stand_in_controller import (
     static_standing_torques,
 )
 from teleop_drake.common.errors import UserError
+from teleop_drake.common.meshcat_lifetime import hold_meshcat
 from teleop_drake.robot.model import (
     DEFAULT_KEYFRAME,
     DEFAULT_URDF,
@@ -189,7 +190,8 @@ def add_standing_systems(
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder,
             scene_graph,
-            meshcat,
+            # Held: the Diagram (with Python LeafSystems in it) may be collected on any thread.
+            hold_meshcat(meshcat),
             MeshcatVisualizerParams(publish_period=visualizer_period_s, role=Role.kIllustration),
         )
     return StandingSystems(plant, scene_graph, stand_in, visualizer, keyframe)

@@ -20,6 +20,7 @@ interpreter's exit (on the main thread).
 from __future__ import annotations
 
 import atexit
+import ctypes
 import gc
 import sys
 import threading
@@ -28,13 +29,15 @@ from pydrake.geometry import Meshcat, MeshcatParams
 
 # (the ident of the thread that made it, the Meshcat), oldest first.
 _held: list[tuple[int, Meshcat]] = []
-_lock = threading.Lock()
+# Re-entrant: a collection while it is held may run a finaliser that holds a Meshcat.
+_lock = threading.RLock()
 
 
 def hold_meshcat(meshcat: Meshcat) -> Meshcat:
     """Holds ``meshcat`` (once, however often it is given) until nothing else refers to it and
     :func:`release_unused_meshcats` runs on the thread that calls this, which must be the thread
-    that made ``meshcat`` (Drake's Meshcat accepts no other). Returns ``meshcat``; anything
+    that made ``meshcat`` (Drake's Meshcat accepts no other, and cannot tell which it was: a
+    Meshcat made on one thread and first held on another is later destroyed on the wrong one). Returns ``meshcat``; anything
     that is not a Drake Meshcat (a stand-in with its methods, as tests use) is returned as it is,
     not held."""
     if not isinstance(meshcat, Meshcat):
@@ -90,12 +93,18 @@ def release_unused_meshcats(*, collect: bool = False) -> int:
 def _release_at_exit() -> None:
     """At the interpreter's exit (on the main thread): collects the cycles still pending, then
     releases every Meshcat made on this thread, used or not; what still refers to one is being
-    torn down with the interpreter, on this thread."""
+    torn down with the interpreter, on this thread. A Meshcat made on another thread cannot be
+    destroyed here (nor, its thread gone, anywhere): it is leaked on purpose, one reference more
+    that nothing drops, and the process's exit reclaims it."""
     release_unused_meshcats(collect=True)
     me = threading.get_ident()
     with _lock:
         mine = [pair for pair in _held if pair[0] == me]
-        _held[:] = [pair for pair in _held if pair[0] != me]
+        others = [pair for pair in _held if pair[0] != me]
+        _held.clear()
+    for _, meshcat in others:
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(meshcat))
+    others.clear()
     mine.clear()
 
 
