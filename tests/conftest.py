@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gc
 import os
+import threading
 
 # As the command line does (teleop_drake/apps/cli.py): no OpenBLAS threads contending with the loops.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -13,6 +15,27 @@ from pydrake.systems.analysis import Simulator
 
 from teleop_drake.blocks.contact_force_monitor import contact_force_on_robot_W
 from teleop_drake.builders.plant import build_standing_diagram
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--collect-on-another-thread",
+        action="store_true",
+        help=(
+            "after each test, run a full garbage collection on a new thread: every cycle the test "
+            "left is then freed off the main thread, as a Dask or Jupyter thread may free it (a "
+            "Drake object that must die on its own thread, a Meshcat, aborts the worker)"
+        ),
+    )
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    yield
+    if item.config.getoption("--collect-on-another-thread"):
+        collector = threading.Thread(target=gc.collect, name="collect-on-another-thread")
+        collector.start()
+        collector.join()
 
 
 @pytest.fixture(scope="session")
