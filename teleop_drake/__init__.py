@@ -43,7 +43,7 @@ from teleop_drake.builders.balancing import build_balancing_diagram
 from teleop_drake.builders.scenario import Scenario, load_scenario, validate_scenario
 from teleop_drake.builders.teleop import build_teleop_diagram
 from teleop_drake.common.errors import UserError
-from teleop_drake.common.meshcat_lifetime import hold_meshcat, new_meshcat
+from teleop_drake.common.meshcat_lifetime import hold_meshcat, new_meshcat, release_unused_meshcats
 from teleop_drake.maths.command_limits import CommandLimitsConfig
 from teleop_drake.maths.compliance import BalancerConfig
 from teleop_drake.maths.haptics import HapticConfig, balance_potential, workspace_potential
@@ -72,6 +72,7 @@ __all__ = [
     # A Meshcat destroyed on its own thread only.
     "new_meshcat",
     "hold_meshcat",
+    "release_unused_meshcats",
     # Sweeps and robustness maps on Dask.
     "Vary",
     "parse_vary",

@@ -36,15 +36,16 @@ _lock = threading.RLock()
 def hold_meshcat(meshcat: Meshcat) -> Meshcat:
     """Holds ``meshcat`` (once, however often it is given) until nothing else refers to it and
     :func:`release_unused_meshcats` runs on the thread that calls this, which must be the thread
-    that made ``meshcat`` (Drake's Meshcat accepts no other, and cannot tell which it was: a
-    Meshcat made on one thread and first held on another is later destroyed on the wrong one). Returns ``meshcat``; anything
-    that is not a Drake Meshcat (a stand-in with its methods, as tests use) is returned as it is,
-    not held."""
+    that made ``meshcat``: Drake's Meshcat accepts no other, and cannot tell which it was, so a
+    Meshcat made on one thread and first held on another is later destroyed on the wrong one.
+
+    Returns ``meshcat``. Anything that is not a Drake Meshcat (a stand-in with its methods, as
+    tests use) is returned as it is, not held."""
     if not isinstance(meshcat, Meshcat):
         return meshcat
     release_unused_meshcats()
     with _lock:
-        if not any(held is meshcat for _, held in _held):
+        if not is_meshcat_held(meshcat):
             _held.append((threading.get_ident(), meshcat))
     return meshcat
 
