@@ -135,7 +135,7 @@ def test_replayed_loop_follows_the_recorded_run_without_the_blocks_maths(monkeyp
         (kinematics_module, "compute_robot_kinematics_prepared"),
         (polygon_module, "support_polygon_kernel"),
         (integrator_module, "integrator_update_kernel"),
-        (observer_module, "passivity_observer_kernel"),
+        (observer_module, "passivity_observer_state_kernel"),
         (operator_module, "human_arm_force_kernel"),
     ):
         monkeypatch.setattr(owner, name, not_in_a_replay)

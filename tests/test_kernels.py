@@ -638,6 +638,10 @@ def test_master_update_equals_the_reference():
         np.testing.assert_array_equal(master_state(p, q, w), got[0])
         assert tuple(fault) == (got[1], got[2])
         np.testing.assert_array_equal(coupled, coupled_twists(w, clutch, got[1]))
+        packed = MasterLaw(config).update_packed(
+            *parts, F_h, F_m, 0.001, t, sample_time, code, last_event, clutch
+        )
+        np.testing.assert_array_equal(packed, np.concatenate((p, q, w, coupled, fault)))
         codes.add((code, expected[1]))
     # Each fault detected, and a held fault both cleared and kept.
     assert {1, 2, 3} <= {new for _, new in codes}
@@ -667,6 +671,28 @@ def test_passivity_observer_equals_the_reference():
             np.testing.assert_array_equal(got[2], np.zeros(12))
         if k >= 200 and not k % 2:
             assert (got[0], got[1]) == (E_prev, min(E_prev, E_min))
+
+
+def test_passivity_observer_state_kernel_packs_the_observer_kernel():
+    """passivity_observer_state_kernel on the block's state vector [E, min E, F_k-1] is
+    passivity_observer_kernel's (E, min E, held force) bit for bit, on 100 random steps and a
+    force with a NaN (zeros held); it returns a new array and leaves its input as it was."""
+    rng = np.random.default_rng(43)
+    for k in range(101):
+        x = np.concatenate(
+            ([rng.normal(scale=0.1)], [rng.normal(scale=0.1) - 0.05], rng.normal(scale=20, size=12))
+        )
+        x.flags.writeable = False  # as the block reads its state
+        v, F = rng.normal(scale=0.2, size=12), rng.normal(size=12)
+        if k == 100:
+            F[3] = np.nan
+        before = x.copy()
+        got = kernels.passivity_observer_state_kernel(x, v, F, 0.001)
+        E, E_min, held = kernels.passivity_observer_kernel(x[0], x[1], x[2:], v, F, 0.001)
+        np.testing.assert_array_equal(got, np.concatenate(([E, E_min], held)))
+        np.testing.assert_array_equal(x, before)
+        assert not np.shares_memory(got, x)
+    np.testing.assert_array_equal(got[2:], np.zeros(12))
 
 
 def test_human_arm_force_equals_the_reference():

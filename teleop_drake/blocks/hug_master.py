@@ -11,6 +11,7 @@ from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import require_positive
 from teleop_drake.maths.master import (
     ARMS,
+    PACKED,
     MasterConfig,
     MasterLaw,
     handle_positions,
@@ -193,29 +194,32 @@ class HugMaster(LeafSystem):
     def _update(self, context, discrete_state):
         state = context.get_discrete_state()
         positions_index, quaternions_index, twists_index = self._device_groups
-        positions, quaternions, twists, coupled, code, last_event_s = self._model_config_cache.Eval(context)[
-            1
-        ].update_parts(
+        t = context.get_time()
+        code, last_event_s = state.get_vector(self.fault_state_index).get_value()
+        # One packed result (master_update_parts_kernel's layout, PACKED): each group is set from
+        # its view, the fault pair in one call.
+        out = self._model_config_cache.Eval(context)[1].update_packed(
             state.get_vector(positions_index).get_value(),
             state.get_vector(quaternions_index).get_value(),
             state.get_vector(twists_index).get_value(),
             self.operator_force_input.EvalBasicVector(context).value(),
             self.haptic_force_input.EvalBasicVector(context).value(),
             self.time_step_s,
-            context.get_time(),
-            context.get_time()
+            t,
+            t
             if self._operator_samples_every_step
             else float(self.operator_sample_time_input.EvalBasicVector(context).value()[0]),
-            *state.get_vector(self.fault_state_index).get_value(),
+            code,
+            last_event_s,
             self.clutch_input.EvalBasicVector(context).value(),
         )
-        discrete_state.set_value(positions_index, positions)
-        discrete_state.set_value(quaternions_index, quaternions)
-        discrete_state.set_value(twists_index, twists)
-        discrete_state.set_value(self.coupled_twists_state_index, coupled)
-        # Binding costs, measured alone: a Python list given to set_value is
-        # converted entry by entry (about 5 us, an array 0.3), so the two entries are set one by
-        # one; get_vector(i).get_value() is the read-only view get_value(i) gives, at half its cost.
-        fault = discrete_state.get_mutable_vector(self.fault_state_index)
-        fault.SetAtIndex(0, float(code))
-        fault.SetAtIndex(1, float(last_event_s))
+        discrete_state.set_value(positions_index, out[_POSITIONS])
+        discrete_state.set_value(quaternions_index, out[_QUATERNIONS])
+        discrete_state.set_value(twists_index, out[_TWISTS])
+        discrete_state.set_value(self.coupled_twists_state_index, out[_COUPLED_TWISTS])
+        discrete_state.set_value(self.fault_state_index, out[_FAULT])
+
+
+_POSITIONS, _QUATERNIONS, _TWISTS, _COUPLED_TWISTS, _FAULT = (
+    PACKED[name] for name in ("positions", "quaternions", "twists", "coupled_twists", "fault")
+)

@@ -5,7 +5,7 @@ import math
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from teleop_drake.common.errors import UserError
-from teleop_drake.maths.kernels import passivity_observer_kernel
+from teleop_drake.maths.kernels import passivity_observer_state_kernel
 from teleop_drake.maths.passivity import check_port_arguments
 
 # ----------------------------------------------------------------------------------------------
@@ -48,8 +48,8 @@ class PassivityObserver(LeafSystem):
     Outputs depend on the state only (no direct feedthrough), so the observer can watch any
     port of a loop without making an algebraic loop.
 
-    State (discrete, period time_step_s, the first update at t = 0): [E], [min E], both 0 at
-    the start, and the previous force F_k-1 (n, zero at the start). The update at t_k adds
+    State (discrete, period time_step_s, the first update at t = 0; one group, n + 2): E, min E,
+    both 0 at the start, and the previous force F_k-1 (n, zero at the start). The update at t_k adds
     dt F_k-1 . v_k (passivity_observer_step with the held pairing: the work the zero-order-held
     force did over the last step, exact for a device that moves by dt v_k+1 in step k, as the
     master does), lowers the minimum and stores F_k (zeros when not finite, as the master
@@ -67,19 +67,27 @@ class PassivityObserver(LeafSystem):
         self._tolerance_J = float(tolerance_J)
         self.port_force_input = self.DeclareVectorInputPort("port_force", size)
         self.port_velocity_input = self.DeclareVectorInputPort("port_velocity", size)
-        self.energy_state_index = self.DeclareDiscreteState(1)
-        self.min_energy_state_index = self.DeclareDiscreteState(1)
-        self.previous_force_state_index = self.DeclareDiscreteState(size)
+        # One group: [E, min E, F_k-1 (size)], read and written in one call each a step.
+        self.observer_state_index = self.DeclareDiscreteState(size + 2)
         self.DeclarePeriodicDiscreteUpdateEvent(self._time_step_s, 0.0, self._update)
-        self.observed_energy_output = self.DeclareStateOutputPort("observed_energy", self.energy_state_index)
-        self.min_observed_energy_output = self.DeclareStateOutputPort(
-            "min_observed_energy", self.min_energy_state_index
+        state = {self.discrete_state_ticket(self.observer_state_index)}
+        self.observed_energy_output = self.DeclareVectorOutputPort(
+            "observed_energy",
+            1,
+            lambda context, out: out.SetAtIndex(0, self.observed_energy(context)),
+            prerequisites_of_calc=state,
+        )
+        self.min_observed_energy_output = self.DeclareVectorOutputPort(
+            "min_observed_energy",
+            1,
+            lambda context, out: out.SetAtIndex(0, self.min_observed_energy(context)),
+            prerequisites_of_calc=state,
         )
         self.port_active_output = self.DeclareVectorOutputPort(
             "port_active",
             BasicVector(1),
             self._calc_port_active,
-            prerequisites_of_calc={self.discrete_state_ticket(self.energy_state_index)},
+            prerequisites_of_calc=state,
         )
 
     @property
@@ -92,29 +100,27 @@ class PassivityObserver(LeafSystem):
 
     def observed_energy(self, context) -> float:
         """E (J) in ``context``."""
-        return float(context.get_discrete_state(self.energy_state_index).get_value()[0])
+        return context.get_discrete_state(self.observer_state_index).GetAtIndex(0)
 
     def min_observed_energy(self, context) -> float:
         """The least E (J) so far in ``context``."""
-        return float(context.get_discrete_state(self.min_energy_state_index).get_value()[0])
+        return context.get_discrete_state(self.observer_state_index).GetAtIndex(1)
 
     def _update(self, context, discrete_state):
-        # passivity_observer_update's compiled twin (tests/test_kernels.py), one call a step.
+        # passivity_observer_update's compiled twin on the state vector (tests/test_kernels.py),
+        # one call a step.
         # The held pairing: the force sampled at t_k-1 acted over [t_k-1, t_k), during which the
         # port moved with the velocity sampled at t_k (the master's position update uses the new
         # velocity), so its work is dt F_k-1 . v_k.
-        state = context.get_discrete_state()
-        E, E_min, force = passivity_observer_kernel(
-            state.get_vector(self.energy_state_index).GetAtIndex(0),
-            state.get_vector(self.min_energy_state_index).GetAtIndex(0),
-            state.get_vector(self.previous_force_state_index).get_value(),
-            self.port_velocity_input.EvalBasicVector(context).value(),
-            self.port_force_input.EvalBasicVector(context).value(),
-            self._time_step_s,
+        discrete_state.set_value(
+            self.observer_state_index,
+            passivity_observer_state_kernel(
+                context.get_discrete_state(self.observer_state_index).get_value(),
+                self.port_velocity_input.EvalBasicVector(context).value(),
+                self.port_force_input.EvalBasicVector(context).value(),
+                self._time_step_s,
+            ),
         )
-        discrete_state.set_value(self.previous_force_state_index, force)
-        discrete_state.get_mutable_vector(self.energy_state_index).SetAtIndex(0, E)
-        discrete_state.get_mutable_vector(self.min_energy_state_index).SetAtIndex(0, E_min)
 
     def _calc_port_active(self, context, out):
         out.SetAtIndex(0, 1.0 if self.observed_energy(context) < -self._tolerance_J else 0.0)

@@ -348,6 +348,27 @@ class MasterLaw:
             state, *self._step_arguments(F_h, F_m, time_step_s, t, sample_time, code, last_event_s)
         )
 
+    def update_packed(
+        self,
+        positions,
+        quaternions,
+        twists,
+        F_h,
+        F_m,
+        time_step_s,
+        t,
+        sample_time,
+        code,
+        last_event_s,
+        clutch,
+    ) -> np.ndarray:
+        """update on the state's parts (handle_positions, handle_quaternions and handle_twists of
+        it), with the clutch (2), in one array (40, master_update_parts_kernel's layout, PACKED):
+        the next state's three parts, the coupled twists of the next state (coupled_twists with
+        the next fault code), the fault code, the time of the last fault event."""
+        arguments = self._step_arguments(F_h, F_m, time_step_s, t, sample_time, code, last_event_s)
+        return master_update_parts_kernel(positions, quaternions, twists, *arguments, clutch)
+
     def update_parts(
         self,
         positions,
@@ -362,9 +383,21 @@ class MasterLaw:
         last_event_s,
         clutch,
     ):
-        """update on the state's parts (handle_positions, handle_quaternions and handle_twists of
-        it), with the clutch (2): (the next state's three parts, the coupled twists of the next
-        state (coupled_twists with the next fault code), the fault code, the time of the last fault
-        event)."""
-        arguments = self._step_arguments(F_h, F_m, time_step_s, t, sample_time, code, last_event_s)
-        return master_update_parts_kernel(positions, quaternions, twists, *arguments, clutch)
+        """update_packed's parts: (the next positions, quaternions, twists, the coupled twists,
+        the fault code, the time of the last fault event)."""
+        out = self.update_packed(
+            positions, quaternions, twists, F_h, F_m, time_step_s, t, sample_time, code, last_event_s, clutch
+        )
+        return tuple(out[PACKED[name]] for name in PACKED_ARRAYS) + (int(out[38]), float(out[39]))
+
+
+#: master_update_parts_kernel's packed result: each part's slice (HugMaster writes its state
+#: groups from these views).
+PACKED = {
+    "positions": slice(0, 6),
+    "quaternions": slice(6, 14),
+    "twists": slice(14, 26),
+    "coupled_twists": slice(26, 38),
+    "fault": slice(38, 40),
+}
+PACKED_ARRAYS = ("positions", "quaternions", "twists", "coupled_twists")

@@ -152,6 +152,7 @@ from teleop_drake.maths.kernels.teleop import (  # noqa: E402
     master_update_kernel,
     master_update_parts_kernel,
     passivity_observer_kernel,
+    passivity_observer_state_kernel,
     scripted_operator_kernel,
 )
 
@@ -195,6 +196,7 @@ __all__ = [
     "polygon_geometry_kernel",
     "polygon_limit_arguments_kernel",
     "passivity_observer_kernel",
+    "passivity_observer_state_kernel",
     "pose_matrices_kernel",
     "three_pose_matrices_kernel",
     "pose_matrix_kernel",
@@ -298,6 +300,7 @@ def warm_up() -> None:
         *parts, zeros(12), zeros(12), np.ones(4), 0.001, 0.0, 0.0, 0, 0.0, np.ones(5), True, zeros(2)
     )
     passivity_observer_kernel(0.0, 0.0, zeros(12), zeros(12), zeros(12), 0.001)
+    passivity_observer_state_kernel(zeros(14), zeros(12), zeros(12), 0.001)
     quaternions = np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0])
     human_arm_force_kernel(zeros(6), quaternions, zeros(6), quaternions, zeros(12), np.ones(6))
     settings = np.array([0.5, 1.0, 0.02, 0.01, 5.0, 0.03, 0.005, 0.4, 0.07, 0.0, 1e-9, 1.0, 0.0, 0.0])

@@ -436,9 +436,11 @@ def master_update_parts_kernel(
     clutch,
 ):  # fmt: skip
     """master_update_kernel on the state's parts as HugMaster holds them (the handle positions (6),
-    quaternions (8) and twists (12), right then left): (the next positions, quaternions, twists,
-    the coupled twists (master.coupled_twists of the next twists, the clutch (2) and the next fault
-    code), the fault code, the time of the last fault event)."""
+    quaternions (8) and twists (12), right then left), packed in one array (MASTER_PACKED_SIZE =
+    40): the next positions [0:6], quaternions [6:14] and twists [14:26], the coupled twists
+    [26:38] (master.coupled_twists of the next twists, the clutch (2) and the next fault code), the
+    fault code [38] and the time of the last fault event [39]. One array, so that the block's
+    update boxes one result, not four."""
     state = np.empty(26)
     for k in range(2):
         i = 13 * k
@@ -448,18 +450,19 @@ def master_update_parts_kernel(
     out, code, last_event_s = master_update_kernel(
         state, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold
     )
-    p, q, w = np.empty(6), np.empty(8), np.empty(12)
+    packed = np.zeros(40)
     for k in range(2):
         i = 13 * k
-        p[3 * k : 3 * k + 3] = out[i : i + 3]
-        q[4 * k : 4 * k + 4] = out[i + 3 : i + 7]
-        w[6 * k : 6 * k + 6] = out[i + 7 : i + 13]
-    coupled = np.zeros(12)
+        packed[3 * k : 3 * k + 3] = out[i : i + 3]
+        packed[6 + 4 * k : 10 + 4 * k] = out[i + 3 : i + 7]
+        packed[14 + 6 * k : 20 + 6 * k] = out[i + 7 : i + 13]
     if code == 0:
         for k in range(2):
             if math.isfinite(clutch[k]) and clutch[k] < 0.5:
-                coupled[6 * k : 6 * k + 6] = w[6 * k : 6 * k + 6]
-    return p, q, w, coupled, code, last_event_s
+                packed[26 + 6 * k : 32 + 6 * k] = packed[14 + 6 * k : 20 + 6 * k]
+    packed[38] = code
+    packed[39] = last_event_s
+    return packed
 
 
 # --- the passivity observer -------------------------------------------------------------------------
@@ -480,3 +483,16 @@ def passivity_observer_kernel(E_prev, E_min, previous_force, velocity, force, dt
             held[:] = 0.0
             break
     return E, min(E, E_min), held
+
+
+@njit(cache=True, error_model="numpy")
+def passivity_observer_state_kernel(x, velocity, force, dt):
+    """passivity_observer_kernel on PassivityObserver's state as it holds it, one vector x
+    (n + 2: E, the least E so far, the held force F_k-1 (n)): the next such vector (a new array).
+    One array in and one out: the block reads and writes its state in one call each."""
+    n = x.shape[0] - 2
+    E, E_min, held = passivity_observer_kernel(x[0], x[1], x[2:], velocity, force, dt)
+    out = np.empty(n + 2)
+    out[0], out[1] = E, E_min
+    out[2:] = held
+    return out
