@@ -530,7 +530,7 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
         )
     base = results["plant alone (stateless C++ joint PD)"]
     for name in [*loops, floor]:
-        print(f"  {name:40s} {results[name] / base:6.2f} of plant alone")
+        print(f"  {name:40s} {results[name] / base:6.3f} of plant alone")
     replayed = dict(zip(replays, measured[len(loops) :], strict=True))
     followed = replayer.misses == 0 and all(
         np.array_equal(floor_plant.GetPositionsAndVelocities(floor_plant.GetMyContextFromRoot(c)), recorded_x)

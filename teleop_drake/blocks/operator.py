@@ -314,8 +314,9 @@ class HumanOperator(_CompliantHumanArm):
         if step is None:
             return  # positions not finite: the state stays as it is
         goals, b = step
-        discrete_state.get_mutable_vector(self.goal_positions_index).SetFromVector(goals)
-        discrete_state.get_mutable_vector(self.behaviour_index).SetFromVector(b)
+        # The kernel's arrays, one call each (get_mutable_vector(i).SetFromVector is two).
+        discrete_state.set_value(self.goal_positions_index, goals)
+        discrete_state.set_value(self.behaviour_index, b)
 
 
 class MeshcatOperator(_CompliantHumanArm):
