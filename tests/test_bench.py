@@ -129,6 +129,7 @@ def test_replayed_loop_follows_the_recorded_run_without_the_blocks_maths(monkeyp
 
     for owner, name in (
         (BalancerLaw, "step"),
+        (BalancerLaw, "step_from_vectors"),
         (HapticsLaw, "compute_from_polygon"),
         (MasterLaw, "update_parts"),
         (ScriptedOperatorLaw, "step"),

@@ -538,9 +538,11 @@ def test_fused_step_equals_its_parts(polygon):
     poses near and beyond the limits, with no polygon, a stance-sized one, one small enough that
     the CoM is projected and the hands give way, and one too small for the margin (the centroid):
     the limited flags exactly, the torques, wrenches, residual, share and held poses to 1e-9 of
-    their size. The fused path is the one taken (its parts are not called)."""
+    their size. The fused path is the one taken (its parts are not called). step_from_vectors (the
+    block's path, the poses as 7-vectors) equals step on their matrices bit for bit."""
     from teleop_drake.maths.command_limits import DesiredPoseLimits, initial_pose_references
     from teleop_drake.maths.compliance import BalancerLaw, hand_share_limit
+    from teleop_drake.maths.kernels import three_pose_matrices_kernel
     from teleop_drake.maths.rotations import pose_to_vector
 
     rng = np.random.default_rng({"none": 20, "stance": 21, "small": 22, "tiny": 23}[polygon])
@@ -592,6 +594,21 @@ def test_fused_step_equals_its_parts(polygon):
         assert command.hand_wrench_scale == pytest.approx(reference.hand_wrench_scale, abs=1e-12)
         expected = np.concatenate([pose_to_vector(RigidTransform(M)) for M in limited_D])
         np.testing.assert_allclose(held, expected, rtol=0, atol=1e-9)
+        # The block's path: the same step from the poses as vectors (the matrices made in the
+        # first compiled call) is step's on the matrices three_pose_matrices_kernel makes of them,
+        # bit for bit.
+        vectors = [pose_to_vector(RigidTransform(M)) for M in D]
+        from_vectors = BalancerLaw(config, robot["limits"], robot["v_idx"], arm_joints).step_from_vectors(
+            *vectors, kin, polygon_W, pose_limits, _make_qp(config), q_posture
+        )
+        assert from_vectors is not None
+        on_matrices = BalancerLaw(config, robot["limits"], robot["v_idx"], arm_joints).step(
+            three_pose_matrices_kernel(*vectors)[0], kin, polygon_W, pose_limits, _make_qp(config), q_posture
+        )
+        for field in _COMMAND_ARRAYS:
+            np.testing.assert_array_equal(getattr(from_vectors[0], field), getattr(on_matrices[0], field))
+        np.testing.assert_array_equal(from_vectors[1], on_matrices[1])
+        np.testing.assert_array_equal(from_vectors[2], on_matrices[2])
         acted += limited
         shares.append(share)
     # The limits acted on some states, and the hands' not on all; the tiny polygon, with no room

@@ -205,17 +205,31 @@ class ComplianceBalancer(LeafSystem):
     def _calc_step(self, context, value):
         """The desired poses in use: each input pose (or the held one where its matrix is not
         finite: an entry that is not, or a zero quaternion), then limited
-        (teleop_drake.maths.command_limits); then the command from them (BalancerLaw.step).
+        (teleop_drake.maths.command_limits); then the command from them (BalancerLaw.step, or
+        BalancerLaw.step_from_vectors where it makes the matrices in its compiled call).
 
         Value: a _BalancerStep (the command, the invalid flags (3), the held-pose vector (21) for
         the next state, the limited flags (3)).
         """
         com, right, left = self._pose_inputs
-        D, all_finite = three_pose_matrices_kernel(
-            com.EvalBasicVector(context).value(),
-            right.EvalBasicVector(context).value(),
-            left.EvalBasicVector(context).value(),
+        x_com = com.EvalBasicVector(context).value()
+        x_right = right.EvalBasicVector(context).value()
+        x_left = left.EvalBasicVector(context).value()
+        kin = self.robot_kinematics_input.Eval(context)
+        polygon = (
+            self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
         )
+        qp = self.wrench_qp_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
+        q_posture = context.get_numeric_parameter(self._q_posture).value()
+        # The matrices made in the law's first compiled call, where every pose is finite.
+        fused = self._law.step_from_vectors(
+            x_com, x_right, x_left, kin, polygon, self._pose_limits, qp, q_posture
+        )
+        if fused is not None:
+            command, limited, held_next = fused
+            value.set_value(_BalancerStep(command, _ALL_VALID, held_next, limited))
+            return
+        D, all_finite = three_pose_matrices_kernel(x_com, x_right, x_left)
         invalid = _ALL_VALID
         if not all_finite:
             finite = np.isfinite(D).all(axis=(1, 2))
@@ -225,18 +239,7 @@ class ComplianceBalancer(LeafSystem):
                 )
                 D[~finite] = held[~finite]
                 invalid = (~finite).astype(float)
-        kin = self.robot_kinematics_input.Eval(context)
-        polygon = (
-            self.support_polygon_input.Eval(context) if self.support_polygon_input.HasValue(context) else None
-        )
-        command, limited, held_next = self._law.step(
-            D,
-            kin,
-            polygon,
-            self._pose_limits,
-            self.wrench_qp_scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow(),
-            context.get_numeric_parameter(self._q_posture).value(),
-        )
+        command, limited, held_next = self._law.step(D, kin, polygon, self._pose_limits, qp, q_posture)
         value.set_value(_BalancerStep(command, invalid, held_next, limited))
 
 

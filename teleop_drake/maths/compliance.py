@@ -39,6 +39,7 @@ from teleop_drake.maths.command_limits import (
 )
 from teleop_drake.maths.kernels import (
     balancer_after_qp_kernel,
+    balancer_before_qp_from_vectors_kernel,
     balancer_before_qp_kernel,
     balancer_demand_kernel,
     balancer_torques_kernel,
@@ -447,6 +448,104 @@ class BalancerLaw:
         clipped = np.minimum(np.maximum(u, -self.limits), self.limits)
         return clipped, u, int(np.sum(np.abs(u) >= self.limits))
 
+    def _fuses(self, kin: KinematicsResults, polygon_W, qp: WrenchDistributionQP) -> bool:
+        """Whether the step is the two compiled calls around the QP: two feet, the feet-then-hands
+        stack and a float polygon (or none)."""
+        stack = kin.stack
+        return (
+            stack is not None
+            and stack.names == _EE_ORDER
+            and len(qp.F) == 12
+            and (polygon_W is None or is_float_polygon(polygon_W))
+        )
+
+    def _before_qp_arguments(self, kin, polygon_W, pose_limits, qp) -> tuple:
+        """balancer_before_qp_kernel's arguments after the desired poses."""
+        limits = pose_limits.config
+        return (
+            kin.pose_stack,
+            kin.p_WCm,
+            kin.V_WC,
+            kin.stack.V_WE,
+            NO_POLYGON if polygon_W is None else polygon_W,
+            limits.keep_com_in_polygon,
+            limits.com_margin_m,
+            pose_limits.M_C0,
+            pose_limits.M_C0H,
+            pose_limits.bounds,
+            kin.mass_kg,
+            GRAVITY_M_S2,
+            self.stiffness,
+            self.damping,
+            *qp.cost_weights,
+            *qp.cost_arrays,
+        )
+
+    def _after_qp(self, limited, share, work, kin, qp, q_posture):
+        """The QP and balancer_after_qp_kernel after balancer_before_qp_kernel's (limited, share,
+        work): (the command, the limited flags, the held-pose vector)."""
+        stack = kin.stack
+        x, status, iterations, solve_us, _, s_max = qp.solve_cost(share)
+        out, scale, saturated, fast = balancer_after_qp_kernel(
+            x if status == 0 else _NO_SOLUTION,
+            status == 0,
+            s_max,
+            work,
+            kin.pose_stack,
+            stack.J_nu,
+            self.kp,
+            self.kd,
+            np.asarray(q_posture, float),
+            kin.q,
+            kin.v,
+            self.joint_index,
+            self.joint_damping,
+            self.limits,
+        )
+        layout = self.layout
+        if not fast:
+            n = len(self.joint_index)
+            clipped, u, saturated = self._torques_by_qr(
+                out[layout["F_feet_W"][0]], out[layout["W_hands"][0]], stack.J_nu, q_posture,
+                kin.q[7:], kin.v[6:],
+            )  # fmt: skip
+            out[:n], out[n : 2 * n] = clipped, u
+        command = BalancerCommand.packed(
+            out,
+            layout,
+            saturated=int(saturated),
+            qp_status=status,
+            qp_iterations=iterations,
+            qp_solve_us=solve_us,
+            hand_wrench_scale=scale,
+        )
+        return command, limited, out[self.held_poses]
+
+    def step_from_vectors(
+        self,
+        x_com: np.ndarray,
+        x_right: np.ndarray,
+        x_left: np.ndarray,
+        kin: KinematicsResults,
+        polygon_W: np.ndarray | None,
+        pose_limits: DesiredPoseLimits,
+        qp: WrenchDistributionQP,
+        q_posture: np.ndarray,
+    ) -> tuple[BalancerCommand, np.ndarray, np.ndarray] | None:
+        """:meth:`step` from the desired poses as 7-vectors (p, quaternion wxyz), their matrices
+        made in the first compiled call (balancer_before_qp_from_vectors_kernel): the block's
+        step, one call fewer. None where :meth:`step` would not be its two compiled calls, or a
+        pose's matrix is not finite: the caller then makes the matrices (holding the last valid
+        poses) and calls :meth:`step`."""
+        if not self._fuses(kin, polygon_W, qp):
+            return None
+        limited, share, work, ok, finite = balancer_before_qp_from_vectors_kernel(
+            x_com, x_right, x_left, *self._before_qp_arguments(kin, polygon_W, pose_limits, qp)
+        )
+        if not (ok and finite):
+            return None
+        return self._after_qp(limited, share, work, kin, qp, q_posture)
+
     def step(
         self,
         desired_M: np.ndarray,
@@ -465,73 +564,13 @@ class BalancerLaw:
         calls around the QP (balancer_before_qp_kernel, balancer_after_qp_kernel: the same parts,
         fused); elsewhere, and wherever a part hands over to its reference, the parts one by one.
         """
-        stack = kin.stack
         limits = pose_limits.config
-        if (
-            stack is not None
-            and stack.names == _EE_ORDER
-            and len(qp.F) == 12
-            and (polygon_W is None or is_float_polygon(polygon_W))
-        ):
-            E = kin.pose_stack
-            H, g = qp.cost_arrays
+        if self._fuses(kin, polygon_W, qp):
             limited, share, work, ok = balancer_before_qp_kernel(
-                desired_M,
-                E,
-                kin.p_WCm,
-                kin.V_WC,
-                stack.V_WE,
-                NO_POLYGON if polygon_W is None else polygon_W,
-                limits.keep_com_in_polygon,
-                limits.com_margin_m,
-                pose_limits.M_C0,
-                pose_limits.M_C0H,
-                pose_limits.bounds,
-                kin.mass_kg,
-                GRAVITY_M_S2,
-                self.stiffness,
-                self.damping,
-                *qp.cost_weights,
-                H,
-                g,
+                desired_M, *self._before_qp_arguments(kin, polygon_W, pose_limits, qp)
             )
             if ok:
-                x, status, iterations, solve_us, _, s_max = qp.solve_cost(share)
-                out, scale, saturated, fast = balancer_after_qp_kernel(
-                    x if status == 0 else _NO_SOLUTION,
-                    status == 0,
-                    s_max,
-                    work,
-                    E,
-                    stack.J_nu,
-                    self.kp,
-                    self.kd,
-                    np.asarray(q_posture, float),
-                    kin.q,
-                    kin.v,
-                    self.joint_index,
-                    self.joint_damping,
-                    self.limits,
-                )
-                layout = self.layout
-                if not fast:
-                    n = len(self.joint_index)
-                    clipped, u, saturated = self._torques_by_qr(
-                        out[layout["F_feet_W"][0]], out[layout["W_hands"][0]], stack.J_nu, q_posture,
-                        kin.q[7:], kin.v[6:],
-                    )  # fmt: skip
-                    out[:n], out[n : 2 * n] = clipped, u
-                command = BalancerCommand.packed(
-                    out,
-                    layout,
-                    saturated=int(saturated),
-                    qp_status=status,
-                    qp_iterations=iterations,
-                    qp_solve_us=solve_us,
-                    hand_wrench_scale=scale,
-                )
-                held = out[self.held_poses]
-                return command, limited, held
+                return self._after_qp(limited, share, work, kin, qp, q_posture)
         limited_D, limited = pose_limits.apply(desired_M, kin.pose_stack, kin.p_WCm, polygon_W)
         share = 1.0
         if polygon_W is not None and len(polygon_W) >= 3 and limits.keep_com_in_polygon:

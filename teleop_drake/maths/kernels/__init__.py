@@ -89,6 +89,7 @@ _remove_stale_caches(numba.config.CACHE_DIR)
 
 from teleop_drake.maths.kernels.balancer import (  # noqa: E402
     balancer_after_qp_kernel,
+    balancer_before_qp_from_vectors_kernel,
     balancer_before_qp_kernel,
     balancer_demand_kernel,
     balancer_torques_kernel,
@@ -165,6 +166,7 @@ __all__ = [
     "POLYGON_NONE",
     "POLYGON_PROJECT",
     "balancer_after_qp_kernel",
+    "balancer_before_qp_from_vectors_kernel",
     "balancer_before_qp_kernel",
     "balancer_demand_kernel",
     "balancer_torques_kernel",
@@ -249,6 +251,23 @@ def warm_up() -> None:
     bounds_and_mass = (eye, stack2, bounds, 1.0, 9.81, np.ones(18), np.ones(18))
     _, _, work, _ = balancer_before_qp_kernel(
         stack3,
+        stack5,
+        zeros(3),
+        zeros(6),
+        zeros(24),
+        no_polygon,
+        True,
+        0.02,
+        *bounds_and_mass,
+        *weights,
+        H,
+        g,
+    )
+    pose = np.array([0.0, 0, 0, 1, 0, 0, 0])
+    balancer_before_qp_from_vectors_kernel(
+        pose,
+        pose,
+        pose,
         stack5,
         zeros(3),
         zeros(6),

@@ -22,7 +22,11 @@ from teleop_drake.maths.kernels.linear_algebra import (
     mat_t_vec,
     mat_vec,
 )
-from teleop_drake.maths.kernels.rotations import pose_vectors_kernel, rotation_error_kernel
+from teleop_drake.maths.kernels.rotations import (
+    pose_vectors_kernel,
+    rotation_error_kernel,
+    three_pose_matrices_kernel,
+)
 
 # --- the foot-wrench QP's cost ------------------------------------------------------------------------
 
@@ -285,6 +289,28 @@ def balancer_before_qp_kernel(
     work[WORK_B:WORK_H] = b
     work[WORK_H:WORK_F_DEF] = h
     return limited, share, work, ok
+
+
+@njit(cache=True, error_model="numpy")
+def balancer_before_qp_from_vectors_kernel(
+    x_com, x_right, x_left, E, p_WCm, V_WC, V_WE, polygon, keep_com_in_polygon, com_margin_m, M_C0,
+    M_C0H, bounds, mass_kg, gravity, stiffness, damping, q_diagonal, roll_weight, pitch_weight,
+    hand_yield_weight, eps, H, g,
+):  # fmt: skip
+    """balancer_before_qp_kernel from the three desired poses as the balancer's inputs give them
+    (7-vectors: p, quaternion wxyz), made matrices here (three_pose_matrices_kernel): one call
+    fewer a step. Returns balancer_before_qp_kernel's (limited, share, work, ok) and whether
+    every pose's matrix was finite; where one was not, nothing else is meaningful (ok is False)
+    and the caller takes the held poses in its place."""
+    D, finite = three_pose_matrices_kernel(x_com, x_right, x_left)
+    if not finite:
+        return np.zeros(3), 1.0, np.zeros(WORK_SIZE), False, False
+    limited, share, work, ok = balancer_before_qp_kernel(
+        D, E, p_WCm, V_WC, V_WE, polygon, keep_com_in_polygon, com_margin_m, M_C0, M_C0H, bounds,
+        mass_kg, gravity, stiffness, damping, q_diagonal, roll_weight, pitch_weight, hand_yield_weight,
+        eps, H, g,
+    )  # fmt: skip
+    return limited, share, work, ok, True
 
 
 @njit(cache=True, error_model="numpy")
