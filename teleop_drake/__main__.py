@@ -1,5 +1,5 @@
 import sys
 
-from teleop_drake.apps.cli import main
+from teleop_drake.apps.cli import entry
 
-sys.exit(main())
+sys.exit(entry())

@@ -24,6 +24,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, MatrixGain, Saturation
 
+from teleop_drake.apps.huge_pages import malloc_pages
 from teleop_drake.blocks.stand_in_controller import default_standing_gains, static_standing_torques
 from teleop_drake.builders.plant import add_standing_systems
 from teleop_drake.maths.kernels import warm_up as warm_up_kernels
@@ -505,6 +506,7 @@ def run_benchmarks(duration_s: float = 5.0, analysis: bool = True) -> dict[str, 
     floor_diagram, floor_plant, replayer, recorded_x = replayed_teleop(
         WARM_UP_S + windows * WINDOW_S, freeze_garbage=True
     )
+    print(f"malloc on {malloc_pages()} (teleop_drake.apps.huge_pages)")
     print(
         f"real-time factor over {duration_s:g} s of simulated standing (1 ms steps; higher is faster): "
         f"the fastest of {windows} windows of {WINDOW_S:g} s, the median beside it; "

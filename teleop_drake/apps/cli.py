@@ -446,5 +446,15 @@ def main(argv: list[str] | None = None) -> int:
     return 2
 
 
+def entry() -> int:
+    """The ``teleop-drake`` console script: first restarts the process once with glibc's malloc on
+    transparent huge pages (teleop_drake.apps.huge_pages; TELEOP_DRAKE_HUGE_PAGES=0 turns it off),
+    then :func:`main`. main itself never restarts (tests and scripts call it in their process)."""
+    from teleop_drake.apps.huge_pages import restart_with_huge_pages
+
+    restart_with_huge_pages()
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(entry())
