@@ -655,7 +655,8 @@ class _FailingSolver:
 def test_fused_step_equals_its_parts_where_the_qp_fails_and_where_a_part_refuses(robot, monkeypatch):
     """Where the QP and its fallback both fail, BalancerLaw.step gives what its parts give (F_def,
     the share's cap, the same status and residual; the torques from them); and where the fused
-    kernel cannot take the polygon (no area), the parts' reference raises its ValueError."""
+    kernel cannot take the polygon (no area), the parts' reference raises its ValueError, and
+    step_from_vectors, as with a pose that is not finite (a NaN, a zero quaternion), gives None."""
     import teleop_drake.maths.wrench_distribution as wrench_distribution
     from teleop_drake.maths.command_limits import DesiredPoseLimits, initial_pose_references
     from teleop_drake.maths.compliance import BalancerLaw, hand_share_limit
@@ -688,3 +689,16 @@ def test_fused_step_equals_its_parts_where_the_qp_fails_and_where_a_part_refuses
     collinear = kin.p_WCm[:2] + np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0]])
     with pytest.raises(ValueError):
         law.step(D, kin, collinear, pose_limits, _make_qp(config), kin.q[7:])
+    # The block's path from the poses as vectors hands such a polygon, and a pose that is not
+    # finite, back to its caller (None): it then holds the last valid poses and takes step.
+    vectors = [pose_to_vector(X) for X in initial.values()]
+    assert law.step_from_vectors(*vectors, kin, collinear, pose_limits, _make_qp(config), kin.q[7:]) is None
+    vectors[1] = vectors[1].copy()
+    vectors[1][4] = np.nan
+    assert law.step_from_vectors(*vectors, kin, polygon_W, pose_limits, _make_qp(config), kin.q[7:]) is None
+    assert (
+        law.step_from_vectors(
+            *vectors[:1], np.zeros(7), vectors[2], kin, polygon_W, pose_limits, _make_qp(config), kin.q[7:]
+        )
+        is None
+    )

@@ -10,6 +10,7 @@ import pytest
 from teleop_drake.apps import huge_pages
 from teleop_drake.apps.huge_pages import (
     HUGE_PAGES_TUNABLE,
+    RESTARTED_VARIABLE,
     SWITCH_VARIABLE,
     glibc_version,
     huge_pages_environment,
@@ -24,9 +25,18 @@ def test_the_restart_adds_the_tunable_and_keeps_the_rest():
     GLIBC_TUNABLES (after any tunables already there, ':'-separated); the input is not changed."""
     environ = {"PATH": "/bin", "GLIBC_TUNABLES": "glibc.malloc.tcache_count=8"}
     out = huge_pages_environment(environ, GLIBC, "madvise")
-    assert out == {"PATH": "/bin", "GLIBC_TUNABLES": f"glibc.malloc.tcache_count=8:{HUGE_PAGES_TUNABLE}"}
+    assert out == {
+        "PATH": "/bin",
+        "GLIBC_TUNABLES": f"glibc.malloc.tcache_count=8:{HUGE_PAGES_TUNABLE}",
+        RESTARTED_VARIABLE: "1",
+    }
     assert environ["GLIBC_TUNABLES"] == "glibc.malloc.tcache_count=8"
-    assert huge_pages_environment({}, GLIBC, "always") == {"GLIBC_TUNABLES": HUGE_PAGES_TUNABLE}
+    assert huge_pages_environment({}, GLIBC, "always") == {
+        "GLIBC_TUNABLES": HUGE_PAGES_TUNABLE,
+        RESTARTED_VARIABLE: "1",
+    }
+    # The restarted process does not restart again, even where its tunables were dropped.
+    assert huge_pages_environment({RESTARTED_VARIABLE: "1"}, GLIBC, "madvise") is None
 
 
 @pytest.mark.parametrize(
@@ -79,15 +89,24 @@ _PROBE = textwrap.dedent(
     import ctypes, os, sys
     from teleop_drake.apps.huge_pages import restart_with_huge_pages
     restart_with_huge_pages()
-    # 64 MB from glibc's malloc itself, touched (numpy would advise huge pages on its own).
+    # 64 MB from glibc's malloc itself (numpy would advise huge pages on its own), touched.
     libc = ctypes.CDLL(None)
     libc.malloc.restype = ctypes.c_void_p
     size = 64 << 20
     block = libc.malloc(size)
     ctypes.memset(block, 1, size)
-    with open("/proc/self/smaps_rollup") as f:
-        huge_kb = next(int(line.split()[1]) for line in f if line.startswith("AnonHugePages:"))
-    print(os.environ.get("GLIBC_TUNABLES", ""), huge_kb, ctypes.c_char.from_address(block + size - 1).value)
+    # The mapping that holds it: advised for huge pages ("hg" in its VmFlags) or not.
+    advised, inside = None, False
+    with open("/proc/self/smaps") as f:
+        for line in f:
+            head = line.split()[0]
+            if "-" in head and ":" not in head:
+                start, end = (int(x, 16) for x in head.split("-"))
+                inside = start <= block < end
+            elif inside and line.startswith("VmFlags:"):
+                advised = " hg" in line
+    last = ctypes.c_ubyte.from_address(block + size - 1).value
+    print(os.environ.get("GLIBC_TUNABLES", "-"), advised, last, os.getpid())
     """
 )
 
@@ -96,28 +115,44 @@ _PROBE = textwrap.dedent(
     glibc_version() is None
     or glibc_version() < huge_pages.MIN_GLIBC
     or transparent_huge_pages_mode() not in ("madvise", "always")
-    or not os.path.exists("/proc/self/smaps_rollup"),
+    or not os.path.exists("/proc/self/smaps"),
     reason="needs glibc >= 2.35 and the kernel's transparent huge pages",
 )
 @pytest.mark.parametrize("switch", ["", "0"])
 def test_the_restarted_process_mallocs_on_huge_pages(tmp_path, switch):
-    """A process that calls restart_with_huge_pages runs again with the tunable, once, and 64 MB
-    it then takes from malloc and touches lie on huge pages (at least half of it in the kernel's
-    AnonHugePages); with TELEOP_DRAKE_HUGE_PAGES=0 it does not restart, and they do not. (With the kernel in
-    "always" mode every large block is on huge pages, so the second case checks only the
-    variable there.)"""
+    """A process that calls restart_with_huge_pages runs again once, with the tunable, and the
+    mapping of 64 MB it then takes from malloc is advised for huge pages (VmFlags "hg": glibc's
+    madvise, which the kernel backs with 2 MB pages as it can); with TELEOP_DRAKE_HUGE_PAGES=0 it
+    does not restart, and the mapping is not advised."""
     script = tmp_path / "probe.py"
     script.write_text(_PROBE)
-    environ = {k: v for k, v in os.environ.items() if k != "GLIBC_TUNABLES"}
+    environ = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", RESTARTED_VARIABLE)}
     environ[SWITCH_VARIABLE] = switch
-    out = subprocess.run(
+    result = subprocess.run(
         [sys.executable, str(script)], env=environ, capture_output=True, text=True, timeout=120, check=True
-    ).stdout.split()
-    tunables, huge_kb = out[0] if len(out) == 3 else "", int(out[-2])
+    )
+    lines = result.stdout.split("\n")
+    tunables, advised, last, _ = lines[0].split()
+    assert len([line for line in lines if line]) == 1  # ran to the end once
+    assert last == "1"
     if switch == "0":
-        assert tunables == ""
-        if transparent_huge_pages_mode() == "madvise":
-            assert huge_kb < 32 << 10
+        assert (tunables, advised) == ("-", "False")
     else:
-        assert tunables == HUGE_PAGES_TUNABLE
-        assert huge_kb >= 32 << 10
+        assert (tunables, advised) == (HUGE_PAGES_TUNABLE, "True")
+
+
+def test_a_program_from_standard_input_is_not_restarted():
+    """A program read from standard input (nothing to start again) runs on, without a restart."""
+    environ = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", RESTARTED_VARIABLE)}
+    environ.pop(SWITCH_VARIABLE, None)
+    program = "from teleop_drake.apps.huge_pages import restart_with_huge_pages\nrestart_with_huge_pages()\nprint('ran')\n"
+    result = subprocess.run(
+        [sys.executable, "-"],
+        input=program,
+        env=environ,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    assert result.stdout.strip() == "ran"

@@ -14,6 +14,10 @@ exit code 2 and no traceback. ``run`` exits with what the run showed: 0 finished
 1 the simulation failed (a state that is not finite), 3 the robot fell, 4 it lost balance
 (the CoM left the polygon or a foot lost contact) without falling, 5 it stopped on an
 operator fault (teleop_drake.simulation.run.exit_code).
+
+The ``teleop-drake`` command first restarts itself once with glibc's malloc on transparent huge
+pages (``GLIBC_TUNABLES=glibc.malloc.hugetlb=1``; teleop_drake.apps.huge_pages): the loop runs
+2-3 % faster so. ``TELEOP_DRAKE_HUGE_PAGES=0`` turns that off.
 """
 
 from __future__ import annotations

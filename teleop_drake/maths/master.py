@@ -388,7 +388,8 @@ class MasterLaw:
         out = self.update_packed(
             positions, quaternions, twists, F_h, F_m, time_step_s, t, sample_time, code, last_event_s, clutch
         )
-        return tuple(out[PACKED[name]] for name in PACKED_ARRAYS) + (int(out[38]), float(out[39]))
+        code, last_event_s = out[PACKED["fault"]]
+        return tuple(out[PACKED[name]] for name in PACKED_ARRAYS) + (int(code), float(last_event_s))
 
 
 #: master_update_parts_kernel's packed result: each part's slice (HugMaster writes its state

@@ -430,13 +430,17 @@ def scripted_operator_kernel(behaviour, goals, handles, hands, haptic_force, t, 
     return out, b, True
 
 
+#: The length of master_update_parts_kernel's packed result (teleop_drake.maths.master.PACKED).
+MASTER_PACKED_SIZE = 40
+
+
 @njit(cache=True, error_model="numpy")
 def master_update_parts_kernel(
     positions, quaternions, twists, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold,
     clutch,
 ):  # fmt: skip
     """master_update_kernel on the state's parts as HugMaster holds them (the handle positions (6),
-    quaternions (8) and twists (12), right then left), packed in one array (MASTER_PACKED_SIZE =
+    quaternions (8) and twists (12), right then left), packed in one array (MASTER_PACKED_SIZE,
     40): the next positions [0:6], quaternions [6:14] and twists [14:26], the coupled twists
     [26:38] (master.coupled_twists of the next twists, the clutch (2) and the next fault code), the
     fault code [38] and the time of the last fault event [39]. One array, so that the block's
@@ -450,7 +454,7 @@ def master_update_parts_kernel(
     out, code, last_event_s = master_update_kernel(
         state, F_h, F_m, device, dt, t, sample_time, code, last_event_s, safety, hold
     )
-    packed = np.zeros(40)
+    packed = np.zeros(MASTER_PACKED_SIZE)
     for k in range(2):
         i = 13 * k
         packed[3 * k : 3 * k + 3] = out[i : i + 3]
