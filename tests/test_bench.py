@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -150,6 +153,44 @@ def test_replayed_loop_follows_the_recorded_run_without_the_blocks_maths(monkeyp
     assert replayer.evals == recorded_evals > 0
     np.testing.assert_array_equal(x, recorded_x)
     assert x[6] > 0.9  # standing: the pelvis at its height
+
+
+_FRESH_REPLAY = """
+import sys
+from teleop_drake.apps.bench import replayed_teleop
+early = {"teleop_drake.blocks.haptic_feedback", "teleop_drake.blocks.compliance_balancer"} & set(sys.modules)
+assert not early, f"loaded before the replayer: {early}"
+diagram, plant, replayer, recorded_x = replayed_teleop(0.6)
+from pydrake.systems.analysis import Simulator
+from teleop_drake.maths.compliance import BalancerLaw
+from teleop_drake.maths.haptics_law import HapticsLaw
+from teleop_drake.maths.human_arm import ScriptedOperatorLaw
+from teleop_drake.maths.master import MasterLaw
+def not_in_a_replay(*args, **kwargs):
+    raise AssertionError("a block's maths ran in the replay")
+for owner, name in ((BalancerLaw, "step"), (BalancerLaw, "step_from_vectors"),
+                    (HapticsLaw, "compute_from_polygon"), (MasterLaw, "update_packed"),
+                    (ScriptedOperatorLaw, "step")):
+    setattr(owner, name, not_in_a_replay)
+simulator = Simulator(diagram)
+simulator.Initialize()
+simulator.AdvanceTo(0.6)
+x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(simulator.get_context()))
+assert replayer.misses == 0 and (x == recorded_x).all()
+print("replayed")
+"""
+
+
+def test_the_replay_wraps_blocks_loaded_after_it_started():
+    """In a fresh process, where no block's module is loaded before the replayer starts
+    (teleop_drake imports its names on first use, and the bench builds the loop inside the
+    replayer), every block's cache entries are still replayed: the second run makes no call into
+    the balancer's, haptics', master's or operator's laws and ends in the recorded state."""
+    result = subprocess.run(
+        [sys.executable, "-c", _FRESH_REPLAY], capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.strip().endswith("replayed")
 
 
 def test_the_floors_blocks_are_the_full_loops_python_blocks():

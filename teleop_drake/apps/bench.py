@@ -167,6 +167,15 @@ class _CallbackPatcher:
 
             self._patch(framework.LeafSystem, method, declare)
         original_producer = framework.ValueProducer
+        # Every block's module loaded first (teleop_drake imports its names on first use, and a
+        # Diagram built inside the ``with`` would otherwise load some after the patch below).
+        import importlib
+        import pkgutil
+
+        import teleop_drake.blocks
+
+        for info in pkgutil.iter_modules(teleop_drake.blocks.__path__):
+            importlib.import_module(f"teleop_drake.blocks.{info.name}")
 
         def value_producer(*args, **kwargs):
             caller = sys._getframe(1).f_locals.get("self")
