@@ -134,7 +134,6 @@ def test_replayed_loop_follows_the_recorded_run_without_the_blocks_maths(monkeyp
         (BalancerLaw, "step"),
         (BalancerLaw, "step_from_vectors"),
         (HapticsLaw, "compute_from_polygon"),
-        (MasterLaw, "update_parts"),
         (MasterLaw, "update_packed"),
         (ScriptedOperatorLaw, "step"),
         (kinematics_module, "compute_robot_kinematics_prepared"),

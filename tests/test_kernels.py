@@ -593,11 +593,13 @@ def test_haptics_fused_call_hands_a_polygon_it_cannot_take_to_the_references(ran
 
 def test_master_update_equals_the_reference():
     """MasterLaw.update (master_update_kernel) gives master_update's next state, fault code and
-    event time (and update_parts, on the state's three parts, the same bit for bit, with
-    coupled_twists of the next twists, a random clutch and the next fault code), on random states
+    event time (and update_packed, on the state's three parts, the same bit for bit in its packed
+    layout, with coupled_twists of the next twists, a random clutch and the next fault code), on random states
     and forces with every fault (non-finite forces, a pose jump, a timeout), a fault held, cleared
     at rest, kept while a handle moves, and latched with "stop"."""
+    from teleop_drake.maths.kernels.teleop import MASTER_PACKED_SIZE
     from teleop_drake.maths.master import (
+        PACKED,
         MasterConfig,
         MasterLaw,
         coupled_twists,
@@ -632,16 +634,17 @@ def test_master_update_equals_the_reference():
         assert (got[1], got[2]) == (expected[1], expected[2])
         parts = (handle_positions(state), handle_quaternions(state), handle_twists(state))
         clutch = rng.choice([0.0, 0.4, 0.5, 1.0, np.nan], size=2)
-        p, q, w, coupled, *fault = MasterLaw(config).update_parts(
-            *parts, F_h, F_m, 0.001, t, sample_time, code, last_event, clutch
-        )
-        np.testing.assert_array_equal(master_state(p, q, w), got[0])
-        assert tuple(fault) == (got[1], got[2])
-        np.testing.assert_array_equal(coupled, coupled_twists(w, clutch, got[1]))
         packed = MasterLaw(config).update_packed(
             *parts, F_h, F_m, 0.001, t, sample_time, code, last_event, clutch
         )
-        np.testing.assert_array_equal(packed, np.concatenate((p, q, w, coupled, fault)))
+        assert packed.shape == (MASTER_PACKED_SIZE,)
+        p, q, w, coupled = (
+            packed[PACKED[name]] for name in ("positions", "quaternions", "twists", "coupled_twists")
+        )
+        fault = packed[PACKED["fault"]]
+        np.testing.assert_array_equal(master_state(p, q, w), got[0])
+        assert (int(fault[0]), float(fault[1])) == (got[1], got[2])
+        np.testing.assert_array_equal(coupled, coupled_twists(w, clutch, got[1]))
         codes.add((code, expected[1]))
     # Each fault detected, and a held fault both cleared and kept.
     assert {1, 2, 3} <= {new for _, new in codes}

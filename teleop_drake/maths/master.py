@@ -369,28 +369,6 @@ class MasterLaw:
         arguments = self._step_arguments(F_h, F_m, time_step_s, t, sample_time, code, last_event_s)
         return master_update_parts_kernel(positions, quaternions, twists, *arguments, clutch)
 
-    def update_parts(
-        self,
-        positions,
-        quaternions,
-        twists,
-        F_h,
-        F_m,
-        time_step_s,
-        t,
-        sample_time,
-        code,
-        last_event_s,
-        clutch,
-    ):
-        """update_packed's parts: (the next positions, quaternions, twists, the coupled twists,
-        the fault code, the time of the last fault event)."""
-        out = self.update_packed(
-            positions, quaternions, twists, F_h, F_m, time_step_s, t, sample_time, code, last_event_s, clutch
-        )
-        code, last_event_s = out[PACKED["fault"]]
-        return tuple(out[PACKED[name]] for name in PACKED_ARRAYS) + (int(code), float(last_event_s))
-
 
 #: master_update_parts_kernel's packed result: each part's slice (HugMaster writes its state
 #: groups from these views).
@@ -401,4 +379,3 @@ PACKED = {
     "coupled_twists": slice(26, 38),
     "fault": slice(38, 40),
 }
-PACKED_ARRAYS = ("positions", "quaternions", "twists", "coupled_twists")

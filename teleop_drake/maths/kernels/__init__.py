@@ -249,37 +249,12 @@ def warm_up() -> None:
     balancer_torques_kernel(zeros(12), 1.0, W, stack5, J, 1.0, 1.0, *joints)
     weights = (np.ones(12), 1.0, 1.0, 0.01, 1.0)
     bounds_and_mass = (eye, stack2, bounds, 1.0, 9.81, np.ones(18), np.ones(18))
-    _, _, work, _ = balancer_before_qp_kernel(
-        stack3,
-        stack5,
-        zeros(3),
-        zeros(6),
-        zeros(24),
-        no_polygon,
-        True,
-        0.02,
-        *bounds_and_mass,
-        *weights,
-        H,
-        g,
-    )
+    after_poses = (
+        stack5, zeros(3), zeros(6), zeros(24), no_polygon, True, 0.02, *bounds_and_mass, *weights, H, g,
+    )  # fmt: skip
+    _, _, work, _ = balancer_before_qp_kernel(stack3, *after_poses)
     pose = np.array([0.0, 0, 0, 1, 0, 0, 0])
-    balancer_before_qp_from_vectors_kernel(
-        pose,
-        pose,
-        pose,
-        stack5,
-        zeros(3),
-        zeros(6),
-        zeros(24),
-        no_polygon,
-        True,
-        0.02,
-        *bounds_and_mass,
-        *weights,
-        H,
-        g,
-    )
+    balancer_before_qp_from_vectors_kernel(pose, pose, pose, *after_poses)
     state = (zeros(25), zeros(32), zeros(31), np.arange(25), zeros(25), np.ones(25))
     balancer_after_qp_kernel(zeros(13), True, 1.0, work, stack5, J, 1.0, 1.0, *state)
     limit_hand_velocity_kernel(zeros(12), zeros(12), np.ones(4), 0.001)
