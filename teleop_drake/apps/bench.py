@@ -17,6 +17,8 @@ per solver, on one fixed set of random demands.
 from __future__ import annotations
 
 import gc
+import importlib
+import pkgutil
 import time
 
 import numpy as np
@@ -24,6 +26,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, MatrixGain, Saturation
 
+import teleop_drake.blocks
 from teleop_drake.apps.huge_pages import malloc_pages
 from teleop_drake.blocks.stand_in_controller import default_standing_gains, static_standing_torques
 from teleop_drake.builders.plant import add_standing_systems
@@ -169,11 +172,6 @@ class _CallbackPatcher:
         original_producer = framework.ValueProducer
         # Every block's module loaded first (teleop_drake imports its names on first use, and a
         # Diagram built inside the ``with`` would otherwise load some after the patch below).
-        import importlib
-        import pkgutil
-
-        import teleop_drake.blocks
-
         for info in pkgutil.iter_modules(teleop_drake.blocks.__path__):
             importlib.import_module(f"teleop_drake.blocks.{info.name}")
 

@@ -36,6 +36,7 @@ from pydrake.math import RigidTransform
 from teleop_drake.common.errors import UserError
 from teleop_drake.common.validation import all_finite, require_non_negative, require_positive
 from teleop_drake.maths.kernels import master_update_kernel, master_update_parts_kernel
+from teleop_drake.maths.kernels.teleop import MASTER_LAYOUT
 from teleop_drake.maths.rotations import turn_quaternion
 
 ARMS = ("right", "left")
@@ -371,11 +372,5 @@ class MasterLaw:
 
 
 #: master_update_parts_kernel's packed result: each part's slice (HugMaster writes its state
-#: groups from these views).
-PACKED = {
-    "positions": slice(0, 6),
-    "quaternions": slice(6, 14),
-    "twists": slice(14, 26),
-    "coupled_twists": slice(26, 38),
-    "fault": slice(38, 40),
-}
+#: groups from these views), from the kernels' MASTER_LAYOUT.
+PACKED = {name: part for name, (part, _) in MASTER_LAYOUT.items()}

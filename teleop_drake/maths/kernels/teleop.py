@@ -430,8 +430,12 @@ def scripted_operator_kernel(behaviour, goals, handles, hands, haptic_force, t, 
     return out, b, True
 
 
-#: The length of master_update_parts_kernel's packed result (teleop_drake.maths.master.PACKED).
-MASTER_PACKED_SIZE = 40
+#: master_update_parts_kernel's packed result: each part's slice and shape (common.packed), and
+#: its length. The kernel writes the same offsets; teleop_drake.maths.master.PACKED is this.
+MASTER_LAYOUT = packed_layout(
+    (("positions", 6), ("quaternions", 8), ("twists", 12), ("coupled_twists", 12), ("fault", 2))
+)
+MASTER_PACKED_SIZE = MASTER_LAYOUT["fault"][0].stop
 
 
 @njit(cache=True, error_model="numpy")
