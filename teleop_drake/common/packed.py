@@ -24,27 +24,24 @@ class PackedArray:
     """An array field of a result class whose instances either hold each field (set as an array)
     or share one packed array: then the field is the view of its slice in the instance's
     ``_layout`` (packed_layout), reshaped, made on first read and kept. The instance's ``_packed``
-    holds the array; a result made so is read-only by contract (its fields share memory)."""
+    holds the array; a result made so is read-only by contract (its fields share memory).
+
+    A non-data descriptor: a field set, or made on first read, lives in the instance's
+    ``__dict__`` under its own name, so every later read is a plain attribute lookup that does
+    not call the descriptor."""
 
     def __set_name__(self, owner, name: str) -> None:
-        self._name, self._stored = name, "_" + name
+        self._name = name
 
     def __get__(self, instance, owner=None):
         if instance is None:
             return self
-        values = instance.__dict__
-        try:
-            return values[self._stored]
-        except KeyError:
-            part, shape = instance._layout[self._name]
-            view = instance._packed[part]
-            if len(shape) > 1:
-                view = view.reshape(shape)
-            values[self._stored] = view
-            return view
-
-    def __set__(self, instance, value: np.ndarray) -> None:
-        instance.__dict__[self._stored] = value
+        part, shape = instance._layout[self._name]
+        view = instance._packed[part]
+        if len(shape) > 1:
+            view = view.reshape(shape)
+        instance.__dict__[self._name] = view
+        return view
 
 
 class PackedResult:

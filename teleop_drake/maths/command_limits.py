@@ -324,8 +324,12 @@ def is_float_polygon(polygon_W) -> bool:
         isinstance(polygon_W, np.ndarray)
         and polygon_W.ndim == 2
         and polygon_W.shape[1] == 2
-        and polygon_W.dtype == np.float64
+        and (polygon_W.dtype is _FLOAT64 or polygon_W.dtype == _FLOAT64)
     )
+
+
+#: The native float64 dtype (is-compared first: numpy's builtin dtypes are singletons).
+_FLOAT64 = np.dtype(np.float64)
 
 
 class DesiredPoseLimits:
