@@ -324,11 +324,12 @@ def is_float_polygon(polygon_W) -> bool:
         isinstance(polygon_W, np.ndarray)
         and polygon_W.ndim == 2
         and polygon_W.shape[1] == 2
-        and (polygon_W.dtype is _FLOAT64 or polygon_W.dtype == _FLOAT64)
+        and polygon_W.dtype == _FLOAT64
     )
 
 
-#: The native float64 dtype (is-compared first: numpy's builtin dtypes are singletons).
+#: The native float64 dtype: compared with a dtype, not the type np.float64 (which numpy would
+#: make a dtype at every comparison).
 _FLOAT64 = np.dtype(np.float64)
 
 

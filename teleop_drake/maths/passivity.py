@@ -185,8 +185,8 @@ def passivity_observer_update(
     """PassivityObserver's whole update, on its state and inputs: (E_k, the least E so far, the force
     to hold for the next step). E_k is passivity_observer_step(E_prev, previous_force, velocity, dt)
     (the held pairing); the force held is ``force``, or zeros where an entry is not finite (what the
-    master applies). The block runs its compiled twin, passivity_observer_kernel, on its state vector
-    [E, min E, F] (passivity_observer_state_kernel)."""
+    master applies). Its compiled twin is passivity_observer_kernel; the block runs that on its state
+    vector [E, min E, F] (passivity_observer_state_kernel)."""
     E = passivity_observer_step(E_prev, previous_force, velocity, dt)
     if not all_finite(force):
         force = np.zeros(force.shape[0])

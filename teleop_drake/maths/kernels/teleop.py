@@ -431,11 +431,15 @@ def scripted_operator_kernel(behaviour, goals, handles, hands, haptic_force, t, 
 
 
 #: master_update_parts_kernel's packed result: each part's slice and shape (common.packed), and
-#: its length. The kernel writes the same offsets; teleop_drake.maths.master.PACKED is this.
+#: its length; the kernel writes at these offsets, and teleop_drake.maths.master.PACKED is this.
 MASTER_LAYOUT = packed_layout(
     (("positions", 6), ("quaternions", 8), ("twists", 12), ("coupled_twists", 12), ("fault", 2))
 )
 MASTER_PACKED_SIZE = MASTER_LAYOUT["fault"][0].stop
+#: Where each part starts in the packed array (constants in the compiled kernel).
+_POSITIONS_AT, _QUATERNIONS_AT, _TWISTS_AT, _COUPLED_AT, _FAULT_AT = (
+    MASTER_LAYOUT[name][0].start for name in ("positions", "quaternions", "twists", "coupled_twists", "fault")
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -444,11 +448,11 @@ def master_update_parts_kernel(
     clutch,
 ):  # fmt: skip
     """master_update_kernel on the state's parts as HugMaster holds them (the handle positions (6),
-    quaternions (8) and twists (12), right then left), packed in one array (MASTER_PACKED_SIZE,
-    40): the next positions [0:6], quaternions [6:14] and twists [14:26], the coupled twists
-    [26:38] (master.coupled_twists of the next twists, the clutch (2) and the next fault code), the
-    fault code [38] and the time of the last fault event [39]. One array, so that the block's
-    update boxes one result, not four."""
+    quaternions (8) and twists (12), right then left), packed in one array (MASTER_LAYOUT,
+    MASTER_PACKED_SIZE 40): the next positions, quaternions and twists, the coupled twists
+    (master.coupled_twists of the next twists, the clutch (2) and the next fault code), the fault
+    code and the time of the last fault event. One array, so that the block's update boxes one
+    result, not four."""
     state = np.empty(26)
     for k in range(2):
         i = 13 * k
@@ -461,15 +465,17 @@ def master_update_parts_kernel(
     packed = np.zeros(MASTER_PACKED_SIZE)
     for k in range(2):
         i = 13 * k
-        packed[3 * k : 3 * k + 3] = out[i : i + 3]
-        packed[6 + 4 * k : 10 + 4 * k] = out[i + 3 : i + 7]
-        packed[14 + 6 * k : 20 + 6 * k] = out[i + 7 : i + 13]
+        p, q, w = _POSITIONS_AT + 3 * k, _QUATERNIONS_AT + 4 * k, _TWISTS_AT + 6 * k
+        packed[p : p + 3] = out[i : i + 3]
+        packed[q : q + 4] = out[i + 3 : i + 7]
+        packed[w : w + 6] = out[i + 7 : i + 13]
     if code == 0:
         for k in range(2):
             if math.isfinite(clutch[k]) and clutch[k] < 0.5:
-                packed[26 + 6 * k : 32 + 6 * k] = packed[14 + 6 * k : 20 + 6 * k]
-    packed[38] = code
-    packed[39] = last_event_s
+                c, w = _COUPLED_AT + 6 * k, _TWISTS_AT + 6 * k
+                packed[c : c + 6] = packed[w : w + 6]
+    packed[_FAULT_AT] = code
+    packed[_FAULT_AT + 1] = last_event_s
     return packed
 
 
